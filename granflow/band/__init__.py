@@ -1,0 +1,19 @@
+"""The fluctuating band model: lattice, compiled kernels and their validating API."""
+
+from granflow.band.lattice import Lattice
+from granflow.band.model import (
+    ZONE_ORDER,
+    Band,
+    PointResult,
+    deterministic_band,
+    minimum_band,
+    profile_from_counts,
+    simulate_point,
+    stream_state,
+    zone_fractions_from_counts,
+)
+
+__all__ = [
+    "ZONE_ORDER", "Band", "Lattice", "PointResult", "deterministic_band", "minimum_band",
+    "profile_from_counts", "simulate_point", "stream_state", "zone_fractions_from_counts",
+]

@@ -1,0 +1,223 @@
+"""Numba kernels of the fluctuating band model. Private: call them through granflow.band.
+
+Every parameter and all random state arrive as arguments (numba freezes globals), and each
+simulated point owns its xoshiro256+ stream, so a point's result depends on its seed only,
+never on which thread ran it or how its slips were split into calls.
+Nodes are numbered node = j * n_r + i (column i, row j); row 0 is the bottom plate.
+"""
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _uniform(state):
+    """Next double in [0, 1) from a xoshiro256+ state (4 x uint64, updated in place)."""
+    s0 = state[0]
+    s1 = state[1]
+    s2 = state[2]
+    s3 = state[3]
+    result = s0 + s3
+    t = s1 << np.uint64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = (s3 << np.uint64(45)) | (s3 >> np.uint64(19))
+    state[0] = s0
+    state[1] = s1
+    state[2] = s2
+    state[3] = s3
+    return np.float64(result >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True, nogil=True)
+def draw_weights(weights, scale, rng_state):
+    """Fresh strengths everywhere: weight = U[0, 1) * mu_max * r^2 (H - h)."""
+    for q in range(weights.shape[0]):
+        weights[q] = _uniform(rng_state) * scale[q]
+
+
+# A 4-ary min-heap of (distance, node) with lazy deletion: shallower than a binary heap,
+# which measured 30 % faster here (its sift-downs mispredict fewer branches).
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heap_push(heap_d, heap_n, size, d, node):
+    k = size
+    while k > 0:
+        parent = (k - 1) >> 2
+        if heap_d[parent] <= d:
+            break
+        heap_d[k] = heap_d[parent]
+        heap_n[k] = heap_n[parent]
+        k = parent
+    heap_d[k] = d
+    heap_n[k] = node
+    return size + 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heap_pop(heap_d, heap_n, size):
+    """Remove the top entry (read it before calling); returns the new size."""
+    size -= 1
+    d = heap_d[size]
+    node = heap_n[size]
+    k = 0
+    while True:
+        first = 4 * k + 1
+        if first >= size:
+            break
+        best = first
+        best_d = heap_d[first]
+        for c in range(first + 1, min(first + 4, size)):
+            if heap_d[c] < best_d:
+                best_d = heap_d[c]
+                best = c
+        if best_d >= d:
+            break
+        heap_d[k] = best_d
+        heap_n[k] = heap_n[best]
+        k = best
+    heap_d[k] = d
+    heap_n[k] = node
+    return size
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def shortest_band(weights, source, first_top, offsets, heads, half_len,
+                  dist, pred, heap_d, heap_n):
+    """Dijkstra from `source` to the nearest top-row node (node >= first_top); returns it.
+
+    The steps out of node q are heads[offsets[q]:offsets[q + 1]]; a step costs
+    (w_a + w_b) * half_len. Every top-row node is a target, so the first one settled is
+    the optimum and the search stops there.
+    """
+    for q in range(weights.shape[0]):
+        dist[q] = np.inf
+    dist[source] = 0.0
+    pred[source] = -1
+    size = _heap_push(heap_d, heap_n, 0, 0.0, source)
+    while size > 0:
+        d = heap_d[0]
+        node = heap_n[0]
+        size = _heap_pop(heap_d, heap_n, size)
+        if d > dist[node]:
+            continue  # stale heap entry
+        if node >= first_top:
+            return node
+        wa = weights[node]
+        for e in range(offsets[node], offsets[node + 1]):
+            nb = heads[e]
+            nd = d + (wa + weights[nb]) * half_len[e]
+            if nd < dist[nb]:
+                dist[nb] = nd
+                pred[nb] = node
+                size = _heap_push(heap_d, heap_n, size, nd, nb)
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def trace_path(pred, end, path):
+    """Write the band's nodes, surface end first, into `path`; returns their number."""
+    n = 0
+    node = end
+    while node != -1:
+        path[n] = node
+        n += 1
+        node = pred[node]
+    return n
+
+
+@njit(cache=True, nogil=True)
+def _mark_band(path, n_path, n_r, side):
+    """side = 1 on the band, with the cell a knight step jumps over, so that the band is an
+    8-connected barrier that a 4-connected flood fill cannot cross."""
+    for p in range(n_path):
+        side[path[p]] = 1
+    for p in range(n_path - 1):
+        a = path[p]
+        b = path[p + 1]
+        ja = a // n_r
+        ia = a - ja * n_r
+        jb = b // n_r
+        ib = b - jb * n_r
+        if abs(jb - ja) == 2:
+            side[(ja + (jb - ja) // 2) * n_r + ia] = 1
+        elif abs(ib - ia) == 2:
+            side[ja * n_r + ia + (ib - ia) // 2] = 1
+
+
+@njit(cache=True, nogil=True)
+def _rotating_side(path, n_path, n_r, n_h, side, stack):
+    """side[q]: 0 at rest, 1 on the band, 2 turning with the bottom and inner cylinder."""
+    for q in range(n_r * n_h):
+        side[q] = 0
+    _mark_band(path, n_path, n_r, side)
+    top = 0
+    for q in range(n_r):  # bottom row, then the column at the inner cylinder
+        if side[q] == 0:
+            side[q] = 2
+            stack[top] = q
+            top += 1
+    for j in range(1, n_h):
+        q = j * n_r
+        if side[q] == 0:
+            side[q] = 2
+            stack[top] = q
+            top += 1
+    while top > 0:
+        top -= 1
+        q = stack[top]
+        j = q // n_r
+        i = q - j * n_r
+        for k in range(4):
+            ii = i + (1 if k == 0 else (-1 if k == 1 else 0))
+            jj = j + (1 if k == 2 else (-1 if k == 3 else 0))
+            if ii < 0 or ii >= n_r or jj < 0 or jj >= n_h:
+                continue
+            nb = jj * n_r + ii
+            if side[nb] == 0:
+                side[nb] = 2
+                stack[top] = nb
+                top += 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state, stamp, dist, pred, heap_d, heap_n, path, side, stack,
+              end_counts, cost_sum, field_sum, record, with_field):
+    """Advance the model by n_slips slips.
+
+    Each slip: the least-cost band from the split corner to the surface, then fresh strengths
+    on the band and its 8 next neighbours. If `record`, the band's surface column is counted
+    in end_counts, its cost added to cost_sum[0], and (if with_field) each cell's side added
+    to field_sum (1 turning, 1/2 on the band, 0 at rest).
+    `stamp` (n nodes + 1, last entry the slip counter) makes each cell renewed once per slip.
+    """
+    for _ in range(n_slips):
+        end = shortest_band(weights, n_r - 1, n_r * (n_h - 1), offsets, heads, half_len,
+                            dist, pred, heap_d, heap_n)
+        n_path = trace_path(pred, end, path)
+        if record:
+            end_counts[end % n_r] += 1
+            cost_sum[0] += dist[end]
+            if with_field:
+                _rotating_side(path, n_path, n_r, n_h, side, stack)
+                for q in range(n_r * n_h):
+                    if side[q] == 2:
+                        field_sum[q] += 1.0
+                    elif side[q] == 1:
+                        field_sum[q] += 0.5
+        counter = stamp[n_r * n_h] + 1
+        stamp[n_r * n_h] = counter
+        for p in range(n_path):
+            node = path[p]
+            j = node // n_r
+            i = node - j * n_r
+            for jj in range(max(j - 1, 0), min(j + 2, n_h)):
+                for ii in range(max(i - 1, 0), min(i + 2, n_r)):
+                    q = jj * n_r + ii
+                    if stamp[q] != counter:
+                        stamp[q] = counter
+                        weights[q] = _uniform(rng_state) * scale[q]

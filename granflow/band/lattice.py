@@ -1,0 +1,133 @@
+"""The coarse-grained radial cut (r, h) on which the fluctuating band model runs.
+
+Cells are indexed node = j * n_r + i, column i = 0 next to the inner cylinder, row j = 0
+on the bottom plate. Column and row counts are rounded from the cell size, so the actual
+cell is dr x dh with dr = gap / n_r and dh = H / n_h (both within half a cell of l).
+Wall cells (the column next to each cylinder and the bottom row) have strengths in
+[0, mu_rel]; bulk cells in [0, 1]. The weight of a cell is mu * r^2 * (H - h) at its
+centre; a step between neighbours costs the mean of the two weights times its length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from granflow.errors import InputError
+
+# (di, dj) steps: the 8 nearest cells, plus the 8 knight moves for the 16-neighbour lattice
+_STEPS_8 = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+_STEPS_KNIGHT = [(1, 2), (-1, 2), (1, -2), (-1, -2), (2, 1), (-2, 1), (2, -1), (-2, -1)]
+
+BYTES_PER_NODE = 8 * 6 + 8 * 2 * 16  # per-node arrays plus the worst-case heap share
+
+
+@dataclass(frozen=True)
+class Lattice:
+    r_inner: float
+    r_outer: float
+    fill_height: float
+    cell_size: float
+    mu_rel: float
+    neighbours: int = 16
+
+    def __post_init__(self):
+        if not self.r_inner < self.r_outer:
+            raise InputError("lattice needs r_inner < r_outer")
+        if self.cell_size <= 0 or self.fill_height <= 0 or self.mu_rel <= 0:
+            raise InputError("lattice needs positive cell_size, fill_height and mu_rel")
+        if self.neighbours not in (8, 16):
+            raise InputError(f"neighbours must be 8 or 16, got {self.neighbours}")
+        if self.n_r < 3 or self.n_h < 2:
+            raise InputError(f"lattice of {self.n_r} x {self.n_h} cells is too small "
+                             "(needs at least 3 columns and 2 rows)")
+
+    @property
+    def n_r(self) -> int:
+        return max(1, round((self.r_outer - self.r_inner) / self.cell_size))
+
+    @property
+    def n_h(self) -> int:
+        return max(1, round(self.fill_height / self.cell_size))
+
+    @property
+    def n_nodes(self) -> int:
+        return self.n_r * self.n_h
+
+    @property
+    def dr(self) -> float:
+        return (self.r_outer - self.r_inner) / self.n_r
+
+    @property
+    def dh(self) -> float:
+        return self.fill_height / self.n_h
+
+    @cached_property
+    def r(self) -> np.ndarray:
+        """Radii of the column centres, mm."""
+        return self.r_inner + (np.arange(self.n_r) + 0.5) * self.dr
+
+    @cached_property
+    def h(self) -> np.ndarray:
+        """Heights of the row centres, mm."""
+        return (np.arange(self.n_h) + 0.5) * self.dh
+
+    @cached_property
+    def geometry(self) -> np.ndarray:
+        """r^2 (H - h) per node, flattened (node = j * n_r + i)."""
+        return (self.r[None, :] ** 2 * (self.fill_height - self.h[:, None])).ravel()
+
+    @cached_property
+    def wall(self) -> np.ndarray:
+        """True for wall cells (next to either cylinder, or on the bottom plate)."""
+        w = np.zeros((self.n_h, self.n_r), dtype=bool)
+        w[:, 0] = w[:, -1] = w[0, :] = True
+        return w.ravel()
+
+    @cached_property
+    def mu_max(self) -> np.ndarray:
+        """Upper end of each cell's strength interval: 1 in the bulk, mu_rel at the walls."""
+        return np.where(self.wall, self.mu_rel, 1.0)
+
+    @property
+    def source(self) -> int:
+        """The split corner: next to the outer wall, on the bottom."""
+        return self.n_r - 1
+
+    @cached_property
+    def steps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(di, dj, length in mm) of every lattice step."""
+        steps = _STEPS_8 + (_STEPS_KNIGHT if self.neighbours == 16 else [])
+        di = np.array([s[0] for s in steps], dtype=np.int64)
+        dj = np.array([s[1] for s in steps], dtype=np.int64)
+        length = np.hypot(di * self.dr, dj * self.dh)
+        return di, dj, length
+
+    @cached_property
+    def edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every directed step as CSR adjacency: (offsets (n + 1), heads, lengths in mm),
+        the steps out of node q being heads[offsets[q]:offsets[q + 1]]."""
+        n_r, n_h = self.n_r, self.n_h
+        jj, ii = np.divmod(np.arange(self.n_nodes), n_r)
+        tails, heads, lengths = [], [], []
+        for di, dj, length in zip(*self.steps, strict=True):
+            ok = (ii + di >= 0) & (ii + di < n_r) & (jj + dj >= 0) & (jj + dj < n_h)
+            tails.append(np.flatnonzero(ok))
+            heads.append((jj[ok] + dj) * n_r + ii[ok] + di)
+            lengths.append(np.full(ok.sum(), length))
+        tail, head, length = (np.concatenate(a) for a in (tails, heads, lengths))
+        order = np.argsort(tail, kind="stable")
+        offsets = np.searchsorted(tail[order], np.arange(self.n_nodes + 1))
+        return offsets.astype(np.int64), head[order].astype(np.int64), length[order]
+
+    def mean_weights(self) -> np.ndarray:
+        """Every strength at its mean (mu_max / 2): the deterministic medium."""
+        return 0.5 * self.mu_max * self.geometry
+
+    def column_of(self, node: int) -> int:
+        return int(node) % self.n_r
+
+    def memory_bytes(self) -> int:
+        return self.n_nodes * BYTES_PER_NODE

@@ -1,0 +1,176 @@
+"""The fluctuating band model (Torok et al. 2007) behind a validating Python API.
+
+simulate_point() runs one (mu_rel, H) point: a transient that is discarded, then
+`batches` equal batches of slips. Successive slips are correlated (a slip only renews the
+cells along the previous band), so the standard errors are batch means: the spread of the
+per-batch averages divided by sqrt(batches).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from granflow.band import _kernels
+from granflow.band.lattice import Lattice
+from granflow.errors import InputError
+
+ZONE_ORDER = ("inner", "outer", "bulk")
+
+
+def stream_state(seed: int) -> np.ndarray:
+    """The xoshiro256+ state of the stream for `seed` (4 x uint64, never all zero)."""
+    state = np.random.SeedSequence(int(seed)).generate_state(4, np.uint64)
+    if not state.any():
+        state[0] = 1
+    return state
+
+
+@dataclass
+class Band:
+    """One band on the lattice: its cells from the split corner to the surface."""
+
+    columns: np.ndarray  # i of each cell, from the split corner to the surface
+    rows: np.ndarray  # j of each cell
+    cost: float  # Eq. 1 summed along the lattice path, mu * mm^4
+    r_end: float  # radius of the surface cell, mm
+    end_column: int
+
+
+@dataclass
+class PointResult:
+    """Averages over the recorded slips of one (mu_rel, H) point."""
+
+    lattice: Lattice
+    omega_norm: np.ndarray  # (n_r,) omega / Omega at the column centres
+    omega_norm_err: np.ndarray  # (n_r,) batch-means standard error
+    end_distribution: np.ndarray  # (n_r,) fraction of slips ending in each surface column
+    zone_fraction: np.ndarray  # (3,) inner, outer, bulk
+    zone_fraction_err: np.ndarray  # (3,)
+    dissipation: float  # mean band cost per slip, mu_bulk * mm^4
+    dissipation_err: float
+    slips: int
+    field: np.ndarray | None = None  # (n_h, n_r) omega(r, h) / Omega
+
+
+class _Workspace:
+    """Arrays the kernels reuse from slip to slip for one lattice."""
+
+    def __init__(self, lattice: Lattice, rng_state: np.ndarray):
+        n = lattice.n_nodes
+        offsets, heads, length = lattice.edges
+        self.lattice = lattice
+        self.offsets, self.heads, self.half_len = offsets, heads, 0.5 * length
+        self.scale = lattice.mu_max * lattice.geometry
+        self.weights = np.empty(n)
+        self.rng_state = rng_state.copy()
+        self.stamp = np.zeros(n + 1, dtype=np.int64)
+        self.dist = np.empty(n)
+        self.pred = np.empty(n, dtype=np.int64)
+        capacity = heads.shape[0] + 1
+        self.heap_d = np.empty(capacity)
+        self.heap_n = np.empty(capacity, dtype=np.int64)
+        self.path = np.empty(n, dtype=np.int64)
+        self.side = np.empty(n, dtype=np.int8)
+        self.stack = np.empty(n, dtype=np.int64)
+
+    def shortest(self, weights: np.ndarray) -> Band:
+        lat = self.lattice
+        n_r = lat.n_r
+        end = _kernels.shortest_band(weights, lat.source, lat.n_nodes - n_r, self.offsets,
+                                     self.heads, self.half_len, self.dist, self.pred,
+                                     self.heap_d, self.heap_n)
+        n_path = _kernels.trace_path(self.pred, end, self.path)
+        nodes = self.path[:n_path][::-1].copy()
+        return Band(columns=nodes % n_r, rows=nodes // n_r, cost=float(self.dist[end]),
+                    r_end=float("nan"), end_column=int(end % n_r))
+
+    def run(self, n_slips, end_counts, cost_sum, field_sum, record, with_field):
+        lat = self.lattice
+        _kernels.run_slips(n_slips, self.weights, self.scale, lat.n_r, lat.n_h, self.offsets,
+                           self.heads, self.half_len, self.rng_state,
+                           self.stamp, self.dist, self.pred, self.heap_d, self.heap_n,
+                           self.path, self.side, self.stack, end_counts, cost_sum, field_sum,
+                           record, with_field)
+
+
+def minimum_band(lattice: Lattice, weights: np.ndarray) -> Band:
+    """The least-cost band for given cell weights (mu * r^2 * (H - h), flattened)."""
+    weights = np.ascontiguousarray(weights, dtype=np.float64)
+    if weights.shape != (lattice.n_nodes,):
+        raise InputError(f"weights must have shape ({lattice.n_nodes},), got {weights.shape}")
+    if not np.all(np.isfinite(weights)) or np.any(weights < 0):
+        raise InputError("weights must be finite and non-negative")
+    band = _Workspace(lattice, stream_state(0)).shortest(weights)
+    band.r_end = float(lattice.r[band.end_column])
+    return band
+
+
+def deterministic_band(lattice: Lattice) -> Band:
+    """Every strength at its mean, no renewal: the single minimum-dissipation band."""
+    return minimum_band(lattice, lattice.mean_weights())
+
+
+def profile_from_counts(end_counts: np.ndarray) -> np.ndarray:
+    """omega/Omega at column centres from counts of band ends per column (last axis).
+
+    A column turns when the band ends beyond it; the column the band ends in is on the band
+    and moves at half the rate.
+    """
+    counts = np.asarray(end_counts, dtype=np.float64)
+    total = counts.sum(axis=-1, keepdims=True)
+    beyond = np.cumsum(counts[..., ::-1], axis=-1)[..., ::-1] - counts
+    return (beyond + 0.5 * counts) / total
+
+
+def zone_fractions_from_counts(end_counts: np.ndarray) -> np.ndarray:
+    """(inner, outer, bulk) fractions: bands ending next to the inner wall, the outer wall,
+    or anywhere between."""
+    counts = np.asarray(end_counts, dtype=np.float64)
+    total = counts.sum(axis=-1)
+    inner = counts[..., 0] / total
+    outer = counts[..., -1] / total
+    return np.stack([inner, outer, 1.0 - inner - outer], axis=-1)
+
+
+def _batch_mean_and_error(per_batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    b = per_batch.shape[0]
+    return per_batch.mean(axis=0), per_batch.std(axis=0, ddof=1) / np.sqrt(b)
+
+
+def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int, seed: int,
+                   field: bool = False,
+                   on_batch: Callable[[int], None] | None = None) -> PointResult:
+    """Run the band model at one point; `on_batch(slips_done)` is called after each batch."""
+    if batches < 2:
+        raise InputError(f"batches must be at least 2, got {batches}")
+    if slips < batches:
+        raise InputError(f"slips ({slips}) must be at least batches ({batches})")
+    if transient < 0:
+        raise InputError(f"transient must be >= 0, got {transient}")
+    ws = _Workspace(lattice, stream_state(seed))
+    _kernels.draw_weights(ws.weights, ws.scale, ws.rng_state)
+    n_r, n = lattice.n_r, lattice.n_nodes
+    dummy_counts, dummy_cost, dummy_field = np.zeros(n_r, np.int64), np.zeros(1), np.zeros(1)
+    if transient:
+        ws.run(transient, dummy_counts, dummy_cost, dummy_field, False, False)
+    per_batch = slips // batches
+    counts = np.zeros((batches, n_r), dtype=np.int64)
+    cost = np.zeros((batches, 1))
+    field_sum = np.zeros(n if field else 1)
+    for b in range(batches):
+        ws.run(per_batch, counts[b], cost[b], field_sum, True, field)
+        if on_batch is not None:
+            on_batch(per_batch)
+    profile, profile_err = _batch_mean_and_error(profile_from_counts(counts))
+    zones, zones_err = _batch_mean_and_error(zone_fractions_from_counts(counts))
+    diss, diss_err = _batch_mean_and_error(cost[:, 0] / per_batch)
+    recorded = per_batch * batches
+    return PointResult(
+        lattice=lattice, omega_norm=profile, omega_norm_err=profile_err,
+        end_distribution=counts.sum(axis=0) / recorded, zone_fraction=zones,
+        zone_fraction_err=zones_err, dissipation=float(diss), dissipation_err=float(diss_err),
+        slips=recorded,
+        field=(field_sum / recorded).reshape(lattice.n_h, n_r) if field else None)

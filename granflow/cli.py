@@ -1,0 +1,104 @@
+"""The `granflow` command line: one click group, shared stage options, exit codes, logging.
+
+Exit codes: 0 done; 2 bad usage, bad input or bad config (one line on stderr); 1 any other
+failure; 130 interrupted. Stage modules are imported inside the commands, so that
+`granflow --help` starts without loading numba or compiling anything.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import shlex
+import sys
+from pathlib import Path
+
+import click
+
+from granflow.errors import InputError
+
+log = logging.getLogger("granflow")
+
+
+def _version() -> str:
+    from importlib.metadata import version
+
+    return version("granflow")
+
+
+def _setup_logging(quiet: bool, verbose: int) -> None:
+    level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("granflow: %(message)s"))
+    root = logging.getLogger("granflow")
+    root.handlers[:] = [handler]
+    root.setLevel(level)
+    root.propagate = False
+
+
+def stage_command(help_short: str):
+    """Decorator: a stage command with -c, -o, --set, -q, -v and the error handling."""
+
+    def wrap(fn):
+        @click.option("-c", "--config", "config_path", type=click.Path(dir_okay=False),
+                      help="TOML config file layered over the built-in defaults.")
+        @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False),
+                      default="runs/latest", show_default=True,
+                      help="Directory the outputs are written into.")
+        @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                      help="Override one config key (dotted KEY, TOML VALUE); repeatable.")
+        @click.option("-q", "--quiet", is_flag=True, help="Only warnings and errors; no progress.")
+        @click.option("-v", "--verbose", count=True, help="More detail in the log.")
+        @functools.wraps(fn)
+        def command(config_path, out_dir, overrides, quiet, verbose, **kwargs):
+            _setup_logging(quiet, verbose)
+            from granflow import config
+            from granflow.context import RunContext
+
+            ctx = RunContext(command_line=shlex.join(["granflow", *sys.argv[1:]]),
+                             show_progress=not quiet)
+            try:
+                cfg = config.load(config_path, overrides)
+                fn(cfg=cfg, out_dir=Path(out_dir), ctx=ctx, **kwargs)
+            except InputError as exc:
+                click.echo(f"granflow: error: {exc}", err=True)
+                sys.exit(2)
+            except KeyboardInterrupt:
+                click.echo("\ngranflow: interrupted; no result was written", err=True)
+                sys.exit(130)
+
+        command.__doc__ = fn.__doc__
+        return main.command(short_help=help_short)(command)
+
+    return wrap
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(version=None, prog_name="granflow", package_name="granflow")
+def main():
+    """granflow: slow granular flow in a split-bottom Couette cell.
+
+    Top-view frames go through angular cross-correlation PIV to the surface profile ω(r);
+    the fluctuating band model sweeps (μ_rel, H); fit and phase-diagram stages find the
+    shear zones, μ_rel and the phase diagram. Every stage reads a TOML config (-c), takes
+    --set KEY=VALUE overrides and writes HDF5 and PNG files into -o DIR.
+    """
+
+
+@stage_command("Band-model profiles over a (mu_rel, H) sweep -> simulate.h5")
+def simulate(cfg, out_dir, ctx):
+    """Run the fluctuating band model (Török et al. 2007) at one point or over the sweep
+    sweep.mu_rel x sweep.fill_height, on all cores, and write simulate.h5 and
+    simulate.png (plus simulate_field.png with model.field = true).
+
+    Per point: ω/Ω on the lattice columns with its batch-means standard error, the
+    distribution of band ends (the strain rate), zone fractions and the mean dissipation.
+    With model.deterministic = true: the single minimum band with mean strengths.
+    """
+    from granflow import simulate as stage
+
+    stage.run(cfg, out_dir, ctx)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,262 @@
+"""Configuration: built-in defaults (the paper's cell), a TOML file over them, then --set.
+
+Every key has one entry in SCHEMA with its type, default, unit and valid range, so that
+validation, the documentation table and the resolved-config dump come from one place.
+The resolved config is validated as a whole before any stage starts work.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from granflow.errors import InputError
+
+CONFIG_SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Key:
+    kind: str  # "float", "int", "bool", "str", "float_list", "center"
+    default: Any
+    unit: str
+    help: str
+    low: float | None = None  # inclusive lower bound unless low_open
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple | None = None
+
+
+def _pos(default, unit, help, high=None):
+    return Key("float", default, unit, help, low=0.0, low_open=True, high=high)
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "cell": {
+        "r_inner": _pos(57.0, "mm", "radius of the inner (rotating) cylinder"),
+        "r_outer": _pos(99.0, "mm", "radius of the outer (resting) cylinder, where the split is"),
+        "fill_height": _pos(60.0, "mm", "filling height H"),
+        "d_bulk": _pos(2.0, "mm", "bead diameter in the bulk"),
+        "d_wall": _pos(2.0, "mm", "diameter of the beads glued on the walls"),
+        "omega": _pos(0.15, "rad/s", "drive: angular velocity of inner cylinder and bottom"),
+    },
+    "camera": {
+        "fps": _pos(60.0, "1/s", "frames per second"),
+        "mm_per_px": _pos(0.07, "mm/px", "image scale"),
+        "center_px": Key("center", "auto", "px", 'rotation axis [x, y] in pixels, or "auto"'),
+    },
+    "model": {
+        "mu_rel": _pos(0.8, "1", "wall/bulk friction ratio mu_wall/mu_bulk", high=100.0),
+        "cell_size": Key(
+            "float", 0.0, "mm", "lattice cell side l; 0 means l = cell.d_bulk", low=0.0
+        ),
+        "neighbours": Key("int", 16, "1", "lattice steps: 8 or 16 neighbours", choices=(8, 16)),
+        "slips": Key("int", 20000, "1", "slips averaged per point (after the transient)", low=1),
+        "transient": Key("int", 2000, "1", "slips discarded before averaging", low=0),
+        "batches": Key("int", 20, "1", "batches for the batch-means standard error", low=2),
+        "seed": Key("int", 20130923, "1", "random seed (every point uses the same stream)", low=0),
+        "field": Key("bool", False, "", "also accumulate the field omega(r, h)/Omega"),
+        "deterministic": Key(
+            "bool", False, "", "strengths at their mean, no renewal: the single minimum band"
+        ),
+    },
+    "sweep": {
+        "mu_rel": Key("float_list", [], "1", "mu_rel values swept (empty: model.mu_rel)", low=0.0,
+                      low_open=True, high=100.0),
+        "fill_height": Key("float_list", [], "mm", "H values swept (empty: cell.fill_height)",
+                           low=0.0, low_open=True),
+    },
+    "run": {
+        "threads": Key("int", 0, "1", "worker threads; 0 means one per core", low=0, high=256),
+        "memory_fraction": Key(
+            "float", 0.5, "1", "refuse work whose estimated memory exceeds this share of RAM",
+            low=0.0, low_open=True, high=1.0,
+        ),
+    },
+}
+
+
+def defaults() -> dict[str, dict[str, Any]]:
+    return {sec: {k: copy.deepcopy(spec.default) for k, spec in keys.items()}
+            for sec, keys in SCHEMA.items()}
+
+
+def _did_you_mean(word: str, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def _all_dotted() -> list[str]:
+    return [f"{s}.{k}" for s, keys in SCHEMA.items() for k in keys]
+
+
+def _lookup(section: str, key: str) -> Key:
+    if section not in SCHEMA:
+        raise InputError(f"unknown config section '{section}'{_did_you_mean(section, SCHEMA)}")
+    if key not in SCHEMA[section]:
+        dotted = f"{section}.{key}"
+        raise InputError(f"unknown config key '{dotted}'{_did_you_mean(dotted, _all_dotted())}")
+    return SCHEMA[section][key]
+
+
+def _check_number(name: str, value: Any, spec: Key, integer: bool) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        want = "an integer" if integer else "a number"
+        raise InputError(f"{name} must be {want}, got {value!r}")
+    if integer and not isinstance(value, int):
+        raise InputError(f"{name} must be an integer, got {value!r}")
+    if not math.isfinite(value):
+        raise InputError(f"{name} must be finite, got {value!r}")
+    unit = f" {spec.unit}" if spec.unit not in ("", "1") else ""
+    if spec.low is not None:
+        if spec.low_open and value <= spec.low:
+            raise InputError(f"{name} must be > {spec.low:g}{unit}, got {value!r}")
+        if not spec.low_open and value < spec.low:
+            raise InputError(f"{name} must be >= {spec.low:g}{unit}, got {value!r}")
+    if spec.high is not None and value > spec.high:
+        raise InputError(f"{name} must be <= {spec.high:g}{unit}, got {value!r}")
+    if spec.choices is not None and value not in spec.choices:
+        raise InputError(f"{name} must be one of {list(spec.choices)}, got {value!r}")
+    return value if integer else float(value)
+
+
+def _coerce(name: str, value: Any, spec: Key) -> Any:
+    if spec.kind == "float":
+        return _check_number(name, value, spec, integer=False)
+    if spec.kind == "int":
+        return _check_number(name, value, spec, integer=True)
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise InputError(f"{name} must be true or false, got {value!r}")
+        return value
+    if spec.kind == "str":
+        if not isinstance(value, str):
+            raise InputError(f"{name} must be a string, got {value!r}")
+        return value
+    if spec.kind == "float_list":
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            value = [value]
+        if not isinstance(value, list):
+            raise InputError(f"{name} must be a list of numbers, got {value!r}")
+        return [_check_number(f"{name}[{i}]", v, spec, integer=False)
+                for i, v in enumerate(value)]
+    if spec.kind == "center":
+        if value == "auto":
+            return value
+        if (not isinstance(value, list) or len(value) != 2
+                or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
+            raise InputError(f'{name} must be "auto" or [x, y] in pixels, got {value!r}')
+        return [float(v) for v in value]
+    raise AssertionError(spec.kind)
+
+
+def _merge(base: dict, layer: dict, origin: str) -> None:
+    for section, table in layer.items():
+        if section == "schema_version":
+            if table != CONFIG_SCHEMA_VERSION:
+                raise InputError(
+                    f"{origin}: config schema_version {table!r} is not supported "
+                    f"(this granflow reads version {CONFIG_SCHEMA_VERSION})")
+            continue
+        if not isinstance(table, dict):
+            raise InputError(f"{origin}: '{section}' must be a [table]"
+                             f"{_did_you_mean(section, SCHEMA)}")
+        for key, value in table.items():
+            _lookup(section, key)
+            base[section][key] = value
+
+
+def parse_set(item: str) -> tuple[str, str, Any]:
+    """Parse one --set KEY=VALUE; VALUE is a TOML value, or a bare string if it is not one."""
+    if "=" not in item:
+        raise InputError(f"--set expects KEY=VALUE, got '{item}'")
+    key, raw = item.split("=", 1)
+    key = key.strip()
+    if key.count(".") != 1:
+        raise InputError(f"--set key must be SECTION.KEY, got '{key}'")
+    section, name = key.split(".")
+    _lookup(section, name)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return section, name, value
+
+
+def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> dict:
+    """Defaults, then the TOML file, then --set overrides; validated."""
+    cfg = defaults()
+    if path is not None:
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise InputError(f"config file not found: {path}") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"cannot read config file {path}: {exc}") from None
+        try:
+            layer = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"config file {path} is not valid TOML: {exc}") from None
+        _merge(cfg, layer, str(path))
+    for item in overrides:
+        section, name, value = parse_set(item)
+        cfg[section][name] = value
+    return validate(cfg)
+
+
+def validate(cfg: dict) -> dict:
+    out = defaults()
+    for section, keys in SCHEMA.items():
+        for key, spec in keys.items():
+            out[section][key] = _coerce(f"{section}.{key}", cfg[section][key], spec)
+    c = out["cell"]
+    if c["r_inner"] >= c["r_outer"]:
+        raise InputError(f"cell.r_inner ({c['r_inner']:g} mm) must be smaller than "
+                         f"cell.r_outer ({c['r_outer']:g} mm)")
+    m = out["model"]
+    if m["cell_size"] == 0.0:
+        m["cell_size"] = c["d_bulk"]
+    ell = m["cell_size"]
+    if (c["r_outer"] - c["r_inner"]) / ell < 3:
+        raise InputError(f"the gap r_outer - r_inner = {c['r_outer'] - c['r_inner']:g} mm "
+                         f"holds fewer than 3 lattice cells of {ell:g} mm")
+    for h in [c["fill_height"], *out["sweep"]["fill_height"]]:
+        if round(h / ell) < 2:
+            raise InputError(f"fill height {h:g} mm is less than two lattice cells "
+                             f"of {ell:g} mm")
+    if m["slips"] < m["batches"]:
+        raise InputError(f"model.slips ({m['slips']}) must be at least model.batches "
+                         f"({m['batches']})")
+    for name in ("mu_rel", "fill_height"):
+        values = out["sweep"][name]
+        if len(set(values)) != len(values):
+            raise InputError(f"sweep.{name} lists a value twice: {values}")
+    return out
+
+
+def to_toml(cfg: dict) -> str:
+    """The resolved config as TOML text (stored in every output's provenance)."""
+    lines = [f"schema_version = {CONFIG_SCHEMA_VERSION}"]
+    for section, table in cfg.items():
+        lines.append(f"\n[{section}]")
+        for key, value in table.items():
+            lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")

@@ -1,0 +1,46 @@
+"""Run independent tasks on worker threads; the compiled kernels release the GIL.
+
+Each task owns its random stream, so results do not depend on the number of workers.
+Ctrl-C sets `stop`; tasks poll it between batches and raise Cancelled.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from typing import TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class Cancelled(Exception):
+    """A task stopped early because the run was interrupted."""
+
+
+def map_threads(fn: Callable[[T, threading.Event], R], items: Sequence[T], threads: int,
+                on_done: Callable[[int, R], None] | None = None) -> list[R]:
+    """[fn(item, stop) for item in items] on `threads` workers, in order of items.
+
+    on_done(index, result) runs in the calling thread as each task finishes.
+    """
+    stop = threading.Event()
+    results: list = [None] * len(items)
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        futures = {pool.submit(fn, item, stop): k for k, item in enumerate(items)}
+        pending = set(futures)
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_EXCEPTION)
+                for fut in done:
+                    k = futures[fut]
+                    results[k] = fut.result()
+                    if on_done is not None:
+                        on_done(k, results[k])
+        except BaseException:
+            stop.set()
+            for fut in pending:
+                fut.cancel()
+            raise
+    return results

@@ -1,0 +1,59 @@
+"""A thread-safe progress bar on stderr: redrawn in place on a terminal, a line every 10 %
+otherwise (logs of batch jobs), nothing at all when disabled (-q)."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+
+class Progress:
+    def __init__(self, total: int, label: str, unit: str = "", enabled: bool = True,
+                 stream=None):
+        self.total = max(int(total), 1)
+        self.label = label
+        self.unit = unit
+        self.enabled = enabled
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.done = 0
+        self._lock = threading.Lock()
+        self._start = time.monotonic()
+        self._last_draw = 0.0
+        self._last_decile = -1
+
+    def advance(self, n: int = 1) -> None:
+        with self._lock:
+            self.done = min(self.done + n, self.total)
+            if self.enabled:
+                self._draw(final=False)
+
+    def close(self) -> None:
+        with self._lock:
+            if self.enabled:
+                self._draw(final=True)
+                if self.tty:
+                    self.stream.write("\n")
+                    self.stream.flush()
+
+    def _draw(self, final: bool) -> None:
+        now = time.monotonic()
+        frac = self.done / self.total
+        elapsed = now - self._start
+        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
+        text = (f"{self.label} {100 * frac:5.1f}% {self.done}/{self.total} {self.unit} "
+                f"{elapsed:6.1f} s" + ("" if final else f", eta {eta:5.0f} s"))
+        if self.tty:
+            if final or now - self._last_draw > 0.2:
+                width = 24
+                bar = "#" * int(width * frac) + "." * (width - int(width * frac))
+                self.stream.write(f"\r[{bar}] {text}")
+                self.stream.flush()
+                self._last_draw = now
+        else:
+            decile = int(10 * frac)
+            if decile > self._last_decile and (decile > 0 or final):
+                self._last_decile = decile
+                self.stream.write(text + "\n")
+                self.stream.flush()

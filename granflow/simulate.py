@@ -1,0 +1,182 @@
+"""The `granflow simulate` stage: band-model profiles over a (mu_rel, H) sweep."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from granflow import config as config_mod
+from granflow import plots
+from granflow.band import (
+    ZONE_ORDER,
+    Lattice,
+    PointResult,
+    deterministic_band,
+    profile_from_counts,
+    simulate_point,
+    zone_fractions_from_counts,
+)
+from granflow.band.lattice import BYTES_PER_NODE
+from granflow.context import RunContext, physical_memory_bytes, resolve_threads
+from granflow.errors import InputError
+from granflow.parallel import Cancelled, map_threads
+from granflow.store import Provenance, mark_nxdata, put, save_figure, write_result
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    mu_rel: list[float]
+    fill_height: list[float]
+
+    @classmethod
+    def from_config(cls, cfg: dict) -> Sweep:
+        return cls(cfg["sweep"]["mu_rel"] or [cfg["model"]["mu_rel"]],
+                   cfg["sweep"]["fill_height"] or [cfg["cell"]["fill_height"]])
+
+    def lattices(self, cfg: dict) -> list[Lattice]:
+        """One lattice per point, mu_rel-major (index m * K + k)."""
+        c, m = cfg["cell"], cfg["model"]
+        return [Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
+                for mu in self.mu_rel for h in self.fill_height]
+
+
+def estimate_memory(lattices: list[Lattice], threads: int, field: bool) -> int:
+    """Bytes the sweep needs at its peak: the workspaces of the running points plus the
+    stored results (and fields)."""
+    biggest = max(lat.n_nodes for lat in lattices)
+    n_r = lattices[0].n_r
+    work = min(threads, len(lattices)) * biggest * BYTES_PER_NODE
+    results = len(lattices) * n_r * 8 * 8
+    fields = 2 * len(lattices) * biggest * 8 if field else 0
+    return work + results + fields
+
+
+def check_memory(need: int, fraction: float) -> None:
+    avail = fraction * physical_memory_bytes()
+    if need > avail:
+        raise InputError(
+            f"this run needs about {need / 2**30:.1f} GiB, more than run.memory_fraction = "
+            f"{fraction:g} of this machine's memory ({avail / 2**30:.1f} GiB); use a larger "
+            "model.cell_size or a smaller sweep")
+
+
+def _deterministic_result(lat: Lattice) -> PointResult:
+    """The single minimum band as a profile: a step at its surface end."""
+    band = deterministic_band(lat)
+    counts = np.zeros(lat.n_r)
+    counts[band.end_column] = 1.0
+    zeros = np.zeros(lat.n_r)
+    return PointResult(lattice=lat, omega_norm=profile_from_counts(counts), omega_norm_err=zeros,
+                       end_distribution=counts, zone_fraction=zone_fractions_from_counts(counts),
+                       zone_fraction_err=np.zeros(3), dissipation=band.cost, dissipation_err=0.0,
+                       slips=1)
+
+
+def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
+    m = cfg["model"]
+    sweep = Sweep.from_config(cfg)
+    lattices = sweep.lattices(cfg)
+    threads = resolve_threads(cfg["run"]["threads"])
+    check_memory(estimate_memory(lattices, threads, m["field"]), cfg["run"]["memory_fraction"])
+    n_mu, n_h = len(sweep.mu_rel), len(sweep.fill_height)
+    log.info("simulate: %d x %d points, lattice %d columns, cell %.3g mm, %d neighbours, "
+             "%d threads", n_mu, n_h, lattices[0].n_r, m["cell_size"], m["neighbours"], threads)
+
+    start = time.monotonic()
+    if m["deterministic"]:
+        results = [_deterministic_result(lat) for lat in lattices]
+    else:
+        per_point = (m["slips"] // m["batches"]) * m["batches"]
+        bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
+
+        def one(lat: Lattice, stop) -> PointResult:
+            def on_batch(n: int) -> None:
+                if stop.is_set():
+                    raise Cancelled
+                bar.advance(n)
+
+            return simulate_point(lat, slips=m["slips"], transient=m["transient"],
+                                  batches=m["batches"], seed=m["seed"], field=m["field"],
+                                  on_batch=on_batch)
+
+        results = map_threads(one, lattices, threads)
+        bar.close()
+    seconds = time.monotonic() - start
+    log.info("simulate: %d points in %.1f s", len(results), seconds)
+
+    out_dir = Path(out_dir)
+    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
+                      threads=threads, seeds=[m["seed"]])
+    path = out_dir / "simulate.h5"
+    with write_result(path, "simulate", prov) as f:
+        _write(f, cfg, sweep, results, seconds)
+    save_figure(plots.simulate_profiles(sweep.mu_rel, sweep.fill_height, results),
+                out_dir / "simulate.png")
+    if m["field"] and not m["deterministic"]:
+        save_figure(plots.simulate_fields(sweep.mu_rel, sweep.fill_height, results),
+                    out_dir / "simulate_field.png")
+    log.info("wrote %s", path)
+    return path
+
+
+def _grid(results: list[PointResult], shape: tuple[int, int], attr: str) -> np.ndarray:
+    values = np.array([getattr(r, attr) for r in results])
+    return values.reshape(shape + values.shape[1:])
+
+
+def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: float) -> None:
+    m = cfg["model"]
+    shape = (len(sweep.mu_rel), len(sweep.fill_height))
+    lat0 = results[0].lattice
+    put(f, "mu_rel", sweep.mu_rel, "1", long_name="wall/bulk friction ratio mu_rel")
+    put(f, "fill_height", sweep.fill_height, "mm", long_name="filling height H")
+    put(f, "r", lat0.r, "mm", long_name="radius of the lattice column centres")
+    put(f, "omega_norm", _grid(results, shape, "omega_norm"), "1",
+        long_name="surface angular velocity omega/Omega")
+    put(f, "omega_norm_err", _grid(results, shape, "omega_norm_err"), "1",
+        long_name="standard error of omega/Omega (batch means)")
+    put(f, "end_fraction", _grid(results, shape, "end_distribution"), "1",
+        long_name="fraction of slips whose band ends in each surface column; "
+                  "divided by the column width it is the strain rate -d(omega/Omega)/dr")
+    put(f, "zone_fraction", _grid(results, shape, "zone_fraction"), "1",
+        order=",".join(ZONE_ORDER),
+        long_name="fraction of slips ending next to the inner wall, the outer wall, between")
+    put(f, "zone_fraction_err", _grid(results, shape, "zone_fraction_err"), "1",
+        order=",".join(ZONE_ORDER))
+    put(f, "dissipation", _grid(results, shape, "dissipation"), "mu_bulk*mm^4",
+        long_name="mean band cost per slip, Eq. 1 without the factor 2 pi rho g Omega")
+    put(f, "dissipation_err", _grid(results, shape, "dissipation_err"), "mu_bulk*mm^4")
+    put(f, "n_h", [r.lattice.n_h for r in results[: shape[1]]], "1",
+        long_name="lattice rows at each fill height")
+    if m["field"] and not m["deterministic"]:
+        n_hmax = max(r.lattice.n_h for r in results)
+        field = np.full(shape + (n_hmax, lat0.n_r), np.nan)
+        heights = np.full((shape[1], n_hmax), np.nan)
+        for idx, r in enumerate(results):
+            a, b = divmod(idx, shape[1])
+            field[a, b, : r.lattice.n_h] = r.field
+            heights[b, : r.lattice.n_h] = r.lattice.h
+        g = f.create_group("field")
+        put(g, "omega_norm", field, "1", long_name="omega(r, h)/Omega, rows beyond H are NaN")
+        put(g, "h", heights, "mm", long_name="heights of the lattice row centres per H")
+    f.attrs["slips"] = results[0].slips
+    f.attrs["transient"] = 0 if m["deterministic"] else m["transient"]
+    f.attrs["batches"] = m["batches"]
+    f.attrs["cell_size_mm"] = m["cell_size"]
+    f.attrs["neighbours"] = m["neighbours"]
+    f.attrs["seed"] = m["seed"]
+    f.attrs["deterministic"] = m["deterministic"]
+    f.attrs["error_method"] = (
+        "none: deterministic band" if m["deterministic"]
+        else f"batch means over {m['batches']} consecutive batches of slips")
+    f.attrs["omega_norm_definition"] = (
+        "fraction of slips ending beyond the column, plus half of those ending in it")
+    f.attrs["seconds"] = seconds
+    mark_nxdata(f, "profiles", "omega_norm", ["mu_rel", "fill_height", "r"],
+                title="band-model surface profiles")

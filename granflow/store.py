@@ -1,0 +1,143 @@
+"""Output files: atomic HDF5 and PNG writing, units, provenance, schema version, reading back.
+
+A result appears under its final name only once it is complete: it is written to a hidden
+temporary file beside it and renamed (os.replace is atomic on one file system), so Ctrl-C or
+a crash leaves either the previous result or none, never a half-written one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import logging
+import os
+import platform
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from granflow.errors import InputError
+
+SCHEMA_VERSION = 1
+log = logging.getLogger(__name__)
+
+
+def granflow_version() -> str:
+    from importlib.metadata import version
+
+    return version("granflow")
+
+
+@dataclass
+class Provenance:
+    """What made a result: stored as /provenance in every file."""
+
+    command_line: str
+    config_toml: str
+    threads: int
+    seeds: list[int] = field(default_factory=list)
+
+
+@contextlib.contextmanager
+def atomic_path(final: Path) -> Iterator[Path]:
+    """Yield a temporary path beside `final`; rename it to `final` only on success."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+    try:
+        yield tmp
+        if final.exists():
+            log.warning("replacing the earlier %s", final)
+        os.replace(tmp, final)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
+    import numba
+    import scipy
+
+    f.attrs["schema_version"] = SCHEMA_VERSION
+    f.attrs["creator"] = "granflow"
+    f.attrs["stage"] = stage
+    f.attrs["NX_class"] = "NXroot"
+    g = f.create_group("provenance")
+    g.attrs["granflow_version"] = granflow_version()
+    g.attrs["date_utc"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    g.attrs["command_line"] = prov.command_line
+    g.attrs["config_toml"] = prov.config_toml
+    g.attrs["threads"] = prov.threads
+    g.attrs["seeds"] = np.asarray(prov.seeds, dtype=np.int64)
+    g.attrs["python"] = platform.python_version()
+    g.attrs["numpy"] = np.__version__
+    g.attrs["scipy"] = scipy.__version__
+    g.attrs["numba"] = numba.__version__
+    g.attrs["h5py"] = h5py.__version__
+
+
+@contextlib.contextmanager
+def write_result(path: Path, stage: str, prov: Provenance) -> Iterator[h5py.File]:
+    """Open a new result file for writing; it is renamed into place when the block ends."""
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        _write_provenance(f, stage, prov)
+        yield f
+
+
+def put(group: h5py.Group, name: str, data, units: str, **attrs) -> h5py.Dataset:
+    """A dataset with its units attribute (every dataset has one; "1" for dimensionless)."""
+    ds = group.create_dataset(name, data=np.asarray(data))
+    ds.attrs["units"] = units
+    for key, value in attrs.items():
+        ds.attrs[key] = value
+    return ds
+
+
+def mark_nxdata(f: h5py.File, name: str, signal: str, axes: list[str],
+                title: str = "") -> None:
+    """A NeXus NXdata group of soft links to root datasets, so HDF5 viewers can plot them."""
+    g = f.create_group(name)
+    g.attrs["NX_class"] = "NXdata"
+    g.attrs["signal"] = signal
+    g.attrs["axes"] = axes
+    if title:
+        g.attrs["title"] = title
+    for ds in {signal, *axes}:
+        g[ds] = h5py.SoftLink(f"/{ds}")
+    f.attrs.setdefault("default", name)
+
+
+def save_figure(fig, path: Path) -> None:
+    """Write a matplotlib figure as PNG, atomically."""
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+
+
+def open_result(path: str | Path, stage: str | None = None) -> h5py.File:
+    """Open a granflow result for reading, with one clear error if it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"no such file: {path}")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise InputError(f"{path} is not a readable HDF5 file ({exc})") from None
+    version = f.attrs.get("schema_version")
+    if f.attrs.get("creator") != "granflow" or version is None:
+        f.close()
+        raise InputError(f"{path} is not a granflow result file")
+    if int(version) > SCHEMA_VERSION:
+        f.close()
+        raise InputError(f"{path} has schema version {version}; this granflow reads up to "
+                         f"{SCHEMA_VERSION}")
+    if stage is not None and f.attrs.get("stage") != stage:
+        found = f.attrs.get("stage")
+        f.close()
+        raise InputError(f"{path} is a '{found}' result, expected '{stage}'")
+    return f

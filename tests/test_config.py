@@ -1,0 +1,67 @@
+import pytest
+
+from granflow import config
+from granflow.errors import InputError
+
+
+def test_defaults_describe_the_paper_cell(cfg):
+    assert cfg["cell"]["r_inner"] == 57.0 and cfg["cell"]["r_outer"] == 99.0
+    assert cfg["camera"]["mm_per_px"] == 0.07 and cfg["camera"]["center_px"] == "auto"
+    assert cfg["model"]["cell_size"] == cfg["cell"]["d_bulk"]  # 0 resolves to d_bulk
+
+
+def test_file_then_set_layering(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[cell]\nfill_height = 40\n[model]\nmu_rel = 0.5\n")
+    cfg = config.load(path, ("model.mu_rel=0.9", "sweep.fill_height=[20, 30]",
+                             "camera.center_px=[503.5,503.5]"))
+    assert cfg["cell"]["fill_height"] == 40.0
+    assert cfg["model"]["mu_rel"] == 0.9
+    assert cfg["sweep"]["fill_height"] == [20.0, 30.0]
+    assert cfg["camera"]["center_px"] == [503.5, 503.5]
+
+
+def test_resolved_config_round_trips_through_toml(cfg):
+    import tomllib
+
+    again = tomllib.loads(config.to_toml(cfg))
+    again.pop("schema_version")
+    assert config.validate(again) == cfg
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (("cell.fill_hieght=50",), "did you mean 'cell.fill_height'"),
+    (("cel.fill_height=50",), "did you mean 'cell'"),
+    (("cell.fill_height=abc",), "must be a number"),
+    (("cell.fill_height=true",), "must be a number"),
+    (("cell.r_inner=100",), "must be smaller than cell.r_outer"),
+    (("cell.d_bulk=0",), "must be > 0"),
+    (("model.mu_rel=-0.1",), "must be > 0"),
+    (("model.neighbours=12",), "must be one of [8, 16]"),
+    (("model.slips=2.5",), "must be an integer"),
+    (("cell.fill_height=1",), "less than two lattice cells"),
+    (("sweep.mu_rel=[0.5, 0.5]",), "lists a value twice"),
+    (("sweep.fill_height=[20, -1]",), "sweep.fill_height[1] must be > 0"),
+    (("camera.center_px=[1]",), '"auto" or [x, y]'),
+    (("model.slips=10", "model.batches=20"), "at least model.batches"),
+    (("nonsense",), "expects KEY=VALUE"),
+])
+def test_bad_values_are_refused_with_a_clear_message(overrides, message):
+    with pytest.raises(InputError, match=None) as err:
+        config.load(None, overrides)
+    assert message in str(err.value)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        config.load(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[cell\nr_inner = 3")
+    with pytest.raises(InputError, match="not valid TOML"):
+        config.load(bad)
+    bad.write_text("cell = 3\n")
+    with pytest.raises(InputError, match="must be a \\[table\\]"):
+        config.load(bad)
+    bad.write_text("schema_version = 99\n")
+    with pytest.raises(InputError, match="schema_version"):
+        config.load(bad)
