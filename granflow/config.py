@@ -57,7 +57,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "neighbours": Key("int", 16, "1", "lattice steps: 8 or 16 neighbours", choices=(8, 16)),
         "slips": Key("int", 20000, "1", "slips averaged per point (after the transient)", low=1),
-        "transient": Key("int", 2000, "1", "slips discarded before averaging", low=0),
+        "transient": Key("int", 1000, "1", "slips discarded before averaging", low=0),
         "batches": Key("int", 20, "1", "batches for the batch-means standard error", low=2),
         "seed": Key("int", 20130923, "1", "random seed (every point uses the same stream)", low=0),
         "field": Key("bool", False, "", "also accumulate the field omega(r, h)/Omega"),

@@ -15,6 +15,7 @@ from granflow.band import (
     ZONE_ORDER,
     Lattice,
     PointResult,
+    bulk_centres,
     deterministic_band,
     profile_from_counts,
     simulate_point,
@@ -75,6 +76,7 @@ def _deterministic_result(lat: Lattice) -> PointResult:
     return PointResult(lattice=lat, omega_norm=profile_from_counts(counts), omega_norm_err=zeros,
                        end_distribution=counts, zone_fraction=zone_fractions_from_counts(counts),
                        zone_fraction_err=np.zeros(3), dissipation=band.cost, dissipation_err=0.0,
+                       bulk_centre=float(bulk_centres(counts, lat.r)), bulk_centre_err=0.0,
                        slips=1)
 
 
@@ -152,6 +154,9 @@ def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: floa
     put(f, "dissipation", _grid(results, shape, "dissipation"), "mu_bulk*mm^4",
         long_name="mean band cost per slip, Eq. 1 without the factor 2 pi rho g Omega")
     put(f, "dissipation_err", _grid(results, shape, "dissipation_err"), "mu_bulk*mm^4")
+    put(f, "bulk_centre", _grid(results, shape, "bulk_centre"), "mm",
+        long_name="mean surface radius of the bands ending off both walls (NaN if none)")
+    put(f, "bulk_centre_err", _grid(results, shape, "bulk_centre_err"), "mm")
     put(f, "n_h", [r.lattice.n_h for r in results[: shape[1]]], "1",
         long_name="lattice rows at each fill height")
     if m["field"] and not m["deterministic"]:

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from granflow.band import Lattice, minimum_band, profile_from_counts, stream_state
-from granflow.band import _kernels
+from granflow.band import Lattice, _kernels, minimum_band, profile_from_counts, stream_state
 from granflow.band.reference import ReferenceBand
 from granflow.errors import InputError
 

@@ -5,6 +5,7 @@ from granflow.band.model import (
     ZONE_ORDER,
     Band,
     PointResult,
+    bulk_centres,
     deterministic_band,
     minimum_band,
     profile_from_counts,
@@ -14,6 +15,7 @@ from granflow.band.model import (
 )
 
 __all__ = [
-    "ZONE_ORDER", "Band", "Lattice", "PointResult", "deterministic_band", "minimum_band",
-    "profile_from_counts", "simulate_point", "stream_state", "zone_fractions_from_counts",
+    "ZONE_ORDER", "Band", "Lattice", "PointResult", "bulk_centres", "deterministic_band",
+    "minimum_band", "profile_from_counts", "simulate_point", "stream_state",
+    "zone_fractions_from_counts",
 ]

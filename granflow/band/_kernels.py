@@ -185,7 +185,8 @@ def _rotating_side(path, n_path, n_r, n_h, side, stack):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state, stamp, dist, pred, heap_d, heap_n, path, side, stack,
+def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state,
+              stamp, dist, pred, heap_d, heap_n, path, side, stack,
               end_counts, cost_sum, field_sum, record, with_field):
     """Advance the model by n_slips slips.
 

@@ -51,6 +51,8 @@ class PointResult:
     zone_fraction_err: np.ndarray  # (3,)
     dissipation: float  # mean band cost per slip, mu_bulk * mm^4
     dissipation_err: float
+    bulk_centre: float  # mean surface radius of the bands ending off the walls, mm
+    bulk_centre_err: float
     slips: int
     field: np.ndarray | None = None  # (n_h, n_r) omega(r, h) / Omega
 
@@ -135,6 +137,13 @@ def zone_fractions_from_counts(end_counts: np.ndarray) -> np.ndarray:
     return np.stack([inner, outer, 1.0 - inner - outer], axis=-1)
 
 
+def bulk_centres(end_counts: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Mean surface radius of the bands that end off both wall columns (NaN if none)."""
+    inside = np.asarray(end_counts, dtype=np.float64)[..., 1:-1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (inside * r[1:-1]).sum(axis=-1) / inside.sum(axis=-1)
+
+
 def _batch_mean_and_error(per_batch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     b = per_batch.shape[0]
     return per_batch.mean(axis=0), per_batch.std(axis=0, ddof=1) / np.sqrt(b)
@@ -167,10 +176,12 @@ def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int
     profile, profile_err = _batch_mean_and_error(profile_from_counts(counts))
     zones, zones_err = _batch_mean_and_error(zone_fractions_from_counts(counts))
     diss, diss_err = _batch_mean_and_error(cost[:, 0] / per_batch)
+    with np.errstate(invalid="ignore"):
+        centre, centre_err = _batch_mean_and_error(bulk_centres(counts, lattice.r))
     recorded = per_batch * batches
     return PointResult(
         lattice=lattice, omega_norm=profile, omega_norm_err=profile_err,
         end_distribution=counts.sum(axis=0) / recorded, zone_fraction=zones,
         zone_fraction_err=zones_err, dissipation=float(diss), dissipation_err=float(diss_err),
-        slips=recorded,
+        bulk_centre=float(centre), bulk_centre_err=float(centre_err), slips=recorded,
         field=(field_sum / recorded).reshape(lattice.n_h, n_r) if field else None)
