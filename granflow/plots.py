@@ -15,28 +15,33 @@ def _point_label(mu: float, h: float) -> str:
     return f"μ_rel={mu:g}, H={h:g} mm"
 
 
-def simulate_profiles(mu_rel: list[float], fill_height: list[float], results) -> plt.Figure:
-    """omega/Omega(r) with its standard error, and the strain rate, for every point."""
-    fig, (ax_w, ax_s) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    n = len(results)
-    colours = plt.cm.viridis(np.linspace(0, 0.9, n))
-    for idx, (res, colour) in enumerate(zip(results, colours, strict=True)):
-        a, b = divmod(idx, len(fill_height))
-        lat = res.lattice
-        label = _point_label(mu_rel[a], fill_height[b]) if n <= 12 else None
-        ax_w.plot(lat.r, res.omega_norm, color=colour, label=label)
-        ax_w.fill_between(lat.r, res.omega_norm - 2 * res.omega_norm_err,
-                          res.omega_norm + 2 * res.omega_norm_err, color=colour, alpha=0.25,
-                          linewidth=0)
-        ax_s.plot(lat.r, res.end_distribution / lat.dr, color=colour, drawstyle="steps-mid")
-    ax_w.set(xlabel="r (mm)", ylabel="ω/Ω", ylim=(-0.02, 1.02),
-             title="surface profile (band ±2 s.e.)")
-    ax_s.set(xlabel="r (mm)", ylabel="−d(ω/Ω)/dr (1/mm)",
-             title="strain rate = distribution of band ends")
-    if n <= 12:
-        ax_w.legend(fontsize=7)
-    slips = results[0].slips
-    fig.suptitle(f"fluctuating band model, {slips} slips per point", fontsize=10)
+def simulate_profiles(mu_rel: list[float], fill_height: list[float], results,
+                      max_rows: int = 6) -> plt.Figure:
+    """One row per mu_rel (up to max_rows): omega/Omega(r) with its standard error, and the
+    strain rate; colour codes H."""
+    rows = min(len(mu_rel), max_rows)
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.2 * rows + 0.4), squeeze=False,
+                             constrained_layout=True)
+    colours = plt.cm.viridis(np.linspace(0, 0.9, len(fill_height)))
+    for a in range(rows):
+        ax_w, ax_s = axes[a]
+        for b, colour in enumerate(colours):
+            res = results[a * len(fill_height) + b]
+            lat = res.lattice
+            ax_w.plot(lat.r, res.omega_norm, color=colour, label=f"H = {fill_height[b]:g} mm")
+            ax_w.fill_between(lat.r, res.omega_norm - 2 * res.omega_norm_err,
+                              res.omega_norm + 2 * res.omega_norm_err, color=colour,
+                              alpha=0.25, linewidth=0)
+            ax_s.plot(lat.r, res.end_distribution / lat.dr, color=colour, drawstyle="steps-mid")
+        ax_w.set(ylabel="ω/Ω", ylim=(-0.02, 1.02), title=f"μ_rel = {mu_rel[a]:g}")
+        ax_s.set(ylabel="−d(ω/Ω)/dr (1/mm)", title=f"strain rate, μ_rel = {mu_rel[a]:g}")
+        if len(fill_height) <= 12:
+            ax_w.legend(fontsize=7, ncol=2)
+    for ax in axes[-1]:
+        ax.set_xlabel("r (mm)")
+    shown = "" if rows == len(mu_rel) else f" (first {rows} of {len(mu_rel)} μ_rel shown)"
+    fig.suptitle(f"fluctuating band model, {results[0].slips} slips per point; "
+                 f"band = ±2 s.e.{shown}", fontsize=10)
     return fig
 
 
