@@ -112,3 +112,23 @@ def test_same_seed_same_output_whatever_the_thread_count(tmp_path):
     invoke("simulate", "-o", str(out), *QUICK, *sweep, "--set", "model.seed=99")
     with h5py.File(out / "simulate.h5") as f:
         assert not np.array_equal(f["omega_norm"][()], arrays[0]["omega_norm"])
+
+
+def test_ctrl_c_leaves_no_result_and_exits_130(tmp_path):
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "granflow.cli", "simulate", "-o", str(tmp_path),
+           "--set", "model.slips=2000000", "--set", "sweep.fill_height=[40,80]"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    # wait until the run has started (its first log line), then interrupt
+    line = ""
+    while "threads" not in line:
+        line = proc.stderr.readline()
+        assert line or proc.poll() is None, "simulate ended before it could be interrupted"
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
