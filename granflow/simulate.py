@@ -98,14 +98,14 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
         bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
 
         def one(lat: Lattice, stop) -> PointResult:
-            def on_batch(n: int) -> None:
+            def on_progress(n: int) -> None:
                 if stop.is_set():
                     raise Cancelled
                 bar.advance(n)
 
             return simulate_point(lat, slips=m["slips"], transient=m["transient"],
                                   batches=m["batches"], seed=m["seed"], field=m["field"],
-                                  on_batch=on_batch)
+                                  on_progress=on_progress)
 
         results = map_threads(one, lattices, threads)
         bar.close()

@@ -72,3 +72,11 @@ def test_compiled_model_agrees_with_the_scipy_reference_in_distribution(neighbou
     ref, ref_err = per_batch.mean(axis=0), per_batch.std(axis=0, ddof=1) / np.sqrt(20)
     tol = Z * np.hypot(fast.omega_norm_err, ref_err) + 1e-9
     assert np.all(abs(fast.omega_norm - ref) <= tol)
+
+
+def test_chunking_the_slips_does_not_change_the_result():
+    lat = Lattice(57.0, 99.0, 30.0, 3.0, 0.8)
+    runs = [simulate_point(lat, slips=3000, transient=100, batches=4, seed=2, chunk=c)
+            for c in (7, 2000)]
+    np.testing.assert_array_equal(runs[0].omega_norm, runs[1].omega_norm)
+    assert runs[0].dissipation == runs[1].dissipation

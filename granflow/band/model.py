@@ -151,8 +151,13 @@ def _batch_mean_and_error(per_batch: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int, seed: int,
                    field: bool = False,
-                   on_batch: Callable[[int], None] | None = None) -> PointResult:
-    """Run the band model at one point; `on_batch(slips_done)` is called after each batch."""
+                   on_progress: Callable[[int], None] | None = None,
+                   chunk: int = 2000) -> PointResult:
+    """Run the band model at one point.
+
+    `on_progress(n)` is called after every chunk of at most `chunk` recorded slips (it may
+    raise to abandon the run); chunking does not change the result.
+    """
     if batches < 2:
         raise InputError(f"batches must be at least 2, got {batches}")
     if slips < batches:
@@ -170,9 +175,11 @@ def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int
     cost = np.zeros((batches, 1))
     field_sum = np.zeros(n if field else 1)
     for b in range(batches):
-        ws.run(per_batch, counts[b], cost[b], field_sum, True, field)
-        if on_batch is not None:
-            on_batch(per_batch)
+        for start in range(0, per_batch, chunk):
+            n_chunk = min(chunk, per_batch - start)
+            ws.run(n_chunk, counts[b], cost[b], field_sum, True, field)
+            if on_progress is not None:
+                on_progress(n_chunk)
     profile, profile_err = _batch_mean_and_error(profile_from_counts(counts))
     zones, zones_err = _batch_mean_and_error(zone_fractions_from_counts(counts))
     diss, diss_err = _batch_mean_and_error(cost[:, 0] / per_batch)
