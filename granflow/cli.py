@@ -100,5 +100,35 @@ def simulate(cfg, out_dir, ctx):
     stage.run(cfg, out_dir, ctx)
 
 
+@stage_command("Synthetic top-view frames with a known omega(r) -> frames.h5")
+def synth(cfg, out_dir, ctx):
+    """Render top-view frames of the cell (beads carried around the axis by a prescribed
+    ω(r), set by [synth] profile: "erf", "eq3" or a simulate.h5 / profile CSV), with the
+    camera effects of [synth], at camera.mm_per_px and camera.fps.
+
+    Writes frames.h5 (/frames uint8 (T, Y, X) with attrs fps, mm_per_px, center_px, and
+    /truth: the grain-weighted true ω(r)); frames.mkv (lossless FFV1) with synth.video =
+    true; frames_png/ with synth.png = true.
+    """
+    from granflow.frames import synth as stage
+
+    stage.run(cfg, out_dir, ctx)
+
+
+@stage_command("Angular cross-correlation PIV of a recording -> piv.h5, profile.csv")
+@click.argument("input_spec", metavar="INPUT")
+def piv(cfg, out_dir, ctx, input_spec):
+    """Measure the surface profile ω(r) of INPUT: a video file, a folder or glob of images,
+    a multi-page TIFF, or an HDF5 file (FILE.h5 or FILE.h5:/DATASET, e.g. from synth).
+
+    Frames are unwrapped around the axis (camera.center_px, or "auto" from the walls),
+    rings between the walls are cross-correlated along θ, averaged over frame pairs, with a
+    lag per ring. Writes piv.h5, profile.csv (r_mm,omega,omega_err,flag) and piv.png.
+    """
+    from granflow.piv import stage
+
+    stage.run(cfg, input_spec, out_dir, ctx)
+
+
 if __name__ == "__main__":
     main()

@@ -71,6 +71,61 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "fill_height": Key("float_list", [], "mm", "H values swept (empty: cell.fill_height)",
                            low=0.0, low_open=True),
     },
+    "synth": {
+        "frames": Key("int", 100, "1", "frames to render", low=2, high=1_000_000),
+        "size_px": Key("int", 0, "px", "square image side; 0 fits the cell and its rim", low=0,
+                       high=20000),
+        "center_offset_px": Key("float_list", [0.0, 0.0], "px",
+                                "axis offset [dx, dy] from the image centre"),
+        "profile": Key("str", "erf", "",
+                       'omega(r): "erf", "eq3", or a simulate.h5 / profile CSV path'),
+        "r_w": _pos(80.0, "mm", 'centre of the "erf" profile\'s wide zone'),
+        "xi": _pos(8.0, "mm", 'width of the "erf" profile\'s wide zone'),
+        "eq3": Key("float_list", [0.05, 0.5, 0.02, 0.5, 0.6, 82.0, 8.0], "",
+                   "[a_i, b_i, a_o, b_o, a_w, R_w, xi] of Eq. 3 in units of Omega and mm"),
+        "packing": Key("float", 0.9, "1", "grain spacing along a ring, in diameters "
+                       "(1 = touching)", low=0.0, low_open=True, high=3.0),
+        "jitter": Key("float", 0.0, "mm", "rms random displacement of each grain per frame",
+                      low=0.0),
+        "renew": Key("float", 0.0, "1", "fraction of grains replaced per frame", low=0.0,
+                     high=1.0),
+        "illumination": Key("float", 0.2, "1", "amplitude of the static illumination gradient",
+                            low=0.0, high=0.9),
+        "flicker": Key("float", 0.0, "1", "rms relative brightness change per frame", low=0.0,
+                       high=0.5),
+        "blur": Key("float", 0.0, "1", "exposure as a fraction of the frame interval",
+                    low=0.0, high=1.0),
+        "noise": Key("float", 2.0, "counts", "rms sensor noise in 8-bit counts", low=0.0,
+                     high=100.0),
+        "seed": Key("int", 1, "1", "random seed of the scene", low=0),
+        "video": Key("bool", False, "", "also write frames.mkv (lossless FFV1)"),
+        "png": Key("bool", False, "", "also write a PNG sequence in frames_png/"),
+    },
+    "piv": {
+        "ring_width": _pos(1.0, "mm", "radial width of a ring"),
+        "margin": Key("float", 0.0, "mm", "keep rings this far inside both walls", low=0.0),
+        "samples_per_grain": _pos(8.0, "1", "working resolution: pixels per d_bulk after "
+                                  "downscaling (the recording is never upsampled)"),
+        "prefilter": Key("float", 1.0, "px", "Gaussian anti-alias filter (working px) before "
+                         "unwrapping; it removes the interpolation's pull towards zero shift",
+                         low=0.0, high=5.0),
+        "lags": Key("float_list", [1, 2, 4, 8, 16, 32], "frames",
+                    "candidate frame lags, increasing", low=1.0),
+        "target_shift": _pos(6.0, "px", "largest displacement (working px) a lag may give"),
+        "max_shift": _pos(20.0, "px", "search range of the shortest lag (working px)"),
+        "min_peak_ratio": Key("float", 1.5, "1", "primary / secondary correlation peak",
+                              low=1.0),
+        "min_contrast": Key("float", 0.01, "1", "ring texture rms / mean intensity below "
+                            "which a ring has no texture", low=0.0),
+        "subsets": Key("int", 8, "1", "independent subsets of frame pairs for the errors",
+                       low=2, high=64),
+        "series_window": Key("int", 0, "frames", "time-resolved profiles over windows of "
+                             "this many frames, half overlapping; 0 = off", low=0),
+        "direction": Key("str", "auto", "", 'sign of omega: "ccw" as displayed, "cw", or '
+                         '"auto" (the inner cylinder turns forward)',
+                         choices=("auto", "ccw", "cw")),
+        "max_frames": Key("int", 0, "1", "use at most this many frames; 0 = all", low=0),
+    },
     "run": {
         "threads": Key("int", 0, "1", "worker threads; 0 means one per core", low=0, high=256),
         "memory_fraction": Key(
@@ -137,6 +192,8 @@ def _coerce(name: str, value: Any, spec: Key) -> Any:
     if spec.kind == "str":
         if not isinstance(value, str):
             raise InputError(f"{name} must be a string, got {value!r}")
+        if spec.choices is not None and value not in spec.choices:
+            raise InputError(f"{name} must be one of {list(spec.choices)}, got {value!r}")
         return value
     if spec.kind == "float_list":
         if isinstance(value, int | float) and not isinstance(value, bool):
@@ -188,9 +245,17 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     return section, name, value
 
 
-def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> dict:
+class Config(dict):
+    """The resolved config; `explicit` holds the dotted keys the user set (file or --set),
+    so that a stage can let metadata found in an input file win over a mere default."""
+
+    explicit: frozenset = frozenset()
+
+
+def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Config:
     """Defaults, then the TOML file, then --set overrides; validated."""
     cfg = defaults()
+    explicit: set[str] = set()
     if path is not None:
         path = Path(path)
         try:
@@ -204,10 +269,14 @@ def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> dic
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"config file {path} is not valid TOML: {exc}") from None
         _merge(cfg, layer, str(path))
+        explicit |= {f"{sec}.{k}" for sec, t in layer.items() if isinstance(t, dict) for k in t}
     for item in overrides:
         section, name, value = parse_set(item)
         cfg[section][name] = value
-    return validate(cfg)
+        explicit.add(f"{section}.{name}")
+    out = Config(validate(cfg))
+    out.explicit = frozenset(explicit)
+    return out
 
 
 def validate(cfg: dict) -> dict:
@@ -233,6 +302,14 @@ def validate(cfg: dict) -> dict:
     if m["slips"] < m["batches"]:
         raise InputError(f"model.slips ({m['slips']}) must be at least model.batches "
                          f"({m['batches']})")
+    if len(out["synth"]["center_offset_px"]) != 2:
+        raise InputError("synth.center_offset_px must be [dx, dy]")
+    if len(out["synth"]["eq3"]) != 7:
+        raise InputError("synth.eq3 must list 7 numbers: a_i, b_i, a_o, b_o, a_w, R_w, xi")
+    lags = out["piv"]["lags"]
+    if not lags or any(lag != int(lag) for lag in lags) or sorted(set(lags)) != lags:
+        raise InputError(f"piv.lags must be increasing whole numbers of frames, got {lags}")
+    out["piv"]["lags"] = [int(lag) for lag in lags]
     for name in ("mu_rel", "fill_height"):
         values = out["sweep"][name]
         if len(set(values)) != len(values):

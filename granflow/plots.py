@@ -63,3 +63,39 @@ def simulate_fields(mu_rel: list[float], fill_height: list[float], results,
         ax.title.set_fontsize(8)
     fig.colorbar(im, ax=axes[0].tolist(), label="ω/Ω", shrink=0.8)
     return fig
+
+
+def piv_profile(r, omega_norm, err_norm, flag, lag, source: str) -> plt.Figure:
+    """omega/Omega with error bars, the strain rate, and the lag used per ring."""
+    fig, (ax_w, ax_s, ax_l) = plt.subplots(
+        3, 1, figsize=(7, 8), sharex=True, constrained_layout=True,
+        gridspec_kw={"height_ratios": [3, 2, 1]})
+    ok = flag == 0
+    ax_w.errorbar(r[ok], omega_norm[ok], yerr=2 * err_norm[ok], fmt="o", ms=3, capsize=2,
+                  label="PIV (±2 s.e.)")
+    if (~ok).any():
+        ax_w.plot(r[~ok], np.zeros((~ok).sum()), "rx", label="flagged ring")
+    ax_w.set(ylabel="ω/Ω", title=f"surface profile: {source}")
+    ax_w.legend(fontsize=8)
+    mid, rate, rate_err = strain_rate(r[ok], omega_norm[ok], err_norm[ok])
+    ax_s.errorbar(mid, rate, yerr=2 * rate_err, fmt="s", ms=3, capsize=2)
+    ax_s.set(ylabel="−d(ω/Ω)/dr (1/mm)")
+    ax_l.semilogy(r[ok], lag[ok], "k.", drawstyle="steps-mid")
+    ax_l.set(xlabel="r (mm)", ylabel="lag (frames)")
+    return fig
+
+
+def strain_rate(r, omega, err):
+    """−dω/dr between neighbouring points, with its propagated error."""
+    dr = np.diff(r)
+    return (0.5 * (r[1:] + r[:-1]), -np.diff(omega) / dr,
+            np.hypot(err[1:], err[:-1]) / dr)
+
+
+def piv_series(t, r, omega_norm) -> plt.Figure:
+    """omega/Omega over time and radius (time-resolved PIV)."""
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    mesh = ax.pcolormesh(r, t, omega_norm, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="ω/Ω")
+    ax.set(xlabel="r (mm)", ylabel="t (s)", title="time-resolved surface profile")
+    return fig

@@ -25,7 +25,7 @@ from granflow.band.lattice import BYTES_PER_NODE
 from granflow.context import RunContext, physical_memory_bytes, resolve_threads
 from granflow.errors import InputError
 from granflow.parallel import Cancelled, map_threads
-from granflow.store import Provenance, mark_nxdata, put, save_figure, write_result
+from granflow.store import Provenance, linked_nxdata, put, save_figure, write_result
 
 log = logging.getLogger(__name__)
 
@@ -183,5 +183,5 @@ def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: floa
     f.attrs["omega_norm_definition"] = (
         "fraction of slips ending beyond the column, plus half of those ending in it")
     f.attrs["seconds"] = seconds
-    mark_nxdata(f, "profiles", "omega_norm", ["mu_rel", "fill_height", "r"],
+    linked_nxdata(f, "profiles", "omega_norm", ["mu_rel", "fill_height", "r"],
                 title="band-model surface profiles")

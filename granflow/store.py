@@ -46,7 +46,8 @@ def atomic_path(final: Path) -> Iterator[Path]:
     """Yield a temporary path beside `final`; rename it to `final` only on success."""
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+    # the temporary keeps the real suffix: writers such as OpenCV's pick the format by it
+    tmp = final.with_name(f".{final.stem}.{os.getpid()}.tmp{final.suffix}")
     try:
         yield tmp
         if final.exists():
@@ -96,18 +97,23 @@ def put(group: h5py.Group, name: str, data, units: str, **attrs) -> h5py.Dataset
     return ds
 
 
-def mark_nxdata(f: h5py.File, name: str, signal: str, axes: list[str],
-                title: str = "") -> None:
-    """A NeXus NXdata group of soft links to root datasets, so HDF5 viewers can plot them."""
-    g = f.create_group(name)
-    g.attrs["NX_class"] = "NXdata"
-    g.attrs["signal"] = signal
-    g.attrs["axes"] = axes
+def mark_nxdata(group: h5py.Group, signal: str, axes: list[str], title: str = "") -> None:
+    """Mark a group the NeXus way (NXdata), so generic HDF5 viewers plot it."""
+    group.attrs["NX_class"] = "NXdata"
+    group.attrs["signal"] = signal
+    group.attrs["axes"] = axes
     if title:
-        g.attrs["title"] = title
+        group.attrs["title"] = title
+    group.file.attrs.setdefault("default", group.name.lstrip("/"))
+
+
+def linked_nxdata(f: h5py.File, name: str, signal: str, axes: list[str],
+                  title: str = "") -> None:
+    """An NXdata group of soft links to root datasets."""
+    g = f.create_group(name)
     for ds in {signal, *axes}:
         g[ds] = h5py.SoftLink(f"/{ds}")
-    f.attrs.setdefault("default", name)
+    mark_nxdata(g, signal, axes, title)
 
 
 def save_figure(fig, path: Path) -> None:

@@ -1,0 +1,324 @@
+"""`granflow synth`: top-view frames of the cell whose true omega(r) is known.
+
+The scene: polydisperse beads (d_bulk, 15 %) in rings across the gap, each carried rigidly
+around the axis at omega of its centre radius; the top of the inner cylinder (with marks)
+turning at Omega; the outer rim at rest. Camera effects, each switchable in [synth]: grain
+jitter, grains renewed at the surface, a static illumination gradient with vignetting,
+flicker, motion blur, sensor noise, 8-bit quantisation, an axis off the image centre.
+
+Ground truth. A grain moves rigidly, so what an ideal measurement sees at radius r is the
+average of omega over the grains whose image covers r, weighted by how much each
+contributes to a correlation there: the texture power (squared contrast against the gaps)
+of its shaded image along the circle of radius r. `/truth`
+stores that weight density and the weighted omega on a fine radial grid; ring_truth()
+averages them over any ring, the number a PIV ring should return. Near a steep gradient it
+differs from the continuum omega(r), also stored.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.special import erfc
+
+from granflow.errors import InputError
+from granflow.frames import _render
+from granflow.profiles import read_profile
+from granflow.zones import Eq3
+
+log = logging.getLogger(__name__)
+
+BACKGROUND = {"annulus": 0.08, "inner_top": 0.55, "rim": 0.30, "wall": 0.04}
+
+
+def omega_norm_function(cfg: dict):
+    """omega/Omega as a function of r (mm), from [synth].profile."""
+    s, c = cfg["synth"], cfg["cell"]
+    ri, ro = c["r_inner"], c["r_outer"]
+    if s["profile"] == "erf":
+        return lambda r: 0.5 * erfc((np.asarray(r) - s["r_w"]) / s["xi"])
+    if s["profile"] == "eq3":
+        eq = Eq3.from_list(s["eq3"])
+        return lambda r: eq.omega(r, ri, ro)
+    prof = read_profile(s["profile"], c["omega"], cfg["model"]["mu_rel"], c["fill_height"])
+    order = np.argsort(prof.r)
+    r_tab, w_tab = prof.r[order], prof.omega_norm[order]
+    if not np.all(np.isfinite(w_tab)):
+        raise InputError(f"profile {prof.source} has NaN values; it cannot drive a scene")
+    return lambda r: np.interp(r, r_tab, w_tab)
+
+
+@dataclass
+class Scene:
+    """Everything needed to draw any frame: discs moving on circles, a static background."""
+
+    size: int
+    centre: tuple[float, float]  # axis (x, y) in pixels
+    mm_per_px: float
+    fps: float
+    r: np.ndarray  # disc centre radius, mm
+    theta0: np.ndarray  # angle at t = 0, counter-clockwise as displayed
+    omega: np.ndarray  # rad/s
+    radius: np.ndarray  # mm
+    value: np.ndarray  # brightness
+    shaded: np.ndarray  # bool: a bead (shaded) or a flat mark
+    is_grain: np.ndarray  # bool: a bead of the flowing surface
+    background: np.ndarray  # float32 (size, size)
+    illumination: np.ndarray  # float32 (size, size), multiplies the scene
+    truth_r: np.ndarray
+    truth_omega: np.ndarray  # rad/s, grain-weighted
+    truth_weight: np.ndarray
+    truth_omega_continuum: np.ndarray
+
+
+def _grain_rings(cfg, rng, omega_norm):
+    c, s = cfg["cell"], cfg["synth"]
+    d = c["d_bulk"]
+    spacing = d * s["packing"]
+    radial = 0.87 * spacing
+    n_rings = max(1, int((c["r_outer"] - c["r_inner"] - d) / radial) + 1)
+    span = (c["r_outer"] - c["r_inner"] - d)
+    ring_r = c["r_inner"] + d / 2 + (np.arange(n_rings) * (span / max(n_rings - 1, 1)))
+    rs, thetas = [], []
+    for rr in ring_r:
+        n = max(1, int(2 * np.pi * rr / spacing))
+        base = rng.uniform(0, 2 * np.pi) + 2 * np.pi * np.arange(n) / n
+        thetas.append(base + rng.uniform(-0.12, 0.12, n) * (2 * np.pi / n))
+        rs.append(rr + rng.uniform(-0.06, 0.06, n) * d)
+    r = np.concatenate(rs)
+    theta = np.concatenate(thetas)
+    diam = d * np.clip(1.0 + 0.15 * rng.standard_normal(r.size), 0.6, 1.4)
+    # a bead never pokes through a wall
+    r = np.clip(r, c["r_inner"] + diam / 2, c["r_outer"] - diam / 2)
+    value = rng.uniform(0.6, 1.0, r.size)
+    return r, theta, diam / 2, value, omega_norm(r) * c["omega"]
+
+
+def _marks(rng, n, r_lo, r_hi, size_lo, size_hi, value_lo, value_hi, omega):
+    r = np.sqrt(rng.uniform(r_lo**2, r_hi**2, n))
+    return (r, rng.uniform(0, 2 * np.pi, n), np.full(n, omega), rng.uniform(size_lo, size_hi, n),
+            rng.uniform(value_lo, value_hi, n))
+
+
+def _grain_weight(x: np.ndarray, radius: float, value: float, sigma: float) -> np.ndarray:
+    """Gradient energy along the circle of one bead's image, at radial offsets x (mm) from
+    its centre, seen at resolution sigma (mm): what the bead adds to a correlation peak's
+    curvature there."""
+    y = np.arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
+    xx = np.arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
+    rho2 = (xx[:, None] ** 2 + y[None, :] ** 2) / radius**2
+    inside = rho2 < 1
+    shade = value * (0.35 + 0.65 * np.sqrt(np.clip(1 - rho2, 0, None)))
+    img = np.where(inside, shade, BACKGROUND["annulus"])
+    from scipy.ndimage import gaussian_filter
+
+    img = gaussian_filter(img, 4.0, mode="nearest")  # sigma in grid steps of sigma / 4
+    energy = (np.gradient(img, y, axis=1) ** 2).sum(axis=1) * (y[1] - y[0])
+    return np.interp(x, xx, energy, left=0.0, right=0.0)
+
+
+def _truth(cfg, r, radius, value, omega, omega_norm):
+    c = cfg["cell"]
+    d = c["d_bulk"]
+    step = d / 40
+    grid = np.arange(c["r_inner"], c["r_outer"] + step / 2, step)
+    num = np.zeros_like(grid)
+    den = np.zeros_like(grid)
+    # the resolution of an ideal measurement: a quarter bead, and the camera's pixels
+    sigma = math.hypot(d / 18, 0.5 * cfg["camera"]["mm_per_px"])
+    reach = radius + 4 * sigma
+    for g in range(r.size):
+        lo, hi = np.searchsorted(grid, [r[g] - reach[g], r[g] + reach[g]])
+        w = _grain_weight(grid[lo:hi] - r[g], radius[g], value[g], sigma)
+        num[lo:hi] += w * omega[g]
+        den[lo:hi] += w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        truth = np.where(den > 0, num / den, np.nan)
+    return grid, truth, den, omega_norm(grid) * c["omega"]
+
+
+def ring_truth(truth_r, truth_omega, truth_weight, edges) -> np.ndarray:
+    """The weighted true omega over each ring [edges[k], edges[k + 1])."""
+    out = np.full(len(edges) - 1, np.nan)
+    ok = truth_weight > 0
+    for k in range(len(edges) - 1):
+        sel = ok & (truth_r >= edges[k]) & (truth_r < edges[k + 1])
+        if sel.any():
+            out[k] = np.sum(truth_omega[sel] * truth_weight[sel]) / np.sum(truth_weight[sel])
+    return out
+
+
+def build_scene(cfg: dict) -> Scene:
+    c, s, cam = cfg["cell"], cfg["synth"], cfg["camera"]
+    mm = cam["mm_per_px"]
+    offset = s["center_offset_px"]
+    rim = 6.0  # mm of the outer rim shown
+    size = s["size_px"] or int(math.ceil(2 * (c["r_outer"] + rim) / mm + 2 * max(map(abs, offset))))
+    centre = ((size - 1) / 2 + offset[0], (size - 1) / 2 + offset[1])
+    if (c["r_outer"] / mm > min(centre[0], centre[1], size - 1 - centre[0], size - 1 - centre[1])):
+        raise InputError(f"the cell (R_o = {c['r_outer'] / mm:.0f} px) does not fit into a "
+                         f"{size} px frame with the axis at ({centre[0]:.1f}, {centre[1]:.1f})")
+    if c["d_bulk"] / mm < 2.0:
+        log.warning("beads are only %.1f px across at %g mm/px: the texture is undersampled",
+                    c["d_bulk"] / mm, mm)
+    rng = np.random.default_rng(s["seed"])
+    omega_norm = omega_norm_function(cfg)
+    g_r, g_t, g_rad, g_val, g_om = _grain_rings(cfg, rng, omega_norm)
+    truth = _truth(cfg, g_r, g_rad, g_val, g_om, omega_norm)
+    n_inner = int(c["r_inner"] ** 2 / 40)
+    i_r, i_t, i_om, i_rad, i_val = _marks(rng, n_inner, 2.0, c["r_inner"] - 3.0, 0.4, 2.0,
+                                          0.05, 0.3, c["omega"])
+    far = math.hypot(size, size) * mm
+    n_rim = int((far**2 - c["r_outer"] ** 2) / 30)
+    o_r, o_t, o_om, o_rad, o_val = _marks(rng, n_rim, c["r_outer"] + 2.5, far, 0.4, 1.6, 0.12,
+                                          0.5, 0.0)
+    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
+    rho = np.hypot(xx - centre[0], yy - centre[1]) * mm
+    background = np.full((size, size), BACKGROUND["rim"], np.float32)
+    background[rho < c["r_outer"]] = BACKGROUND["annulus"]
+    background[rho < c["r_inner"]] = BACKGROUND["inner_top"]
+    wall = ((rho >= c["r_inner"] - 1.0) & (rho < c["r_inner"])) | (
+        (rho >= c["r_outer"]) & (rho < c["r_outer"] + 1.5))
+    background[wall] = BACKGROUND["wall"]
+    a = s["illumination"]
+    illumination = ((1 + a * (xx - centre[0]) * mm / c["r_outer"])
+                    * (1 - 0.3 * a * (rho / c["r_outer"]) ** 2)).astype(np.float32)
+    n_g = g_r.size
+    cat = np.concatenate
+    return Scene(
+        size=size, centre=centre, mm_per_px=mm, fps=cam["fps"],
+        r=cat([g_r, i_r, o_r]), theta0=cat([g_t, i_t, o_t]), omega=cat([g_om, i_om, o_om]),
+        radius=cat([g_rad, i_rad, o_rad]), value=cat([g_val, i_val, o_val]),
+        shaded=cat([np.ones(n_g, bool), np.zeros(i_r.size + o_r.size, bool)]),
+        is_grain=cat([np.ones(n_g, bool), np.zeros(i_r.size + o_r.size, bool)]),
+        background=background, illumination=np.clip(illumination, 0.1, None),
+        truth_r=truth[0], truth_omega=truth[1], truth_weight=truth[2],
+        truth_omega_continuum=truth[3])
+
+
+class Renderer:
+    """Draws frame after frame of a scene, with the camera effects of [synth]."""
+
+    def __init__(self, scene: Scene, cfg: dict):
+        self.scene = scene
+        self.s = cfg["synth"]
+        self.rng = np.random.default_rng([self.s["seed"], 1])
+        self.theta0 = scene.theta0.copy()
+        self.grains = np.flatnonzero(scene.is_grain)
+        max_px = np.max(np.abs(scene.omega) * scene.r) / scene.mm_per_px / scene.fps
+        self.substeps = 1 if self.s["blur"] == 0 else int(np.clip(
+            np.ceil(self.s["blur"] * max_px / 0.5), 2, 16))
+        self.radius_px = (scene.radius / scene.mm_per_px).astype(np.float64)
+
+    def _draw(self, t: float, jitter_x, jitter_y) -> np.ndarray:
+        sc = self.scene
+        theta = self.theta0 + sc.omega * t
+        x = sc.centre[0] + sc.r * np.cos(theta) / sc.mm_per_px + jitter_x
+        y = sc.centre[1] - sc.r * np.sin(theta) / sc.mm_per_px + jitter_y
+        img = sc.background.copy()
+        _render.draw_discs(img, x, y, self.radius_px, sc.value, sc.shaded)
+        return img
+
+    def frame(self, k: int) -> np.ndarray:
+        sc, s = self.scene, self.s
+        t = k / sc.fps
+        if s["renew"] > 0 and k > 0:
+            hit = self.grains[self.rng.random(self.grains.size) < s["renew"]]
+            self.theta0[hit] = self.rng.uniform(0, 2 * np.pi, hit.size) - sc.omega[hit] * t
+        jx = np.zeros(sc.r.size)
+        jy = np.zeros(sc.r.size)
+        if s["jitter"] > 0:
+            sigma = s["jitter"] / sc.mm_per_px
+            jx[self.grains] = sigma * self.rng.standard_normal(self.grains.size)
+            jy[self.grains] = sigma * self.rng.standard_normal(self.grains.size)
+        if self.substeps == 1:
+            img = self._draw(t, jx, jy)
+        else:
+            exposure = s["blur"] / sc.fps
+            times = t + exposure * ((np.arange(self.substeps) + 0.5) / self.substeps - 0.5)
+            img = sum(self._draw(tt, jx, jy) for tt in times) / self.substeps
+        gain = 1.0 + s["flicker"] * self.rng.standard_normal()
+        img = img * sc.illumination * (230.0 * gain)
+        if s["noise"] > 0:
+            img += s["noise"] * self.rng.standard_normal(img.shape).astype(np.float32)
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def run(cfg: dict, out_dir: Path, ctx) -> Path:
+    import cv2
+
+    from granflow import config as config_mod
+    from granflow.store import Provenance, atomic_path, put, write_result
+
+    s = cfg["synth"]
+    scene = build_scene(cfg)
+    renderer = Renderer(scene, cfg)
+    n_frames = s["frames"]
+    log.info("synth: %d frames of %d x %d px, %d beads, axis at (%.1f, %.1f) px%s", n_frames,
+             scene.size, scene.size, int(scene.is_grain.sum()), *scene.centre,
+             f", {renderer.substeps} blur substeps" if renderer.substeps > 1 else "")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
+                      threads=1, seeds=[s["seed"]])
+    path = out_dir / "frames.h5"
+    bar = ctx.progress(n_frames, "synth", "frames")
+    with contextlib.ExitStack() as stack:
+        f = stack.enter_context(write_result(path, "synth", prov))
+        frames = f.create_dataset("frames", shape=(n_frames, scene.size, scene.size),
+                                  dtype=np.uint8, chunks=(1, scene.size, scene.size),
+                                  compression="gzip", compression_opts=1)
+        frames.attrs["units"] = "counts"
+        for key, value in (("fps", scene.fps), ("mm_per_px", scene.mm_per_px),
+                           ("center_px", np.array(scene.centre))):
+            frames.attrs[key] = value
+            f.attrs[key] = value
+        f.attrs["r_inner_mm"] = cfg["cell"]["r_inner"]
+        f.attrs["r_outer_mm"] = cfg["cell"]["r_outer"]
+        video = png_dir = None
+        if s["video"]:
+            video_tmp = stack.enter_context(atomic_path(out_dir / "frames.mkv"))
+            video = cv2.VideoWriter(str(video_tmp),
+                                    cv2.VideoWriter_fourcc(*"FFV1"), scene.fps,
+                                    (scene.size, scene.size), isColor=False)
+            if not video.isOpened():
+                raise InputError("OpenCV cannot write FFV1 video on this machine")
+        if s["png"]:
+            png_dir = out_dir / ".frames_png.tmp"
+            shutil.rmtree(png_dir, ignore_errors=True)
+            png_dir.mkdir()
+        for k in range(n_frames):
+            img = renderer.frame(k)
+            frames[k] = img
+            if video is not None:
+                video.write(img)
+            if png_dir is not None:
+                cv2.imwrite(str(png_dir / f"frame_{k:05d}.png"), img)
+            bar.advance()
+        bar.close()
+        g = f.create_group("truth")
+        g.attrs["definition"] = ("omega averaged over the grains covering r, weighted by "
+                                 "each grain's texture power along the circle r; average "
+                                 "over a ring with weight (granflow.frames.synth.ring_truth)")
+        put(g, "r", scene.truth_r, "mm")
+        put(g, "omega", scene.truth_omega, "rad/s", long_name="grain-weighted true omega")
+        put(g, "weight", scene.truth_weight, "mm", long_name="grain weight density")
+        put(g, "omega_continuum", scene.truth_omega_continuum, "rad/s",
+            long_name="the prescribed omega(r) at r itself")
+        if video is not None:
+            video.release()
+    if png_dir is not None:
+        final = out_dir / "frames_png"
+        if final.exists():
+            log.warning("replacing the earlier %s", final)
+            shutil.rmtree(final)
+        png_dir.rename(final)
+    log.info("wrote %s", path)
+    return path
+

@@ -1,0 +1,1 @@
+"""Angular cross-correlation PIV: calibration, polar unwrapping, correlation and the stage."""

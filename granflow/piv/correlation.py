@@ -1,0 +1,237 @@
+"""Ensemble angular cross-correlation: accumulate cross-spectra of frame pairs, then find
+each ring's displacement.
+
+For every new frame t and every candidate lag L, the cross-spectrum of the pair (t - L, t)
+is added to its ring's sum (ensemble correlation: correlations are averaged before the
+peak is sought, which is far more robust than averaging displacements). The pairs are
+split by time into independent subsets, for the error, and optionally into half-window
+blocks for a time series.
+
+The displacement is the maximum of the band-limited correlation
+c(s) = sum_m 2 Re(S_m exp(2 pi i m s / N)), found on the integer grid and refined by Newton
+steps on c itself. Interpolating the exact band-limited function, rather than fitting a
+parabola or Gaussian to three samples, has no peak locking (measured in the tests).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from granflow.piv import _kernels
+from granflow.piv.polar import PolarSampler
+
+FLAG_NO_TEXTURE = 1
+FLAG_OUT_OF_RANGE = 2
+FLAG_BAD_PEAK = 4
+FLAG_NAMES = {FLAG_NO_TEXTURE: "no texture", FLAG_OUT_OF_RANGE: "beyond search range",
+              FLAG_BAD_PEAK: "peak failed validation"}
+
+
+def spectral_error(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s: float) -> float:
+    """Standard error of the peak position from the scatter of the angular modes.
+
+    At the peak, sum_m g_m = 0 with g_m = d/ds of mode m's share of the correlation. For a
+    random texture the modes are independent, so var(s) = sum_m g_m^2 / c''(s)^2 (the
+    sandwich estimator). It sees what subsets in time cannot: a ring's own grain
+    configuration, which hardly changes within a short recording.
+    """
+    k = 2 * math.pi * modes / n_theta
+    z = spectrum * np.exp(1j * k * s)
+    curvature = -np.sum(k * k * z.real)
+    if curvature >= 0:
+        return math.inf
+    return float(math.sqrt(np.sum((k * z.imag) ** 2)) / -curvature)
+
+
+def refine_peak(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s0: float,
+                iterations: int = 6) -> float:
+    """Newton iterations for the maximum of the band-limited correlation near s0."""
+    k = 2 * math.pi * modes / n_theta
+    s = s0
+    for _ in range(iterations):
+        z = spectrum * np.exp(1j * k * s)
+        d1 = -np.sum(k * z.imag)
+        d2 = -np.sum(k * k * z.real)
+        if d2 >= 0:  # not at a maximum: keep the grid estimate
+            return s0
+        step = -d1 / d2
+        s += float(np.clip(step, -0.5, 0.5))
+        if abs(step) < 1e-7:
+            break
+    return s if abs(s - s0) <= 1.0 else s0
+
+
+@dataclass
+class Peak:
+    shift: float  # samples along theta
+    ratio: float  # primary / secondary peak
+    at_edge: bool  # the maximum lies on the edge of the search window
+    strength: float  # correlation at the peak / zero-lag auto-correlation
+
+
+def find_peak(spectrum: np.ndarray, power: float, mode_lo: int, mode_hi: int, n_theta: int,
+              centre: float, half_width: float, exclusion: float) -> Peak:
+    """The correlation peak within centre +- half_width samples (circular)."""
+    band = np.zeros(spectrum.shape[0], dtype=np.complex128)
+    band[mode_lo:mode_hi + 1] = spectrum[mode_lo:mode_hi + 1]
+    corr = np.fft.irfft(band, n=n_theta)
+    lags = (np.arange(n_theta) + n_theta // 2) % n_theta - n_theta // 2  # signed samples
+    window = np.abs(((lags - centre) + n_theta / 2) % n_theta - n_theta / 2) <= half_width
+    idx = np.flatnonzero(window)
+    best = idx[np.argmax(corr[idx])]
+    s_int = float(lags[best])
+    at_edge = abs(((s_int - centre) + n_theta / 2) % n_theta - n_theta / 2) >= half_width - 1
+    modes = np.arange(mode_lo, mode_hi + 1)
+    shift = refine_peak(2 * spectrum[mode_lo:mode_hi + 1], modes, n_theta, s_int)
+    far = np.abs(((lags - s_int) + n_theta / 2) % n_theta - n_theta / 2) > exclusion
+    second = corr[far].max() if far.any() else 0.0
+    ratio = corr[best] / second if second > 0 else math.inf
+    strength = corr[best] * n_theta / power if power > 0 else 0.0
+    return Peak(shift, float(ratio), bool(at_edge), float(strength))
+
+
+class CorrelationAccumulator:
+    """Streams frames; keeps only the last max(lags) spectra and fixed-size sums."""
+
+    def __init__(self, sampler: PolarSampler, lags: list[int], n_frames: int | None,
+                 subsets: int, series_window: int, workers: int):
+        self.sampler = sampler
+        self.lags = lags
+        self.n_frames = n_frames
+        self.subsets = subsets
+        self.workers = workers
+        shape = (sampler.n_rings, sampler.n_modes)
+        self.cross = np.zeros((subsets, len(lags)) + shape, dtype=np.complex128)
+        self.pairs = np.zeros((subsets, len(lags)), dtype=np.int64)
+        self.power = np.zeros(shape)
+        self.mean = np.zeros(sampler.n_rings)
+        self.frames = 0
+        self.history: list[np.ndarray | None] = [None] * (max(lags) + 1)
+        self.half = series_window // 2 if series_window else 0
+        self.block = np.zeros((len(lags),) + shape, dtype=np.complex128) if self.half else None
+        self.previous_block = None
+        self.series: list[tuple[float, np.ndarray]] = []  # (first frame, cross sums)
+
+    def _subset(self, t: int, lag: int) -> int:
+        """Pairs go to contiguous time chunks by their midpoint (interleaved blocks of 16
+        frames when the recording's length is unknown)."""
+        mid = t - lag / 2
+        if self.n_frames:
+            return min(int(self.subsets * mid / self.n_frames), self.subsets - 1)
+        return int(mid // 16) % self.subsets
+
+    def add(self, frame: np.ndarray) -> None:
+        spec = self.sampler.spectrum(frame, self.workers)
+        t = self.frames
+        _kernels.accumulate_power(self.power, self.mean, spec, self.sampler.ring_start)
+        for li, lag in enumerate(self.lags):
+            if lag > t:
+                break
+            past = self.history[(t - lag) % len(self.history)]
+            j = self._subset(t, lag)
+            _kernels.accumulate_cross(self.cross[j, li], spec, past, self.sampler.ring_start)
+            self.pairs[j, li] += 1
+            if self.block is not None:
+                _kernels.accumulate_cross(self.block[li], spec, past, self.sampler.ring_start)
+        self.history[t % len(self.history)] = spec
+        self.frames += 1
+        if self.half and self.frames % self.half == 0:
+            if self.previous_block is not None:
+                start = self.frames - 2 * self.half
+                self.series.append((start, self.previous_block + self.block))
+            self.previous_block = self.block
+            self.block = np.zeros_like(self.previous_block)
+
+    def contrast(self) -> np.ndarray:
+        """rms of each ring's band-passed texture / its mean intensity."""
+        s = self.sampler
+        n = s.n_theta
+        rows = np.diff(s.ring_start) * max(self.frames, 1)
+        band_power = np.array([2 * self.power[k, s.mode_lo[k]:s.mode_hi[k] + 1].sum()
+                               for k in range(s.n_rings)])
+        rms = np.sqrt(band_power / rows) / n
+        mean = self.mean / rows / n
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(mean > 0, rms / mean, 0.0)
+
+    def band_power(self, k: int) -> float:
+        s = self.sampler
+        return 2 * float(self.power[k, s.mode_lo[k]:s.mode_hi[k] + 1].sum()) / max(self.frames, 1)
+
+
+@dataclass
+class RingEstimate:
+    shift: np.ndarray  # samples per frame (signed), NaN where flagged
+    shift_err: np.ndarray  # samples per frame: the larger of the two below
+    shift_err_subsets: np.ndarray  # from independent subsets of frame pairs
+    shift_err_modes: np.ndarray  # from the scatter of the angular modes
+    lag: np.ndarray  # chosen lag, frames (0 where none)
+    ratio: np.ndarray
+    strength: np.ndarray
+    flag: np.ndarray
+
+
+def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.ndarray,
+                   target_shift: float, max_shift: float, min_ratio: float,
+                   contrast: np.ndarray, min_contrast: float,
+                   subset_cross: np.ndarray | None = None,
+                   subset_pairs: np.ndarray | None = None) -> RingEstimate:
+    """Each ring's displacement per frame, from cross-spectrum sums cross[lag, ring, mode].
+
+    Lags are tried from the shortest: each next lag is taken while the displacement it
+    predicts stays within target_shift and its peak (sought around that prediction) passes
+    validation. The first lag may search +-max_shift. Errors come from the subsets.
+    """
+    s = acc.sampler
+    n = s.n_rings
+    out = RingEstimate(np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
+                       np.full(n, np.nan), np.zeros(n, int), np.full(n, np.nan),
+                       np.full(n, np.nan), np.zeros(n, int))
+    usable = [li for li, lag in enumerate(acc.lags) if pairs[li] > 0
+              and (acc.frames == 0 or lag <= max(1, acc.frames // 3))]
+    for k in range(n):
+        if contrast[k] < min_contrast:
+            out.flag[k] = FLAG_NO_TEXTURE
+            continue
+        power = acc.band_power(k)
+        excl = max(2.0, s.grain_samples[k])
+        chosen = None
+        for li in usable:
+            lag = acc.lags[li]
+            if chosen is None:
+                centre, half = 0.0, max_shift * 1.0
+            else:
+                centre = chosen[1].shift * lag / chosen[0]
+                if abs(centre) > target_shift:
+                    break
+                half = max(2.0, 0.25 * abs(centre), excl / 2)
+            peak = find_peak(cross[li, k], power * pairs[li], s.mode_lo[k], s.mode_hi[k],
+                             s.n_theta, centre, half, excl)
+            if peak.ratio < min_ratio or peak.at_edge:
+                if chosen is None:
+                    out.flag[k] = FLAG_OUT_OF_RANGE if peak.at_edge else FLAG_BAD_PEAK
+                    out.ratio[k] = peak.ratio
+                break
+            chosen = (lag, peak, li)
+        if chosen is None:
+            continue
+        lag, peak, li = chosen
+        out.shift[k] = peak.shift / lag
+        out.lag[k] = lag
+        out.ratio[k] = peak.ratio
+        out.strength[k] = peak.strength
+        band = slice(s.mode_lo[k], s.mode_hi[k] + 1)
+        modes = np.arange(s.mode_lo[k], s.mode_hi[k] + 1)
+        out.shift_err_modes[k] = spectral_error(2 * cross[li, k, band], modes, s.n_theta,
+                                                peak.shift) / lag
+        if subset_cross is not None:
+            shifts = [refine_peak(2 * subset_cross[j, li, k, band], modes, s.n_theta,
+                                  peak.shift)
+                      for j in range(subset_cross.shape[0]) if subset_pairs[j, li] > 0]
+            if len(shifts) >= 2:
+                out.shift_err_subsets[k] = np.std(shifts, ddof=1) / math.sqrt(len(shifts)) / lag
+        out.shift_err[k] = np.fmax(out.shift_err_modes[k], out.shift_err_subsets[k])
+    return out

@@ -1,0 +1,180 @@
+"""The `granflow piv` stage: a recording in, omega(r) with errors out."""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from granflow import config as config_mod
+from granflow import plots
+from granflow.context import RunContext, resolve_threads
+from granflow.errors import InputError
+from granflow.frames.readers import FrameInfo, open_frames
+from granflow.piv.calibration import find_axis, mean_frame
+from granflow.piv.correlation import (
+    FLAG_NAMES,
+    CorrelationAccumulator,
+    estimate_rings,
+)
+from granflow.piv.polar import Calibration, PolarSampler
+from granflow.store import Provenance, atomic_path, mark_nxdata, put, save_figure, write_result
+
+log = logging.getLogger(__name__)
+
+
+def _setting(cfg, key: str, from_file):
+    """An explicit config value wins; then what the recording says; then the default."""
+    section, name = key.split(".")
+    if key in getattr(cfg, "explicit", ()) or from_file is None:
+        return cfg[section][name]
+    return from_file
+
+
+def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
+    centre = _setting(cfg, "camera.center_px", info.center_px)
+    if centre != "auto":
+        method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
+        return Calibration((float(centre[0]), float(centre[1])), mm_per_px, method)
+    c = cfg["cell"]
+    fit = find_axis(mean_frame(iter(source), 50), c["r_inner"] / mm_per_px,
+                    c["r_outer"] / mm_per_px)
+    log.info("auto axis: centre (%.2f, %.2f) px, walls at %.1f and %.1f px (%.2f and %.2f mm "
+             "at %g mm/px), edge residual %.2f px", *fit.center_px, fit.r_inner_px,
+             fit.r_outer_px, fit.r_inner_px * mm_per_px, fit.r_outer_px * mm_per_px,
+             mm_per_px, fit.residual_px)
+    return Calibration(fit.center_px, mm_per_px, "auto")
+
+
+def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
+    import numba
+
+    p, c = cfg["piv"], cfg["cell"]
+    source = open_frames(input_spec)
+    info = source.info
+    fps = float(_setting(cfg, "camera.fps", info.fps))
+    mm = float(_setting(cfg, "camera.mm_per_px", info.mm_per_px))
+    n_frames = info.count
+    if p["max_frames"] and (n_frames is None or n_frames > p["max_frames"]):
+        n_frames = p["max_frames"]
+    if n_frames is not None and n_frames < 3:
+        raise InputError(f"{info.description} has {n_frames} frame(s); the shortest lag "
+                         "needs at least 3")
+    cal = calibrate(cfg, source, info, mm)
+    sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
+                           p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"])
+    threads = resolve_threads(cfg["run"]["threads"])
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    log.info("piv: %s, %s frames of %d x %d px at %g fps, %g mm/px; working scale 1/%d, "
+             "%d rings x %d angular samples", info.description, n_frames or "?",
+             info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
+             sampler.n_theta)
+    acc = CorrelationAccumulator(sampler, p["lags"], n_frames, p["subsets"], p["series_window"],
+                                 workers=threads)
+    bar = ctx.progress(n_frames or 0, "piv", "frames")
+    for frame in source:
+        acc.add(frame)
+        bar.advance()
+        if n_frames is not None and acc.frames >= n_frames:
+            break
+    bar.close()
+    if acc.frames < 3:
+        raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
+    contrast = acc.contrast()
+    cross = acc.cross.sum(axis=0)
+    pairs = acc.pairs.sum(axis=0)
+    est = estimate_rings(acc, cross, pairs, p["target_shift"], p["max_shift"],
+                         p["min_peak_ratio"], contrast, p["min_contrast"], acc.cross, acc.pairs)
+    to_omega = 2 * math.pi / sampler.n_theta * fps  # samples per frame -> rad/s
+    sign = _direction(p["direction"], est.shift)
+    omega = sign * est.shift * to_omega
+    omega_err = est.shift_err * to_omega
+    for flag, name in FLAG_NAMES.items():
+        n_bad = int(np.count_nonzero(est.flag & flag))
+        if n_bad:
+            log.warning("piv: %d of %d rings flagged: %s", n_bad, sampler.n_rings, name)
+    series = _series(acc, p, contrast, sign * to_omega, fps) if p["series_window"] else None
+    if p["series_window"] and not series:
+        log.warning("piv: the recording is shorter than one series window (%d frames)",
+                    p["series_window"])
+
+    out_dir = Path(out_dir)
+    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
+                      threads=threads)
+    path = out_dir / "piv.h5"
+    with write_result(path, "piv", prov) as f:
+        g = f.create_group("profile")
+        put(g, "r", sampler.ring_r, "mm", long_name="ring centre radius")
+        put(g, "omega", omega, "rad/s", long_name="surface angular velocity")
+        put(g, "omega_err", omega_err, "rad/s",
+            long_name="standard error: the larger of omega_err_subsets and omega_err_modes")
+        put(g, "omega_err_subsets", est.shift_err_subsets * to_omega, "rad/s",
+            long_name="standard error from independent subsets of frame pairs")
+        put(g, "omega_err_modes", est.shift_err_modes * to_omega, "rad/s",
+            long_name="standard error from the scatter of the angular modes (grain "
+                      "configuration and noise)")
+        put(g, "omega_norm", omega / c["omega"], "1", long_name="omega / cell.omega")
+        put(g, "r_lo", sampler.ring_edges[:-1], "mm")
+        put(g, "r_hi", sampler.ring_edges[1:], "mm")
+        put(g, "flag", est.flag, "1",
+            meaning="; ".join(f"{k}: {v}" for k, v in FLAG_NAMES.items()) + " (bits)")
+        put(g, "lag", est.lag, "frames", long_name="frame lag used for each ring")
+        put(g, "peak_ratio", est.ratio, "1")
+        put(g, "correlation", est.strength, "1", long_name="normalised correlation peak")
+        put(g, "contrast", contrast, "1", long_name="texture rms / mean intensity")
+        g["omega_errors"] = h5py.SoftLink("/profile/omega_err")  # the NeXus name
+        mark_nxdata(g, "omega", ["r"], title="surface profile")
+        cg = f.create_group("calibration")
+        cg.attrs["center_px"] = np.array(cal.center_px)
+        cg.attrs["method"] = cal.method
+        cg.attrs["mm_per_px"] = mm
+        cg.attrs["fps"] = fps
+        cg.attrs["working_scale"] = sampler.scale
+        cg.attrs["n_theta"] = sampler.n_theta
+        cg.attrs["direction_sign"] = sign
+        f.attrs["input"] = info.description
+        f.attrs["frames"] = acc.frames
+        if series:
+            sg = f.create_group("series")
+            put(sg, "t", series[0], "s", long_name="window centre")
+            put(sg, "omega", series[1], "rad/s", long_name="omega per window and ring")
+            put(sg, "r", sampler.ring_r, "mm")
+            sg.attrs["window_frames"] = p["series_window"]
+            mark_nxdata(sg, "omega", ["t", "r"], title="time-resolved profile")
+    with atomic_path(out_dir / "profile.csv") as tmp:
+        import pandas as pd
+
+        pd.DataFrame({"r_mm": sampler.ring_r, "omega": omega, "omega_err": omega_err,
+                      "flag": est.flag}).to_csv(tmp, index=False, float_format="%.8g")
+    save_figure(plots.piv_profile(sampler.ring_r, omega / c["omega"], omega_err / c["omega"],
+                                  est.flag, est.lag, info.description), out_dir / "piv.png")
+    if series:
+        save_figure(plots.piv_series(series[0], sampler.ring_r, series[1] / c["omega"]),
+                    out_dir / "piv_series.png")
+    log.info("wrote %s", path)
+    return path
+
+
+def _direction(setting: str, shift: np.ndarray) -> float:
+    if setting == "ccw":
+        return 1.0
+    if setting == "cw":
+        return -1.0
+    total = np.nansum(shift)
+    return -1.0 if total < 0 else 1.0
+
+
+def _series(acc: CorrelationAccumulator, p: dict, contrast, scale: float, fps: float):
+    if not acc.series:
+        return None
+    times, rows = [], []
+    for start, cross in acc.series:
+        pairs = np.full(len(acc.lags), 1)
+        est = estimate_rings(acc, cross, pairs, p["target_shift"], p["max_shift"],
+                             p["min_peak_ratio"], contrast, p["min_contrast"])
+        times.append((start + p["series_window"] / 2) / fps)
+        rows.append(est.shift * scale)
+    return np.array(times), np.array(rows)

@@ -1,0 +1,68 @@
+"""Reading a surface profile omega(r) from any of the files granflow reads or writes:
+piv.h5, a CSV table with columns r_mm,omega[,omega_err] (rad/s), or one point of a
+simulate.h5 (omega/Omega). Returned normalised by the drive Omega."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from granflow.errors import InputError
+from granflow.store import open_result
+
+
+@dataclass
+class Profile:
+    r: np.ndarray  # mm, increasing
+    omega_norm: np.ndarray  # omega / Omega
+    omega_norm_err: np.ndarray | None
+    source: str
+
+
+def _from_csv(path: Path, omega: float) -> Profile:
+    import pandas as pd
+
+    try:
+        table = pd.read_csv(path, comment="#")
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read profile table {path}: {exc}") from None
+    columns = [c.strip() for c in table.columns]
+    table.columns = columns
+    for need in ("r_mm", "omega"):
+        if need not in columns:
+            raise InputError(f"{path}: missing column '{need}' (found {', '.join(columns)})")
+    try:
+        r = table["r_mm"].to_numpy(dtype=float)
+        w = table["omega"].to_numpy(dtype=float)
+        err = table["omega_err"].to_numpy(dtype=float) if "omega_err" in columns else None
+    except ValueError as exc:
+        raise InputError(f"{path}: non-numeric values ({exc})") from None
+    return Profile(r, w / omega, None if err is None else err / omega, str(path))
+
+
+def _from_simulate(f, path: Path, mu_rel: float, fill_height: float) -> Profile:
+    a = int(np.argmin(abs(f["mu_rel"][()] - mu_rel)))
+    b = int(np.argmin(abs(f["fill_height"][()] - fill_height)))
+    return Profile(f["r"][()], f["omega_norm"][a, b], f["omega_norm_err"][a, b],
+                   f"{path} at mu_rel={f['mu_rel'][a]:g}, H={f['fill_height'][b]:g} mm")
+
+
+def read_profile(path: str | Path, omega: float, mu_rel: float = 0.8,
+                 fill_height: float = 60.0) -> Profile:
+    """The profile in `path`; for a simulate.h5, the point nearest (mu_rel, fill_height)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"no such profile file: {path}")
+    if path.suffix.lower() in (".csv", ".txt", ".tsv"):
+        return _from_csv(path, omega)
+    with open_result(path) as f:
+        stage = f.attrs.get("stage")
+        if stage == "simulate":
+            return _from_simulate(f, path, mu_rel, fill_height)
+        if stage == "piv":
+            p = f["profile"]
+            return Profile(p["r"][()], p["omega"][()] / omega, p["omega_err"][()] / omega,
+                           str(path))
+    raise InputError(f"{path} is a '{stage}' result, not a profile (piv.h5, simulate.h5 or CSV)")
