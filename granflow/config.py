@@ -85,9 +85,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    "[a_i, b_i, a_o, b_o, a_w, R_w, xi] of Eq. 3 in units of Omega and mm"),
         "packing": Key("float", 0.9, "1", "grain spacing along a ring, in diameters "
                        "(1 = touching)", low=0.0, low_open=True, high=3.0),
+        "contrast": Key("float", 1.0, "1", "texture contrast of the beads (1: dark gaps, "
+                        "shaded beads; 0: a uniform surface)", low=0.0, high=1.0),
         "jitter": Key("float", 0.0, "mm", "rms random displacement of each grain per frame",
                       low=0.0),
-        "renew": Key("float", 0.0, "1", "fraction of grains replaced per frame", low=0.0,
+        "renew": Key("float", 0.0, "1", "fraction of beads replaced in place per frame", low=0.0,
                      high=1.0),
         "illumination": Key("float", 0.2, "1", "amplitude of the static illumination gradient",
                             low=0.0, high=0.9),
@@ -124,6 +126,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "direction": Key("str", "auto", "", 'sign of omega: "ccw" as displayed, "cw", or '
                          '"auto" (the inner cylinder turns forward)',
                          choices=("auto", "ccw", "cw")),
+        "refine_center": Key("bool", True, "", "refine a given axis from the walls (by at "
+                             "most 5 px); false uses it as it is"),
         "max_frames": Key("int", 0, "1", "use at most this many frames; 0 = all", low=0),
     },
     "run": {

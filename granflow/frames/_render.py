@@ -5,11 +5,12 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def draw_discs(image, xs, ys, radii, values, shaded):
+def draw_discs(image, xs, ys, radii, values, shaded, shade_depth):
     """Composite anti-aliased discs over `image` (float32, modified in place).
 
-    A shaded disc is lit like a bead seen from above (brightest at its centre); an unshaded
-    one is flat. Coverage is the disc's overlap with each pixel to first order.
+    A shaded disc is lit like a bead seen from above, darkening towards its rim by the
+    fraction shade_depth; an unshaded one is flat. Coverage is the disc's overlap with each
+    pixel to first order.
     """
     ny, nx = image.shape
     for g in range(xs.shape[0]):
@@ -32,7 +33,7 @@ def draw_discs(image, xs, ys, radii, values, shaded):
                     alpha = 1.0
                 if shaded[g]:
                     q = 1.0 - rho2 * inv
-                    level = val * (0.35 + 0.65 * np.sqrt(q if q > 0.0 else 0.0))
+                    level = val * (1.0 - shade_depth * (1.0 - np.sqrt(q if q > 0.0 else 0.0)))
                 else:
                     level = val
                 image[i, j] = image[i, j] * (1.0 - alpha) + alpha * level

@@ -35,6 +35,12 @@ from granflow.zones import Eq3
 log = logging.getLogger(__name__)
 
 BACKGROUND = {"annulus": 0.08, "inner_top": 0.55, "rim": 0.30, "wall": 0.04}
+BEAD_LEVEL = 0.8  # mean bead brightness; synth.contrast scales every departure from it
+
+
+def _contrast_levels(contrast: float) -> tuple[float, float]:
+    """(level of the gaps between beads, shading depth) at texture contrast `contrast`."""
+    return (BEAD_LEVEL - contrast * (BEAD_LEVEL - BACKGROUND["annulus"]), 0.65 * contrast)
 
 
 def omega_norm_function(cfg: dict):
@@ -96,7 +102,7 @@ def _grain_rings(cfg, rng, omega_norm):
     diam = d * np.clip(1.0 + 0.15 * rng.standard_normal(r.size), 0.6, 1.4)
     # a bead never pokes through a wall
     r = np.clip(r, c["r_inner"] + diam / 2, c["r_outer"] - diam / 2)
-    value = rng.uniform(0.6, 1.0, r.size)
+    value = BEAD_LEVEL + s["contrast"] * (rng.uniform(0.6, 1.0, r.size) - BEAD_LEVEL)
     return r, theta, diam / 2, value, omega_norm(r) * c["omega"]
 
 
@@ -106,7 +112,8 @@ def _marks(rng, n, r_lo, r_hi, size_lo, size_hi, value_lo, value_hi, omega):
             rng.uniform(value_lo, value_hi, n))
 
 
-def _grain_weight(x: np.ndarray, radius: float, value: float, sigma: float) -> np.ndarray:
+def _grain_weight(x: np.ndarray, radius: float, value: float, sigma: float,
+                  contrast: float) -> np.ndarray:
     """Gradient energy along the circle of one bead's image, at radial offsets x (mm) from
     its centre, seen at resolution sigma (mm): what the bead adds to a correlation peak's
     curvature there."""
@@ -114,8 +121,9 @@ def _grain_weight(x: np.ndarray, radius: float, value: float, sigma: float) -> n
     xx = np.arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
     rho2 = (xx[:, None] ** 2 + y[None, :] ** 2) / radius**2
     inside = rho2 < 1
-    shade = value * (0.35 + 0.65 * np.sqrt(np.clip(1 - rho2, 0, None)))
-    img = np.where(inside, shade, BACKGROUND["annulus"])
+    gap, depth = _contrast_levels(contrast)
+    shade = value * (1 - depth * (1 - np.sqrt(np.clip(1 - rho2, 0, None))))
+    img = np.where(inside, shade, gap)
     from scipy.ndimage import gaussian_filter
 
     img = gaussian_filter(img, 4.0, mode="nearest")  # sigma in grid steps of sigma / 4
@@ -135,7 +143,8 @@ def _truth(cfg, r, radius, value, omega, omega_norm):
     reach = radius + 4 * sigma
     for g in range(r.size):
         lo, hi = np.searchsorted(grid, [r[g] - reach[g], r[g] + reach[g]])
-        w = _grain_weight(grid[lo:hi] - r[g], radius[g], value[g], sigma)
+        w = _grain_weight(grid[lo:hi] - r[g], radius[g], value[g], sigma,
+                          cfg["synth"]["contrast"])
         num[lo:hi] += w * omega[g]
         den[lo:hi] += w
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -181,7 +190,7 @@ def build_scene(cfg: dict) -> Scene:
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
     rho = np.hypot(xx - centre[0], yy - centre[1]) * mm
     background = np.full((size, size), BACKGROUND["rim"], np.float32)
-    background[rho < c["r_outer"]] = BACKGROUND["annulus"]
+    background[rho < c["r_outer"]] = _contrast_levels(s["contrast"])[0]
     background[rho < c["r_inner"]] = BACKGROUND["inner_top"]
     wall = ((rho >= c["r_inner"] - 1.0) & (rho < c["r_inner"])) | (
         (rho >= c["r_outer"]) & (rho < c["r_outer"] + 1.5))
@@ -210,11 +219,14 @@ class Renderer:
         self.s = cfg["synth"]
         self.rng = np.random.default_rng([self.s["seed"], 1])
         self.theta0 = scene.theta0.copy()
+        self.value = scene.value.copy()
+        self.d_bulk = cfg["cell"]["d_bulk"]
         self.grains = np.flatnonzero(scene.is_grain)
         max_px = np.max(np.abs(scene.omega) * scene.r) / scene.mm_per_px / scene.fps
         self.substeps = 1 if self.s["blur"] == 0 else int(np.clip(
             np.ceil(self.s["blur"] * max_px / 0.5), 2, 16))
         self.radius_px = (scene.radius / scene.mm_per_px).astype(np.float64)
+        self.shade_depth = _contrast_levels(self.s["contrast"])[1]
 
     def _draw(self, t: float, jitter_x, jitter_y) -> np.ndarray:
         sc = self.scene
@@ -222,15 +234,19 @@ class Renderer:
         x = sc.centre[0] + sc.r * np.cos(theta) / sc.mm_per_px + jitter_x
         y = sc.centre[1] - sc.r * np.sin(theta) / sc.mm_per_px + jitter_y
         img = sc.background.copy()
-        _render.draw_discs(img, x, y, self.radius_px, sc.value, sc.shaded)
+        _render.draw_discs(img, x, y, self.radius_px, self.value, sc.shaded, self.shade_depth)
         return img
 
     def frame(self, k: int) -> np.ndarray:
         sc, s = self.scene, self.s
         t = k / sc.fps
         if s["renew"] > 0 and k > 0:
+            # a bead sinks and another surfaces in its place: new brightness, a slightly
+            # different seat; the slot's radius, and so its omega, stays
             hit = self.grains[self.rng.random(self.grains.size) < s["renew"]]
-            self.theta0[hit] = self.rng.uniform(0, 2 * np.pi, hit.size) - sc.omega[hit] * t
+            self.value[hit] = BEAD_LEVEL + s["contrast"] * (
+                self.rng.uniform(0.6, 1.0, hit.size) - BEAD_LEVEL)
+            self.theta0[hit] += 0.1 * self.d_bulk * self.rng.standard_normal(hit.size) / sc.r[hit]
         jx = np.zeros(sc.r.size)
         jy = np.zeros(sc.r.size)
         if s["jitter"] > 0:

@@ -89,8 +89,7 @@ def _robust_circle(x, y):
     return cx, cy, r, float(np.sqrt(np.mean(resid**2))), int(keep.sum())
 
 
-def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float) -> AxisFit:
-    """The axis and both wall radii, in pixels, from the mean frame."""
+def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
     import cv2
 
     ny, nx = mean.shape
@@ -101,11 +100,19 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float) -> AxisFit
                                param1=60, param2=20, minRadius=int(0.9 * r_outer_px),
                                maxRadius=int(1.1 * r_outer_px) + 1)
     if circles is not None:
-        cx, cy = float(circles[0, 0, 0]), float(circles[0, 0, 1])
-    else:
-        cx, cy = (nx - 1) / 2, (ny - 1) / 2
-        log.info("auto axis: no Hough circle near R_o = %.0f px; starting from the frame "
-                 "centre", r_outer_px)
+        return float(circles[0, 0, 0]), float(circles[0, 0, 1])
+    log.info("auto axis: no Hough circle near R_o = %.0f px; starting from the frame centre",
+             r_outer_px)
+    return (nx - 1) / 2, (ny - 1) / 2
+
+
+def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
+              start: tuple[float, float] | None = None) -> AxisFit:
+    """The axis and both wall radii, in pixels, from the mean frame; the search starts at
+    `start` if given, else at a Hough circle."""
+    import cv2
+
+    cx, cy = start if start is not None else _hough_start(mean, r_outer_px)
     smooth = cv2.GaussianBlur(mean, (0, 0), 1.0)
     fits: dict[str, tuple] = {}
     for _ in range(2):  # a second pass from the refined centre

@@ -30,22 +30,6 @@ FLAG_NAMES = {FLAG_NO_TEXTURE: "no texture", FLAG_OUT_OF_RANGE: "beyond search r
               FLAG_BAD_PEAK: "peak failed validation"}
 
 
-def spectral_error(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s: float) -> float:
-    """Standard error of the peak position from the scatter of the angular modes.
-
-    At the peak, sum_m g_m = 0 with g_m = d/ds of mode m's share of the correlation. For a
-    random texture the modes are independent, so var(s) = sum_m g_m^2 / c''(s)^2 (the
-    sandwich estimator). It sees what subsets in time cannot: a ring's own grain
-    configuration, which hardly changes within a short recording.
-    """
-    k = 2 * math.pi * modes / n_theta
-    z = spectrum * np.exp(1j * k * s)
-    curvature = -np.sum(k * k * z.real)
-    if curvature >= 0:
-        return math.inf
-    return float(math.sqrt(np.sum((k * z.imag) ** 2)) / -curvature)
-
-
 def refine_peak(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s0: float,
                 iterations: int = 6) -> float:
     """Newton iterations for the maximum of the band-limited correlation near s0."""
@@ -165,9 +149,7 @@ class CorrelationAccumulator:
 @dataclass
 class RingEstimate:
     shift: np.ndarray  # samples per frame (signed), NaN where flagged
-    shift_err: np.ndarray  # samples per frame: the larger of the two below
-    shift_err_subsets: np.ndarray  # from independent subsets of frame pairs
-    shift_err_modes: np.ndarray  # from the scatter of the angular modes
+    shift_err: np.ndarray  # samples per frame, from independent subsets of frame pairs
     lag: np.ndarray  # chosen lag, frames (0 where none)
     ratio: np.ndarray
     strength: np.ndarray
@@ -181,15 +163,16 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
                    subset_pairs: np.ndarray | None = None) -> RingEstimate:
     """Each ring's displacement per frame, from cross-spectrum sums cross[lag, ring, mode].
 
-    Lags are tried from the shortest: each next lag is taken while the displacement it
+    Lags are tried from the shortest: each next lag is tried while the displacement it
     predicts stays within target_shift and its peak (sought around that prediction) passes
-    validation. The first lag may search +-max_shift. Errors come from the subsets.
+    validation; the first lag may search +-max_shift. Of the lags tried, the longest whose
+    error from the subsets is within twice the smallest is kept, so that a texture that
+    decorrelates (beads renewed at the surface, jitter) keeps the ring on short lags.
     """
     s = acc.sampler
     n = s.n_rings
-    out = RingEstimate(np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan),
-                       np.full(n, np.nan), np.zeros(n, int), np.full(n, np.nan),
-                       np.full(n, np.nan), np.zeros(n, int))
+    out = RingEstimate(np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, int),
+                       np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, int))
     usable = [li for li, lag in enumerate(acc.lags) if pairs[li] > 0
               and (acc.frames == 0 or lag <= max(1, acc.frames // 3))]
     for k in range(n):
@@ -198,40 +181,46 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
             continue
         power = acc.band_power(k)
         excl = max(2.0, s.grain_samples[k])
-        chosen = None
+        band = slice(s.mode_lo[k], s.mode_hi[k] + 1)
+        modes = np.arange(s.mode_lo[k], s.mode_hi[k] + 1)
+        candidates = []  # (error per frame, lag, peak)
         for li in usable:
             lag = acc.lags[li]
-            if chosen is None:
+            if not candidates:
                 centre, half = 0.0, max_shift * 1.0
             else:
-                centre = chosen[1].shift * lag / chosen[0]
+                last_lag, last = candidates[-1][1], candidates[-1][2]
+                centre = last.shift * lag / last_lag
                 if abs(centre) > target_shift:
                     break
                 half = max(2.0, 0.25 * abs(centre), excl / 2)
             peak = find_peak(cross[li, k], power * pairs[li], s.mode_lo[k], s.mode_hi[k],
                              s.n_theta, centre, half, excl)
             if peak.ratio < min_ratio or peak.at_edge:
-                if chosen is None:
+                if not candidates:
                     out.flag[k] = FLAG_OUT_OF_RANGE if peak.at_edge else FLAG_BAD_PEAK
                     out.ratio[k] = peak.ratio
                 break
-            chosen = (lag, peak, li)
-        if chosen is None:
+            err = math.nan
+            if subset_cross is not None:
+                shifts = [refine_peak(2 * subset_cross[j, li, k, band], modes, s.n_theta,
+                                      peak.shift)
+                          for j in range(subset_cross.shape[0]) if subset_pairs[j, li] > 0]
+                if len(shifts) >= 2:
+                    err = np.std(shifts, ddof=1) / math.sqrt(len(shifts)) / lag
+            candidates.append((err, lag, peak))
+        if not candidates:
             continue
-        lag, peak, li = chosen
+        # the longest lag whose error is within twice the smallest: statistically as good,
+        # and biases fixed in samples (interpolation) shrink as 1/lag
+        errors = np.array([c[0] for c in candidates])
+        best = len(candidates) - 1
+        if np.isfinite(errors).any():
+            best = int(np.flatnonzero(errors <= 2 * np.nanmin(errors))[-1])
+        err, lag, peak = candidates[best]
         out.shift[k] = peak.shift / lag
+        out.shift_err[k] = err
         out.lag[k] = lag
         out.ratio[k] = peak.ratio
         out.strength[k] = peak.strength
-        band = slice(s.mode_lo[k], s.mode_hi[k] + 1)
-        modes = np.arange(s.mode_lo[k], s.mode_hi[k] + 1)
-        out.shift_err_modes[k] = spectral_error(2 * cross[li, k, band], modes, s.n_theta,
-                                                peak.shift) / lag
-        if subset_cross is not None:
-            shifts = [refine_peak(2 * subset_cross[j, li, k, band], modes, s.n_theta,
-                                  peak.shift)
-                      for j in range(subset_cross.shape[0]) if subset_pairs[j, li] > 0]
-            if len(shifts) >= 2:
-                out.shift_err_subsets[k] = np.std(shifts, ddof=1) / math.sqrt(len(shifts)) / lag
-        out.shift_err[k] = np.fmax(out.shift_err_modes[k], out.shift_err_subsets[k])
     return out

@@ -60,12 +60,20 @@ class PolarSampler:
         self.ring_edges = np.linspace(r_lo, r_hi, n_rings + 1)
         self.ring_r = 0.5 * (self.ring_edges[:-1] + self.ring_edges[1:])
         n_rows = max(n_rings, int(math.ceil((r_hi - r_lo) / mm_w)))
-        self.row_r = r_lo + (np.arange(n_rows) + 0.5) * (r_hi - r_lo) / n_rows  # mm
+        row_r = r_lo + (np.arange(n_rows) + 0.5) * (r_hi - r_lo) / n_rows  # mm
+        # Rows whose (prefiltered) samples reach a wall's edge see its static pixel pattern,
+        # which pulls the correlation to zero shift; the ring keeps its extent, and beads move
+        # rigidly, so the ring's other rows see the same beads.
+        guard = (2 * prefilter + 0.5) * mm_w
+        self.row_r = row_r[(row_r > r_inner + guard) & (row_r < r_outer - guard)]
+        if self.row_r.size < n_rings:
+            raise InputError("the gap is too narrow for the rings at this resolution")
         ring_of_row = np.minimum(np.searchsorted(self.ring_edges, self.row_r, "right") - 1,
                                  n_rings - 1)
         if np.any(np.bincount(ring_of_row, minlength=n_rings) == 0):
-            raise InputError(f"piv.ring_width = {ring_width:g} mm is narrower than a working "
-                             f"pixel ({mm_w:.3g} mm); widen the rings")
+            raise InputError(f"piv.ring_width = {ring_width:g} mm leaves a ring without sample "
+                             f"rows (working pixel {mm_w:.3g} mm, wall guard {guard:.3g} mm); "
+                             "widen the rings")
         self.ring_start = np.searchsorted(ring_of_row, np.arange(n_rings + 1)).astype(np.int64)
         self.n_theta = sfft.next_fast_len(int(math.ceil(2 * math.pi * r_outer / mm_w)),
                                           real=True)

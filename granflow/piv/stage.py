@@ -35,13 +35,31 @@ def _setting(cfg, key: str, from_file):
 
 
 def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
+    """The axis: given (config, or the recording's metadata) and refined from the walls
+    unless piv.refine_center is false, or found from the walls ("auto")."""
+    c = cfg["cell"]
+    r_i, r_o = c["r_inner"] / mm_per_px, c["r_outer"] / mm_per_px
     centre = _setting(cfg, "camera.center_px", info.center_px)
     if centre != "auto":
+        given = (float(centre[0]), float(centre[1]))
         method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
-        return Calibration((float(centre[0]), float(centre[1])), mm_per_px, method)
-    c = cfg["cell"]
-    fit = find_axis(mean_frame(iter(source), 50), c["r_inner"] / mm_per_px,
-                    c["r_outer"] / mm_per_px)
+        if not cfg["piv"]["refine_center"]:
+            return Calibration(given, mm_per_px, method)
+        try:
+            fit = find_axis(mean_frame(iter(source), 50), r_i, r_o, start=given)
+        except InputError:
+            log.warning("piv: the walls could not be fitted; using the given axis (%.2f, "
+                        "%.2f) px as it is", *given)
+            return Calibration(given, mm_per_px, method)
+        moved = math.hypot(fit.center_px[0] - given[0], fit.center_px[1] - given[1])
+        if moved > max(5.0, 0.02 * r_o):
+            log.warning("piv: the walls put the axis %.1f px from the given (%.2f, %.2f) px; "
+                        "keeping the given axis", moved, *given)
+            return Calibration(given, mm_per_px, method)
+        log.info("piv: axis refined from the walls by %.2f px to (%.2f, %.2f) px", moved,
+                 *fit.center_px)
+        return Calibration(fit.center_px, mm_per_px, method + "+walls")
+    fit = find_axis(mean_frame(iter(source), 50), r_i, r_o)
     log.info("auto axis: centre (%.2f, %.2f) px, walls at %.1f and %.1f px (%.2f and %.2f mm "
              "at %g mm/px), edge residual %.2f px", *fit.center_px, fit.r_inner_px,
              fit.r_outer_px, fit.r_inner_px * mm_per_px, fit.r_outer_px * mm_per_px,
@@ -91,7 +109,9 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     to_omega = 2 * math.pi / sampler.n_theta * fps  # samples per frame -> rad/s
     sign = _direction(p["direction"], est.shift)
     omega = sign * est.shift * to_omega
-    omega_err = est.shift_err * to_omega
+    omega_err_stat = est.shift_err * to_omega
+    omega_err_radius = radius_error(sampler, omega)
+    omega_err = np.hypot(omega_err_stat, omega_err_radius)
     for flag, name in FLAG_NAMES.items():
         n_bad = int(np.count_nonzero(est.flag & flag))
         if n_bad:
@@ -110,12 +130,12 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
         put(g, "r", sampler.ring_r, "mm", long_name="ring centre radius")
         put(g, "omega", omega, "rad/s", long_name="surface angular velocity")
         put(g, "omega_err", omega_err, "rad/s",
-            long_name="standard error: the larger of omega_err_subsets and omega_err_modes")
-        put(g, "omega_err_subsets", est.shift_err_subsets * to_omega, "rad/s",
-            long_name="standard error from independent subsets of frame pairs")
-        put(g, "omega_err_modes", est.shift_err_modes * to_omega, "rad/s",
-            long_name="standard error from the scatter of the angular modes (grain "
-                      "configuration and noise)")
+            long_name="standard error: omega_err_stat and omega_err_radius in quadrature")
+        put(g, "omega_err_stat", omega_err_stat, "rad/s",
+            long_name="statistical error from independent subsets of frame pairs")
+        put(g, "omega_err_radius", omega_err_radius, "rad/s",
+            long_name="from the radius a ring stands for, known to 1/sqrt(12) working px, "
+                      "times the local gradient")
         put(g, "omega_norm", omega / c["omega"], "1", long_name="omega / cell.omega")
         put(g, "r_lo", sampler.ring_edges[:-1], "mm")
         put(g, "r_hi", sampler.ring_edges[1:], "mm")
@@ -156,6 +176,16 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
                     out_dir / "piv_series.png")
     log.info("wrote %s", path)
     return path
+
+
+def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
+    """The error from where a ring's grains 'count' radially, known to about a pixel
+    (rms 1/sqrt(12) working px): that position error times the local gradient."""
+    grad = np.full(omega.shape, np.nan)
+    ok = np.isfinite(omega)
+    if ok.sum() >= 2:
+        grad[ok] = np.gradient(omega[ok], sampler.ring_r[ok])
+    return np.abs(grad) * sampler.mm_per_px_work / math.sqrt(12)
 
 
 def _direction(setting: str, shift: np.ndarray) -> float:
