@@ -93,9 +93,11 @@ class CorrelationAccumulator:
         self.power = np.zeros(shape)
         self.mean = np.zeros(sampler.n_rings)
         self.frames = 0
-        self.history: list[np.ndarray | None] = [None] * (max(lags) + 1)
+        self.history = np.zeros((max(lags) + 1, sampler.n_rows, sampler.n_modes),
+                                dtype=np.complex64)
         self.half = series_window // 2 if series_window else 0
-        self.block = np.zeros((len(lags),) + shape, dtype=np.complex128) if self.half else None
+        self.block = (np.zeros((1, len(lags)) + shape, dtype=np.complex128) if self.half
+                      else None)
         self.previous_block = None
         self.series: list[tuple[float, np.ndarray]] = []  # (first frame, cross sums)
 
@@ -110,22 +112,25 @@ class CorrelationAccumulator:
     def add(self, frame: np.ndarray) -> None:
         spec = self.sampler.spectrum(frame, self.workers)
         t = self.frames
-        _kernels.accumulate_power(self.power, self.mean, spec, self.sampler.ring_start)
-        for li, lag in enumerate(self.lags):
-            if lag > t:
-                break
-            past = self.history[(t - lag) % len(self.history)]
-            j = self._subset(t, lag)
-            _kernels.accumulate_cross(self.cross[j, li], spec, past, self.sampler.ring_start)
-            self.pairs[j, li] += 1
+        start = self.sampler.ring_start
+        _kernels.accumulate_power(self.power, self.mean, spec, start)
+        n_used = sum(1 for lag in self.lags if lag <= t)
+        if n_used:
+            size = self.history.shape[0]
+            slot = np.array([(t - lag) % size for lag in self.lags[:n_used]], dtype=np.int64)
+            target = np.array([self._subset(t, lag) for lag in self.lags[:n_used]],
+                              dtype=np.int64)
+            _kernels.accumulate_lags(self.cross, spec, self.history, slot, target, start)
+            self.pairs[target, np.arange(n_used)] += 1
             if self.block is not None:
-                _kernels.accumulate_cross(self.block[li], spec, past, self.sampler.ring_start)
-        self.history[t % len(self.history)] = spec
+                _kernels.accumulate_lags(self.block, spec, self.history, slot,
+                                         np.zeros(n_used, dtype=np.int64), start)
+        self.history[t % self.history.shape[0]] = spec
         self.frames += 1
         if self.half and self.frames % self.half == 0:
             if self.previous_block is not None:
-                start = self.frames - 2 * self.half
-                self.series.append((start, self.previous_block + self.block))
+                start_frame = self.frames - 2 * self.half
+                self.series.append((start_frame, (self.previous_block + self.block)[0]))
             self.previous_block = self.block
             self.block = np.zeros_like(self.previous_block)
 

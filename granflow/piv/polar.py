@@ -84,13 +84,14 @@ class PolarSampler:
         map_x = (cx + r_px * np.cos(theta)[None, :]).astype(np.float32)
         map_y = (cy - r_px * np.sin(theta)[None, :]).astype(np.float32)
         self.map1, self.map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
-        # band of angular modes kept per ring: wavelengths from a quarter bead to 4 beads
+        # band of angular modes kept per ring: wavelengths from a third of a bead (the
+        # prefilter leaves little below) to 4 beads (above: illumination, not texture)
         circumference = 2 * math.pi * self.ring_r
         self.n_modes = min(self.n_theta // 2 + 1,
-                           int(2 * math.pi * r_outer / (d_bulk / 4)) + 2)
+                           int(2 * math.pi * r_outer / (d_bulk / 3)) + 2)
         self.mode_lo = np.maximum(1, np.ceil(circumference / (4 * d_bulk))).astype(int)
         self.mode_hi = np.minimum(self.n_modes - 1,
-                                  np.floor(circumference / (d_bulk / 4))).astype(int)
+                                  np.floor(circumference / (d_bulk / 3))).astype(int)
         self.grain_samples = d_bulk / circumference * self.n_theta  # a bead, in samples
 
     @property

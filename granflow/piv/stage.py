@@ -68,8 +68,6 @@ def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
 
 
 def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
-    import numba
-
     p, c = cfg["piv"], cfg["cell"]
     source = open_frames(input_spec)
     info = source.info
@@ -85,7 +83,6 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
                            p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"])
     threads = resolve_threads(cfg["run"]["threads"])
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     log.info("piv: %s, %s frames of %d x %d px at %g fps, %g mm/px; working scale 1/%d, "
              "%d rings x %d angular samples", info.description, n_frames or "?",
              info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
