@@ -47,7 +47,8 @@ class Eq3:
         inner = self.a_i / self.b_i * (1.0 - np.exp(-self.b_i * (r - r_inner)))
         outer = self.a_o / self.b_o * (np.exp(-self.b_o * (r_outer - r))
                                         - np.exp(-self.b_o * (r_outer - r_inner)))
-        bulk = 0.5 * self.a_w * (erf((r - self.r_w) / self.xi) - erf((r_inner - self.r_w) / self.xi))
+        bulk = 0.5 * self.a_w * (erf((r - self.r_w) / self.xi)
+                                 - erf((r_inner - self.r_w) / self.xi))
         return inner + outer + bulk
 
     def omega(self, r, r_inner: float, r_outer: float, omega_inner: float = 1.0) -> np.ndarray:

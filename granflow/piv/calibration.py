@@ -119,7 +119,9 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         fits = {}
         for wall, r_expect in (("inner", r_inner_px), ("outer", r_outer_px)):
             fit = _robust_circle(*_edge_points(smooth, cx, cy, r_expect))
-            if fit is not None and abs(fit[2] - r_expect) < 0.12 * r_expect:
+            # a wall is a sharp circle: edges scattered over the search band are not one
+            if (fit is not None and abs(fit[2] - r_expect) < 0.12 * r_expect
+                    and fit[3] < max(2.0, 0.015 * r_expect)):
                 fits[wall] = fit
         if not fits:
             raise InputError("auto found no cell: no circular wall near the expected radii "

@@ -16,6 +16,7 @@ parabola or Gaussian to three samples, has no peak locking (measured in the test
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,7 +82,9 @@ class CorrelationAccumulator:
     """Streams frames; keeps only the last max(lags) spectra and fixed-size sums."""
 
     def __init__(self, sampler: PolarSampler, lags: list[int], n_frames: int | None,
-                 subsets: int, series_window: int, workers: int):
+                 subsets: int, series_window: int, workers: int,
+                 window_estimate: Callable[[CorrelationAccumulator, np.ndarray], np.ndarray]
+                 | None = None):
         self.sampler = sampler
         self.lags = lags
         self.n_frames = n_frames
@@ -99,7 +102,9 @@ class CorrelationAccumulator:
         self.block = (np.zeros((1, len(lags)) + shape, dtype=np.complex128) if self.half
                       else None)
         self.previous_block = None
-        self.series: list[tuple[float, np.ndarray]] = []  # (first frame, cross sums)
+        # each closed window is reduced at once to its shifts, so memory stays flat
+        self.window_estimate = window_estimate
+        self.series: list[tuple[int, np.ndarray]] = []  # (first frame, shift per ring)
 
     def _subset(self, t: int, lag: int) -> int:
         """Pairs go to contiguous time chunks by their midpoint (interleaved blocks of 16
@@ -128,9 +133,10 @@ class CorrelationAccumulator:
         self.history[t % self.history.shape[0]] = spec
         self.frames += 1
         if self.half and self.frames % self.half == 0:
-            if self.previous_block is not None:
-                start_frame = self.frames - 2 * self.half
-                self.series.append((start_frame, (self.previous_block + self.block)[0]))
+            if self.previous_block is not None and self.window_estimate is not None:
+                window = (self.previous_block + self.block)[0]
+                self.series.append((self.frames - 2 * self.half,
+                                    self.window_estimate(self, window)))
             self.previous_block = self.block
             self.block = np.zeros_like(self.previous_block)
 

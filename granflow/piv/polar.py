@@ -4,7 +4,8 @@ The recording is first reduced by an integer factor (cv2.INTER_AREA) to about
 `samples_per_grain` pixels per bead, never enlarged: finer sampling adds cost, not
 information. A Gaussian of `prefilter` working pixels then makes the image smooth enough
 for bilinear sampling: without it the interpolation error, fixed to the pixel grid, pulls
-displacements towards zero (0.0008 Omega in rigid rotation; 0.0001 with it). Rows are 1 working pixel apart in r; theta is sampled at n_theta points
+displacements towards zero (0.0008 Omega in rigid rotation; 0.0001 with it).
+Rows are 1 working pixel apart in r; theta is sampled at n_theta points
 (counter-clockwise as displayed, at least one sample per working pixel at R_o), so a
 rotation by d theta is a shift of d theta * n_theta / (2 pi) samples along each row.
 """
@@ -29,6 +30,21 @@ class Calibration:
     method: str  # "config", "file" or "auto"
 
 
+def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float],
+               r_outer_px: float) -> None:
+    """The axis must lie in the frame and the outer wall inside it."""
+    ny, nx = frame_shape
+    cx, cy = centre
+    if not (0 <= cx < nx and 0 <= cy < ny):
+        raise InputError(f"the axis ({cx:.1f}, {cy:.1f}) px is outside the {nx} x {ny} px "
+                         "frame")
+    if (cx - r_outer_px < -0.5 or cy - r_outer_px < -0.5 or cx + r_outer_px > nx - 0.5
+            or cy + r_outer_px > ny - 0.5):
+        raise InputError(f"the outer wall (R_o = {r_outer_px:.0f} px around ({cx:.1f}, "
+                         f"{cy:.1f})) leaves the {nx} x {ny} px frame; check "
+                         "camera.center_px, camera.mm_per_px and cell.r_outer")
+
+
 class PolarSampler:
     def __init__(self, frame_shape: tuple[int, int], cal: Calibration, r_inner: float,
                  r_outer: float, ring_width: float, margin: float, d_bulk: float,
@@ -46,34 +62,29 @@ class PolarSampler:
         r_lo, r_hi = r_inner + margin, r_outer - margin
         if r_hi - r_lo < ring_width:
             raise InputError(f"piv.margin = {margin:g} mm leaves no ring between the walls")
-        reach = r_outer / cal.mm_per_px
-        cx0, cy0 = cal.center_px
-        if not (0 <= cx0 < nx and 0 <= cy0 < ny):
-            raise InputError(f"the axis ({cx0:.1f}, {cy0:.1f}) px is outside the "
-                             f"{nx} x {ny} px frame")
-        if cx0 - reach < -0.5 or cy0 - reach < -0.5 or cx0 + reach > nx - 0.5 \
-                or cy0 + reach > ny - 0.5:
-            raise InputError(f"the outer wall (R_o = {reach:.0f} px around ({cx0:.1f}, "
-                             f"{cy0:.1f})) leaves the {nx} x {ny} px frame; check "
-                             "camera.center_px, camera.mm_per_px and cell.r_outer")
+        check_axis(frame_shape, cal.center_px, r_outer / cal.mm_per_px)
         n_rings = max(1, round((r_hi - r_lo) / ring_width))
         self.ring_edges = np.linspace(r_lo, r_hi, n_rings + 1)
         self.ring_r = 0.5 * (self.ring_edges[:-1] + self.ring_edges[1:])
         n_rows = max(n_rings, int(math.ceil((r_hi - r_lo) / mm_w)))
         row_r = r_lo + (np.arange(n_rows) + 0.5) * (r_hi - r_lo) / n_rows  # mm
-        # Rows whose (prefiltered) samples reach a wall's edge see its static pixel pattern,
-        # which pulls the correlation to zero shift; the ring keeps its extent, and beads move
-        # rigidly, so the ring's other rows see the same beads.
-        guard = (2 * prefilter + 0.5) * mm_w
-        self.row_r = row_r[(row_r > r_inner + guard) & (row_r < r_outer - guard)]
-        if self.row_r.size < n_rings:
-            raise InputError("the gap is too narrow for the rings at this resolution")
-        ring_of_row = np.minimum(np.searchsorted(self.ring_edges, self.row_r, "right") - 1,
+        ring_of_row = np.minimum(np.searchsorted(self.ring_edges, row_r, "right") - 1,
                                  n_rings - 1)
+        # Rows whose (prefiltered) samples reach a wall's edge see its static pixel pattern,
+        # which pulls the correlation to zero shift. They are dropped, but a ring keeps at
+        # least its row farthest from the wall; beads move rigidly, so the ring's other rows
+        # see the same beads.
+        guard = (2 * prefilter + 0.5) * mm_w
+        clearance = np.minimum(row_r - r_inner, r_outer - row_r)
+        keep = clearance > guard
+        for k in range(n_rings):
+            mine = np.flatnonzero(ring_of_row == k)
+            if mine.size and not keep[mine].any():
+                keep[mine[np.argmax(clearance[mine])]] = True
+        self.row_r, ring_of_row = row_r[keep], ring_of_row[keep]
         if np.any(np.bincount(ring_of_row, minlength=n_rings) == 0):
-            raise InputError(f"piv.ring_width = {ring_width:g} mm leaves a ring without sample "
-                             f"rows (working pixel {mm_w:.3g} mm, wall guard {guard:.3g} mm); "
-                             "widen the rings")
+            raise InputError(f"piv.ring_width = {ring_width:g} mm is narrower than a working "
+                             f"pixel ({mm_w:.3g} mm); widen the rings")
         self.ring_start = np.searchsorted(ring_of_row, np.arange(n_rings + 1)).astype(np.int64)
         self.n_theta = sfft.next_fast_len(int(math.ceil(2 * math.pi * r_outer / mm_w)),
                                           real=True)

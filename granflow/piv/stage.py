@@ -20,7 +20,7 @@ from granflow.piv.correlation import (
     CorrelationAccumulator,
     estimate_rings,
 )
-from granflow.piv.polar import Calibration, PolarSampler
+from granflow.piv.polar import Calibration, PolarSampler, check_axis
 from granflow.store import Provenance, atomic_path, mark_nxdata, put, save_figure, write_result
 
 log = logging.getLogger(__name__)
@@ -42,11 +42,13 @@ def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
     centre = _setting(cfg, "camera.center_px", info.center_px)
     if centre != "auto":
         given = (float(centre[0]), float(centre[1]))
+        check_axis(info.shape, given, r_o)
         method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
         if not cfg["piv"]["refine_center"]:
             return Calibration(given, mm_per_px, method)
+        mean = mean_frame(iter(source), 50)
         try:
-            fit = find_axis(mean_frame(iter(source), 50), r_i, r_o, start=given)
+            fit = find_axis(mean, r_i, r_o, start=given)
         except InputError:
             log.warning("piv: the walls could not be fitted; using the given axis (%.2f, "
                         "%.2f) px as it is", *given)
@@ -87,8 +89,14 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
              "%d rings x %d angular samples", info.description, n_frames or "?",
              info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
              sampler.n_theta)
+    def window_shifts(acc: CorrelationAccumulator, cross: np.ndarray) -> np.ndarray:
+        est = estimate_rings(acc, cross, np.ones(len(acc.lags), int), p["target_shift"],
+                             p["max_shift"], p["min_peak_ratio"], acc.contrast(),
+                             p["min_contrast"])
+        return est.shift
+
     acc = CorrelationAccumulator(sampler, p["lags"], n_frames, p["subsets"], p["series_window"],
-                                 workers=threads)
+                                 workers=threads, window_estimate=window_shifts)
     bar = ctx.progress(n_frames or 0, "piv", "frames")
     for frame in source:
         acc.add(frame)
@@ -113,8 +121,11 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
         n_bad = int(np.count_nonzero(est.flag & flag))
         if n_bad:
             log.warning("piv: %d of %d rings flagged: %s", n_bad, sampler.n_rings, name)
-    series = _series(acc, p, contrast, sign * to_omega, fps) if p["series_window"] else None
-    if p["series_window"] and not series:
+    series = None
+    if acc.series:
+        series = (np.array([(start + p["series_window"] / 2) / fps for start, _ in acc.series]),
+                  np.array([shift for _, shift in acc.series]) * sign * to_omega)
+    if p["series_window"] and series is None:
         log.warning("piv: the recording is shorter than one series window (%d frames)",
                     p["series_window"])
 
@@ -192,16 +203,3 @@ def _direction(setting: str, shift: np.ndarray) -> float:
         return -1.0
     total = np.nansum(shift)
     return -1.0 if total < 0 else 1.0
-
-
-def _series(acc: CorrelationAccumulator, p: dict, contrast, scale: float, fps: float):
-    if not acc.series:
-        return None
-    times, rows = [], []
-    for start, cross in acc.series:
-        pairs = np.full(len(acc.lags), 1)
-        est = estimate_rings(acc, cross, pairs, p["target_shift"], p["max_shift"],
-                             p["min_peak_ratio"], contrast, p["min_contrast"])
-        times.append((start + p["series_window"] / 2) / fps)
-        rows.append(est.shift * scale)
-    return np.array(times), np.array(rows)

@@ -1,0 +1,98 @@
+"""`granflow piv` and `granflow synth` from the command line: outputs and refusals."""
+
+import h5py
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from granflow.cli import main
+
+SMALL = ["--set", "camera.mm_per_px=0.5", "--set", "synth.frames=12", "-q"]
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("small")
+    result = CliRunner().invoke(main, ["synth", "-o", str(out), *SMALL, "--set",
+                                       "synth.video=true", "--set", "synth.png=true"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_synth_writes_frames_video_and_pngs(small):
+    with h5py.File(small / "frames.h5") as f:
+        frames = f["frames"]
+        assert frames.dtype == np.uint8 and frames.shape[0] == 12
+        for key in ("fps", "mm_per_px", "center_px"):
+            assert key in frames.attrs
+        assert f["truth/omega"].attrs["units"] == "rad/s"
+    assert (small / "frames.mkv").stat().st_size > 0
+    assert len(list((small / "frames_png").glob("*.png"))) == 12
+
+
+@pytest.mark.parametrize("source", ["frames.h5", "frames.mkv", "frames_png"])
+def test_piv_reads_every_form_of_the_same_recording(small, tmp_path, source):
+    # the video and PNGs carry no metadata: give scale and axis
+    with h5py.File(small / "frames.h5") as f:
+        cx, cy = f.attrs["center_px"]
+    result = CliRunner().invoke(main, ["piv", str(small / source), "-o", str(tmp_path), "-q",
+                                       "--set", "camera.mm_per_px=0.5", "--set",
+                                       f"camera.center_px=[{cx},{cy}]"])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(tmp_path / "profile.csv")
+    assert list(table.columns[:3]) == ["r_mm", "omega", "omega_err"]
+    with h5py.File(tmp_path / "piv.h5") as f:
+        np.testing.assert_allclose(f["profile/omega"][()], table["omega"], rtol=1e-6)
+        assert f["profile"].attrs["NX_class"] == "NXdata"
+        assert f["profile/r"].attrs["units"] == "mm"
+    assert (tmp_path / "piv.png").stat().st_size > 0
+
+
+def _bad(tmp_path, spec, *args):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["piv", str(spec), "-o", str(out), "-q", *args])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith("granflow: error:") and "Traceback" not in result.output
+    assert not (out / "piv.h5").exists()
+    return result.output
+
+
+def test_piv_refuses_bad_recordings(small, tmp_path, rng):
+    junk = tmp_path / "junk.avi"
+    junk.write_bytes(b"\x00garbage" * 1000)
+    assert "cannot read video" in _bad(tmp_path, junk)
+    (tmp_path / "empty").mkdir()
+    assert "no images" in _bad(tmp_path, tmp_path / "empty")
+    two = tmp_path / "two.h5"
+    with h5py.File(small / "frames.h5") as f, h5py.File(two, "w") as g:
+        g["frames"] = f["frames"][:2]
+        g["frames"].attrs["mm_per_px"] = 0.5
+    assert "at least 3" in _bad(tmp_path, two)
+    frames = small / "frames.h5"
+    assert "outside" in _bad(tmp_path, frames, "--set", "camera.center_px=[5000,10]")
+    assert "leaves the" in _bad(tmp_path, frames, "--set", "camera.mm_per_px=0.1")
+    noise = tmp_path / "noise.h5"
+    with h5py.File(noise, "w") as g:
+        g["frames"] = (rng.random((5, 420, 420)) * 255).astype(np.uint8)
+    assert "auto found no cell" in _bad(tmp_path, noise, "--set", "camera.mm_per_px=0.5")
+
+
+def test_mixed_frame_sizes_are_refused_midway(small, tmp_path):
+    import cv2
+
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    with h5py.File(small / "frames.h5") as f:
+        for k in range(6):
+            cv2.imwrite(str(folder / f"{k}.png"), f["frames"][k] if k < 4 else f["frames"][k][:-8])
+        cx, cy = f.attrs["center_px"]
+    msg = _bad(tmp_path, folder, "--set", "camera.mm_per_px=0.5", "--set",
+               f"camera.center_px=[{cx},{cy}]")
+    assert "frame 4" in msg
+
+
+def test_synth_refuses_a_cell_that_does_not_fit(tmp_path):
+    result = CliRunner().invoke(main, ["synth", "-o", str(tmp_path), "-q", "--set",
+                                       "synth.size_px=100"])
+    assert result.exit_code == 2 and "does not fit" in result.output
