@@ -111,8 +111,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "prefilter": Key("float", 1.0, "px", "Gaussian anti-alias filter (working px) before "
                          "unwrapping; it removes the interpolation's pull towards zero shift",
                          low=0.0, high=5.0),
-        "lags": Key("float_list", [1, 2, 4, 8, 16, 32], "frames",
-                    "candidate frame lags, increasing", low=1.0),
+        "lags": Key("float_list", [1, 5, 25], "frames",
+                    "candidate frame lags, increasing (lags above a third of the recording "
+                    "are skipped)", low=1.0),
         "target_shift": _pos(6.0, "px", "largest displacement (working px) a lag may give"),
         "max_shift": _pos(20.0, "px", "search range of the shortest lag (working px)"),
         "min_peak_ratio": Key("float", 1.5, "1", "primary / secondary correlation peak",

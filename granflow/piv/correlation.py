@@ -115,7 +115,10 @@ class CorrelationAccumulator:
         return int(mid // 16) % self.subsets
 
     def add(self, frame: np.ndarray) -> None:
-        spec = self.sampler.spectrum(frame, self.workers)
+        self.add_spectrum(self.sampler.spectrum(frame, self.workers))
+
+    def add_spectrum(self, spec: np.ndarray) -> None:
+        """Accumulate the next frame, given its angular spectrum (PolarSampler.spectrum)."""
         t = self.frames
         start = self.sampler.ring_start
         _kernels.accumulate_power(self.power, self.mean, spec, start)

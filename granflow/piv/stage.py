@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import collections
+import itertools
 import logging
 import math
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import h5py
@@ -98,11 +101,9 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     acc = CorrelationAccumulator(sampler, p["lags"], n_frames, p["subsets"], p["series_window"],
                                  workers=threads, window_estimate=window_shifts)
     bar = ctx.progress(n_frames or 0, "piv", "frames")
-    for frame in source:
-        acc.add(frame)
+    for spec in _spectra(source, sampler, n_frames, threads):
+        acc.add_spectrum(spec)
         bar.advance()
-        if n_frames is not None and acc.frames >= n_frames:
-            break
     bar.close()
     if acc.frames < 3:
         raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
@@ -184,6 +185,33 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
                     out_dir / "piv_series.png")
     log.info("wrote %s", path)
     return path
+
+
+def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
+    """The frames' angular spectra, in order. With more than one thread, frames ahead are
+    unwrapped and transformed on `threads` workers (OpenCV kept single-threaded inside each,
+    which measured faster than sharing its pool) while the caller accumulates; the
+    accumulation stays in frame order, so the result does not depend on the thread count."""
+    import cv2
+
+    frames = itertools.islice(iter(source), n_frames)
+    if threads <= 1:
+        for frame in frames:
+            yield sampler.spectrum(frame, 1)
+        return
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            pending: collections.deque = collections.deque()
+            for frame in frames:
+                pending.append(pool.submit(sampler.spectrum, frame, 1))
+                if len(pending) > 2 * threads:  # a bounded look-ahead keeps memory flat
+                    yield pending.popleft().result()
+            while pending:
+                yield pending.popleft().result()
+    finally:
+        cv2.setNumThreads(cv_threads)
 
 
 def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
