@@ -111,7 +111,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "prefilter": Key("float", 1.0, "px", "Gaussian anti-alias filter (working px) before "
                          "unwrapping; it removes the interpolation's pull towards zero shift",
                          low=0.0, high=5.0),
-        "lags": Key("float_list", [1, 5, 25], "frames",
+        "lags": Key("float_list", [1, 3, 9, 27], "frames",
                     "candidate frame lags, increasing (lags above a third of the recording "
                     "are skipped)", low=1.0),
         "target_shift": _pos(6.0, "px", "largest displacement (working px) a lag may give"),
