@@ -7,6 +7,10 @@ STAMP := $(VENV)/.installed
 .PHONY: all install test lint bench clean
 
 all: $(STAMP)
+	$(BIN)/granflow synth -c configs/synth-default.toml -o runs/synth
+	$(BIN)/granflow piv runs/synth/frames.h5 -o runs/piv-synth
+	$(BIN)/granflow piv data-samples/cell-sample.mkv -c configs/sample-recording.toml \
+		-o runs/piv-sample
 	$(BIN)/granflow simulate -c configs/simulate-sweep.toml -o runs/simulate
 
 $(STAMP): pyproject.toml
@@ -25,7 +29,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python benchmarks/bench_band.py
+	$(BIN)/python benchmarks/bench_piv.py
+	$(BIN)/python benchmarks/piv_stability.py
 
 clean:
 	rm -rf runs benchmarks/results

@@ -56,6 +56,8 @@ def granflow_piv(cfg, scene, frames, threads=2):
 def rms_against_truth(scene, edges, omega):
     truth = ring_truth(scene.truth_r, scene.truth_omega, scene.truth_weight, edges)
     ok = np.isfinite(omega)
+    if not ok.any():
+        return float("nan"), int(omega.size)
     return float(np.sqrt(np.mean(((omega[ok] - truth[ok]) / OMEGA) ** 2))), int((~ok).sum())
 
 

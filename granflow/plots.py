@@ -65,14 +65,18 @@ def simulate_fields(mu_rel: list[float], fill_height: list[float], results,
     return fig
 
 
-def piv_profile(r, omega_norm, err_norm, flag, lag, source: str) -> plt.Figure:
-    """omega/Omega with error bars, the strain rate, and the lag used per ring."""
+def piv_profile(r, omega_norm, err_norm, flag, lag, source: str,
+                truth_norm=None) -> plt.Figure:
+    """omega/Omega with error bars (and the truth of a synthetic scene), the strain rate,
+    and the lag used per ring."""
     fig, (ax_w, ax_s, ax_l) = plt.subplots(
         3, 1, figsize=(7, 8), sharex=True, constrained_layout=True,
         gridspec_kw={"height_ratios": [3, 2, 1]})
     ok = flag == 0
     ax_w.errorbar(r[ok], omega_norm[ok], yerr=2 * err_norm[ok], fmt="o", ms=3, capsize=2,
                   label="PIV (±2 s.e.)")
+    if truth_norm is not None:
+        ax_w.plot(r, truth_norm, "k-", lw=0.8, label="synthetic truth")
     if (~ok).any():
         ax_w.plot(r[~ok], np.zeros((~ok).sum()), "rx", label="flagged ring")
     ax_w.set(ylabel="ω/Ω", title=f"surface profile: {source}")

@@ -178,8 +178,11 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
 
         pd.DataFrame({"r_mm": sampler.ring_r, "omega": omega, "omega_err": omega_err,
                       "flag": est.flag}).to_csv(tmp, index=False, float_format="%.8g")
+    truth = _synthetic_truth(input_spec, sampler)
     save_figure(plots.piv_profile(sampler.ring_r, omega / c["omega"], omega_err / c["omega"],
-                                  est.flag, est.lag, info.description), out_dir / "piv.png")
+                                  est.flag, est.lag, info.description,
+                                  None if truth is None else truth / c["omega"]),
+                out_dir / "piv.png")
     if series:
         save_figure(plots.piv_series(series[0], sampler.ring_r, series[1] / c["omega"]),
                     out_dir / "piv_series.png")
@@ -212,6 +215,20 @@ def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
                 yield pending.popleft().result()
     finally:
         cv2.setNumThreads(cv_threads)
+
+
+def _synthetic_truth(input_spec: str, sampler: PolarSampler) -> np.ndarray | None:
+    """The rings' true omega when the input is a `granflow synth` file, else None."""
+    from granflow.frames.synth import ring_truth
+
+    path = Path(str(input_spec).split(":", 1)[0])
+    if path.suffix.lower() not in (".h5", ".hdf5"):
+        return None
+    with h5py.File(path, "r") as f:
+        if "truth" not in f:
+            return None
+        t = f["truth"]
+        return ring_truth(t["r"][()], t["omega"][()], t["weight"][()], sampler.ring_edges)
 
 
 def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
