@@ -65,8 +65,10 @@ def main():
         ax.semilogy([r["value"] for r in rows], [max(r["rms"], 1e-5) for r in rows], "o-")
         for r in rows:
             if r["flagged"]:
-                ax.annotate(f"{r['flagged']} flagged", (r["value"], max(r["rms"], 1e-5)),
-                            fontsize=7)
+                # a ring flagged is not measured: marked, at the limit if nothing is left
+                y = r["rms"] if np.isfinite(r["rms"]) else 2 * LIMIT
+                ax.plot(r["value"], y, "rx")
+                ax.annotate(f"{r['flagged']} flagged", (r["value"], y), fontsize=7)
         ax.axhline(LIMIT, color="r", lw=0.8, ls="--")
         ax.set(xlabel=key, ylabel="RMS error of ω/Ω")
     fig.suptitle("granflow piv: error against the truth as one effect grows "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from granflow.errors import InputError
 from granflow.progress import Progress
 
 
@@ -24,3 +25,12 @@ def resolve_threads(requested: int) -> int:
 
 def physical_memory_bytes() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_memory(need: int, fraction: float, advice: str) -> None:
+    """Refuse, before allocating, work estimated to need more than `fraction` of RAM."""
+    avail = fraction * physical_memory_bytes()
+    if need > avail:
+        raise InputError(
+            f"this run needs about {need / 2**30:.1f} GiB, more than run.memory_fraction = "
+            f"{fraction:g} of this machine's memory ({avail / 2**30:.1f} GiB); {advice}")

@@ -22,8 +22,7 @@ from granflow.band import (
     zone_fractions_from_counts,
 )
 from granflow.band.lattice import BYTES_PER_NODE
-from granflow.context import RunContext, physical_memory_bytes, resolve_threads
-from granflow.errors import InputError
+from granflow.context import RunContext, check_memory, resolve_threads
 from granflow.parallel import Cancelled, map_threads
 from granflow.store import Provenance, linked_nxdata, put, save_figure, write_result
 
@@ -58,15 +57,6 @@ def estimate_memory(lattices: list[Lattice], threads: int, field: bool) -> int:
     return work + results + fields
 
 
-def check_memory(need: int, fraction: float) -> None:
-    avail = fraction * physical_memory_bytes()
-    if need > avail:
-        raise InputError(
-            f"this run needs about {need / 2**30:.1f} GiB, more than run.memory_fraction = "
-            f"{fraction:g} of this machine's memory ({avail / 2**30:.1f} GiB); use a larger "
-            "model.cell_size or a smaller sweep")
-
-
 def _deterministic_result(lat: Lattice) -> PointResult:
     """The single minimum band as a profile: a step at its surface end."""
     band = deterministic_band(lat)
@@ -85,7 +75,8 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
     sweep = Sweep.from_config(cfg)
     lattices = sweep.lattices(cfg)
     threads = resolve_threads(cfg["run"]["threads"])
-    check_memory(estimate_memory(lattices, threads, m["field"]), cfg["run"]["memory_fraction"])
+    check_memory(estimate_memory(lattices, threads, m["field"]), cfg["run"]["memory_fraction"],
+                 "use a larger model.cell_size or a smaller sweep")
     n_mu, n_h = len(sweep.mu_rel), len(sweep.fill_height)
     log.info("simulate: %d x %d points, lattice %d columns, cell %.3g mm, %d neighbours, "
              "%d threads", n_mu, n_h, lattices[0].n_r, m["cell_size"], m["neighbours"], threads)

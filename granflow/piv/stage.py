@@ -14,7 +14,7 @@ import numpy as np
 
 from granflow import config as config_mod
 from granflow import plots
-from granflow.context import RunContext, resolve_threads
+from granflow.context import RunContext, check_memory, resolve_threads
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo, open_frames
 from granflow.piv.calibration import find_axis, mean_frame
@@ -88,6 +88,14 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
                            p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"])
     threads = resolve_threads(cfg["run"]["threads"])
+    lags = [lag for lag in p["lags"] if n_frames is None or lag <= max(1, n_frames // 3)]
+    if not lags:
+        raise InputError(f"{info.description} has {n_frames} frames: too few for the lags "
+                         f"{p['lags']} (a lag may be at most a third of the recording)")
+    history = (max(lags) + 1 + 4 * threads) * sampler.n_rows * sampler.n_modes * 8
+    sums = (p["subsets"] + 2) * len(lags) * sampler.n_rings * sampler.n_modes * 16
+    check_memory(history + sums, cfg["run"]["memory_fraction"],
+                 "use shorter piv.lags, wider rings or fewer piv.samples_per_grain")
     log.info("piv: %s, %s frames of %d x %d px at %g fps, %g mm/px; working scale 1/%d, "
              "%d rings x %d angular samples", info.description, n_frames or "?",
              info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
@@ -98,7 +106,7 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
                              p["min_contrast"])
         return est.shift
 
-    acc = CorrelationAccumulator(sampler, p["lags"], n_frames, p["subsets"], p["series_window"],
+    acc = CorrelationAccumulator(sampler, lags, n_frames, p["subsets"], p["series_window"],
                                  workers=threads, window_estimate=window_shifts)
     bar = ctx.progress(n_frames or 0, "piv", "frames")
     for spec in _spectra(source, sampler, n_frames, threads):
