@@ -20,12 +20,6 @@ from granflow.errors import InputError
 log = logging.getLogger("granflow")
 
 
-def _version() -> str:
-    from importlib.metadata import version
-
-    return version("granflow")
-
-
 def _setup_logging(quiet: bool, verbose: int) -> None:
     level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
     handler = logging.StreamHandler(sys.stderr)

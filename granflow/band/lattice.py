@@ -125,9 +125,3 @@ class Lattice:
     def mean_weights(self) -> np.ndarray:
         """Every strength at its mean (mu_max / 2): the deterministic medium."""
         return 0.5 * self.mu_max * self.geometry
-
-    def column_of(self, node: int) -> int:
-        return int(node) % self.n_r
-
-    def memory_bytes(self) -> int:
-        return self.n_nodes * BYTES_PER_NODE
