@@ -96,3 +96,16 @@ def test_synth_refuses_a_cell_that_does_not_fit(tmp_path):
     result = CliRunner().invoke(main, ["synth", "-o", str(tmp_path), "-q", "--set",
                                        "synth.size_px=100"])
     assert result.exit_code == 2 and "does not fit" in result.output
+
+
+def test_piv_gives_identical_results_on_1_and_2_threads(small, tmp_path):
+    omegas = []
+    for threads in (1, 2):
+        out = tmp_path / f"t{threads}"
+        result = CliRunner().invoke(main, ["piv", str(small / "frames.h5"), "-o", str(out), "-q",
+                                           "--set", f"run.threads={threads}"])
+        assert result.exit_code == 0, result.output
+        with h5py.File(out / "piv.h5") as f:
+            omegas.append((f["profile/omega"][()], f["profile/omega_err"][()]))
+    np.testing.assert_array_equal(omegas[0][0], omegas[1][0])
+    np.testing.assert_array_equal(omegas[0][1], omegas[1][1])
