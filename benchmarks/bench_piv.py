@@ -33,7 +33,7 @@ def scene_frames(mm_per_px: float, n: int, size_px: int = 0):
     cfg = config.load(None, (f"camera.mm_per_px={mm_per_px}", f"synth.size_px={size_px}"))
     scene = build_scene(cfg)
     renderer = Renderer(scene, cfg)
-    return cfg, scene, [renderer.frame(k).astype(np.float32) for k in range(n)]
+    return cfg, scene, [renderer.frame(k) for k in range(n)]
 
 
 def granflow_piv(cfg, scene, frames, threads=2):

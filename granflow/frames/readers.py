@@ -2,8 +2,9 @@
 images (PNG, TIFF, BMP, JPEG; 8 or 16 bit; colour turned to grey), multi-page TIFF, and an
 HDF5 dataset (`file.h5`, or `file.h5:/path/to/dataset`).
 
-Frames are yielded one at a time as float32 grey images, so memory stays flat however long
-the recording is. Every problem is an InputError naming the file.
+Frames are yielded one at a time as grey images in their own type (uint8, uint16 or
+float32; converted once, later, where arithmetic needs it), so memory stays flat however
+long the recording is. Every problem is an InputError naming the file.
 """
 
 from __future__ import annotations
@@ -48,7 +49,9 @@ def _grey(img: np.ndarray, where: str) -> np.ndarray:
             img = img[:, :, 0]
     if img.ndim != 2:
         raise InputError(f"{where} is not a grey or colour image (shape {img.shape})")
-    return img.astype(np.float32, copy=False)
+    if img.dtype not in (np.uint8, np.uint16, np.float32):
+        img = img.astype(np.float32)
+    return img
 
 
 class FrameSource:
@@ -190,7 +193,7 @@ class HDF5Frames(FrameSource):
         with h5py.File(self.path, "r") as f:
             ds = f[self.name]
             for k in range(ds.shape[0]):
-                yield ds[k].astype(np.float32)
+                yield _grey(ds[k], f"{self.path}:{self.name} frame {k}")
 
 
 def open_frames(spec: str | Path) -> FrameSource:

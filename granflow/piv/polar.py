@@ -53,6 +53,8 @@ class PolarSampler:
 
         ny, nx = frame_shape
         self.prefilter = prefilter
+        size = int(round(8 * prefilter + 1)) | 1  # as cv2.GaussianBlur chooses for floats
+        self.kernel = cv2.getGaussianKernel(size, prefilter, cv2.CV_32F) if prefilter else None
         self.scale = max(1, int(d_bulk / (samples_per_grain * cal.mm_per_px)))
         self.work_shape = (ny // self.scale, nx // self.scale)
         mm_w = cal.mm_per_px * self.scale
@@ -114,14 +116,17 @@ class PolarSampler:
         return self.row_r.size
 
     def unwrap(self, frame: np.ndarray) -> np.ndarray:
-        """(n_rows, n_theta) float32 samples of one frame."""
+        """(n_rows, n_theta) float32 samples of one frame (any grey dtype)."""
         import cv2
 
         if self.scale > 1:
-            frame = cv2.resize(frame, (self.work_shape[1], self.work_shape[0]),
+            frame = cv2.resize(frame.astype(np.float32, copy=False),
+                               (self.work_shape[1], self.work_shape[0]),
                                interpolation=cv2.INTER_AREA)
-        if self.prefilter > 0:
-            frame = cv2.GaussianBlur(frame, (0, 0), self.prefilter)
+        if self.kernel is not None:  # reads 8- or 16-bit frames directly, writes float32
+            frame = cv2.sepFilter2D(frame, cv2.CV_32F, self.kernel, self.kernel)
+        else:
+            frame = frame.astype(np.float32, copy=False)
         return cv2.remap(frame, self.map1, self.map2, cv2.INTER_LINEAR)
 
     def spectrum(self, frame: np.ndarray, workers: int) -> np.ndarray:
