@@ -61,7 +61,8 @@ def sweep_scaling():
 
     def sweep(threads):
         map_threads(lambda lat, stop: simulate_point(lat, slips=4000, transient=200,
-                                                     batches=20, seed=3), lattices, threads)
+                                                     batches=20, seed=3), lattices, threads,
+                    cost=lambda lat: lat.n_nodes)
 
     seconds = {}
     for threads in (1, 2):

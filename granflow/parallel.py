@@ -20,15 +20,21 @@ class Cancelled(Exception):
 
 
 def map_threads(fn: Callable[[T, threading.Event], R], items: Sequence[T], threads: int,
-                on_done: Callable[[int, R], None] | None = None) -> list[R]:
+                on_done: Callable[[int, R], None] | None = None,
+                cost: Callable[[T], float] | None = None) -> list[R]:
     """[fn(item, stop) for item in items] on `threads` workers, in order of items.
 
-    on_done(index, result) runs in the calling thread as each task finishes.
+    With `cost`, the dearest tasks start first, so that no worker is left with a long task
+    at the end (longest-processing-time scheduling). on_done(index, result) runs in the
+    calling thread as each task finishes.
     """
     stop = threading.Event()
     results: list = [None] * len(items)
+    order = range(len(items))
+    if cost is not None:
+        order = sorted(order, key=lambda k: -cost(items[k]))
     with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-        futures = {pool.submit(fn, item, stop): k for k, item in enumerate(items)}
+        futures = {pool.submit(fn, items[k], stop): k for k in order}
         pending = set(futures)
         try:
             while pending:

@@ -98,7 +98,7 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
                                   batches=m["batches"], seed=m["seed"], field=m["field"],
                                   on_progress=on_progress)
 
-        results = map_threads(one, lattices, threads)
+        results = map_threads(one, lattices, threads, cost=lambda lat: lat.n_nodes)
         bar.close()
     seconds = time.monotonic() - start
     log.info("simulate: %d points in %.1f s", len(results), seconds)

@@ -55,3 +55,14 @@ def test_map_threads_keeps_order_and_stops_the_others_on_failure():
     with pytest.raises(ValueError, match="boom"):
         map_threads(task, [0, 1], threads=2)
     assert seen == [1]
+
+
+def test_map_threads_with_a_cost_still_returns_results_in_order():
+    started = []
+
+    def task(x, stop):
+        started.append(x)
+        return -x
+
+    assert map_threads(task, [1, 5, 3], threads=1, cost=lambda x: x) == [-1, -5, -3]
+    assert started == [5, 3, 1]  # dearest first
