@@ -7,6 +7,7 @@ import itertools
 import logging
 import math
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -21,6 +22,7 @@ from granflow.piv.calibration import find_axis, mean_frame
 from granflow.piv.correlation import (
     FLAG_NAMES,
     CorrelationAccumulator,
+    RingEstimate,
     estimate_rings,
 )
 from granflow.piv.polar import Calibration, PolarSampler, check_axis
@@ -72,7 +74,35 @@ def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
     return Calibration(fit.center_px, mm_per_px, "auto")
 
 
+@dataclass
+class Measurement:
+    """What `granflow piv` measured, before it is written."""
+
+    info: FrameInfo
+    calibration: Calibration
+    fps: float
+    sampler: PolarSampler
+    frames: int
+    rings: RingEstimate
+    contrast: np.ndarray
+    sign: float  # +1: counter-clockwise as displayed is forward
+    omega: np.ndarray  # rad/s
+    omega_err_stat: np.ndarray
+    omega_err_radius: np.ndarray
+    series: tuple[np.ndarray, np.ndarray] | None  # (t in s, omega per window and ring)
+
+    @property
+    def omega_err(self) -> np.ndarray:
+        return np.hypot(self.omega_err_stat, self.omega_err_radius)
+
+
 def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
+    threads = resolve_threads(cfg["run"]["threads"])
+    m = measure(cfg, input_spec, ctx, threads)
+    return write(cfg, m, input_spec, Path(out_dir), ctx, threads)
+
+
+def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     p, c = cfg["piv"], cfg["cell"]
     source = open_frames(input_spec)
     info = source.info
@@ -87,7 +117,6 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     cal = calibrate(cfg, source, info, mm)
     sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
                            p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"])
-    threads = resolve_threads(cfg["run"]["threads"])
     lags = [lag for lag in p["lags"] if n_frames is None or lag <= max(1, n_frames // 3)]
     if not lags:
         raise InputError(f"{info.description} has {n_frames} frames: too few for the lags "
@@ -100,6 +129,7 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
              "%d rings x %d angular samples", info.description, n_frames or "?",
              info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
              sampler.n_theta)
+
     def window_shifts(acc: CorrelationAccumulator, cross: np.ndarray) -> np.ndarray:
         est = estimate_rings(acc, cross, np.ones(len(acc.lags), int), p["target_shift"],
                              p["max_shift"], p["min_peak_ratio"], acc.contrast(),
@@ -116,16 +146,12 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     if acc.frames < 3:
         raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
     contrast = acc.contrast()
-    cross = acc.cross.sum(axis=0)
-    pairs = acc.pairs.sum(axis=0)
-    est = estimate_rings(acc, cross, pairs, p["target_shift"], p["max_shift"],
-                         p["min_peak_ratio"], contrast, p["min_contrast"], acc.cross, acc.pairs)
+    est = estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), p["target_shift"],
+                         p["max_shift"], p["min_peak_ratio"], contrast, p["min_contrast"],
+                         acc.cross, acc.pairs)
     to_omega = 2 * math.pi / sampler.n_theta * fps  # samples per frame -> rad/s
     sign = _direction(p["direction"], est.shift)
     omega = sign * est.shift * to_omega
-    omega_err_stat = est.shift_err * to_omega
-    omega_err_radius = radius_error(sampler, omega)
-    omega_err = np.hypot(omega_err_stat, omega_err_radius)
     for flag, name in FLAG_NAMES.items():
         n_bad = int(np.count_nonzero(est.flag & flag))
         if n_bad:
@@ -134,26 +160,33 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
     if acc.series:
         series = (np.array([(start + p["series_window"] / 2) / fps for start, _ in acc.series]),
                   np.array([shift for _, shift in acc.series]) * sign * to_omega)
-    if p["series_window"] and series is None:
+    elif p["series_window"]:
         log.warning("piv: the recording is shorter than one series window (%d frames)",
                     p["series_window"])
+    return Measurement(info, cal, fps, sampler, acc.frames, est, contrast, sign, omega,
+                       est.shift_err * to_omega, radius_error(sampler, omega), series)
 
-    out_dir = Path(out_dir)
+
+def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
+          threads: int) -> Path:
+    """piv.h5, profile.csv, piv.png (and piv_series.png), each written atomically."""
+    omega_drive = cfg["cell"]["omega"]
+    sampler, est = m.sampler, m.rings
     prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
                       threads=threads)
     path = out_dir / "piv.h5"
     with write_result(path, "piv", prov) as f:
         g = f.create_group("profile")
         put(g, "r", sampler.ring_r, "mm", long_name="ring centre radius")
-        put(g, "omega", omega, "rad/s", long_name="surface angular velocity")
-        put(g, "omega_err", omega_err, "rad/s",
+        put(g, "omega", m.omega, "rad/s", long_name="surface angular velocity")
+        put(g, "omega_err", m.omega_err, "rad/s",
             long_name="standard error: omega_err_stat and omega_err_radius in quadrature")
-        put(g, "omega_err_stat", omega_err_stat, "rad/s",
+        put(g, "omega_err_stat", m.omega_err_stat, "rad/s",
             long_name="statistical error from independent subsets of frame pairs")
-        put(g, "omega_err_radius", omega_err_radius, "rad/s",
+        put(g, "omega_err_radius", m.omega_err_radius, "rad/s",
             long_name="from the radius a ring stands for, known to 1/sqrt(12) working px, "
                       "times the local gradient")
-        put(g, "omega_norm", omega / c["omega"], "1", long_name="omega / cell.omega")
+        put(g, "omega_norm", m.omega / omega_drive, "1", long_name="omega / cell.omega")
         put(g, "r_lo", sampler.ring_edges[:-1], "mm")
         put(g, "r_hi", sampler.ring_edges[1:], "mm")
         put(g, "flag", est.flag, "1",
@@ -161,38 +194,39 @@ def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
         put(g, "lag", est.lag, "frames", long_name="frame lag used for each ring")
         put(g, "peak_ratio", est.ratio, "1")
         put(g, "correlation", est.strength, "1", long_name="normalised correlation peak")
-        put(g, "contrast", contrast, "1", long_name="texture rms / mean intensity")
+        put(g, "contrast", m.contrast, "1", long_name="texture rms / mean intensity")
         g["omega_errors"] = h5py.SoftLink("/profile/omega_err")  # the NeXus name
         mark_nxdata(g, "omega", ["r"], title="surface profile")
         cg = f.create_group("calibration")
-        cg.attrs["center_px"] = np.array(cal.center_px)
-        cg.attrs["method"] = cal.method
-        cg.attrs["mm_per_px"] = mm
-        cg.attrs["fps"] = fps
+        cg.attrs["center_px"] = np.array(m.calibration.center_px)
+        cg.attrs["method"] = m.calibration.method
+        cg.attrs["mm_per_px"] = m.calibration.mm_per_px
+        cg.attrs["fps"] = m.fps
         cg.attrs["working_scale"] = sampler.scale
         cg.attrs["n_theta"] = sampler.n_theta
-        cg.attrs["direction_sign"] = sign
-        f.attrs["input"] = info.description
-        f.attrs["frames"] = acc.frames
-        if series:
+        cg.attrs["direction_sign"] = m.sign
+        f.attrs["input"] = m.info.description
+        f.attrs["frames"] = m.frames
+        if m.series is not None:
             sg = f.create_group("series")
-            put(sg, "t", series[0], "s", long_name="window centre")
-            put(sg, "omega", series[1], "rad/s", long_name="omega per window and ring")
+            put(sg, "t", m.series[0], "s", long_name="window centre")
+            put(sg, "omega", m.series[1], "rad/s", long_name="omega per window and ring")
             put(sg, "r", sampler.ring_r, "mm")
-            sg.attrs["window_frames"] = p["series_window"]
+            sg.attrs["window_frames"] = cfg["piv"]["series_window"]
             mark_nxdata(sg, "omega", ["t", "r"], title="time-resolved profile")
     with atomic_path(out_dir / "profile.csv") as tmp:
         import pandas as pd
 
-        pd.DataFrame({"r_mm": sampler.ring_r, "omega": omega, "omega_err": omega_err,
+        pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega, "omega_err": m.omega_err,
                       "flag": est.flag}).to_csv(tmp, index=False, float_format="%.8g")
     truth = _synthetic_truth(input_spec, sampler)
-    save_figure(plots.piv_profile(sampler.ring_r, omega / c["omega"], omega_err / c["omega"],
-                                  est.flag, est.lag, info.description,
-                                  None if truth is None else truth / c["omega"]),
+    save_figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
+                                  m.omega_err / omega_drive, est.flag, est.lag,
+                                  m.info.description,
+                                  None if truth is None else truth / omega_drive),
                 out_dir / "piv.png")
-    if series:
-        save_figure(plots.piv_series(series[0], sampler.ring_r, series[1] / c["omega"]),
+    if m.series is not None:
+        save_figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
                     out_dir / "piv_series.png")
     log.info("wrote %s", path)
     return path
