@@ -57,21 +57,26 @@ class Peak:
     strength: float  # correlation at the peak / zero-lag auto-correlation
 
 
+def _circular(d, n: int):
+    """Signed distance along a circle of n samples, in [-n/2, n/2)."""
+    return (d + n / 2) % n - n / 2
+
+
 def find_peak(spectrum: np.ndarray, power: float, mode_lo: int, mode_hi: int, n_theta: int,
               centre: float, half_width: float, exclusion: float) -> Peak:
     """The correlation peak within centre +- half_width samples (circular)."""
     band = np.zeros(spectrum.shape[0], dtype=np.complex128)
     band[mode_lo:mode_hi + 1] = spectrum[mode_lo:mode_hi + 1]
     corr = np.fft.irfft(band, n=n_theta)
-    lags = (np.arange(n_theta) + n_theta // 2) % n_theta - n_theta // 2  # signed samples
-    window = np.abs(((lags - centre) + n_theta / 2) % n_theta - n_theta / 2) <= half_width
+    lags = _circular(np.arange(n_theta), n_theta)  # signed samples
+    window = np.abs(_circular(lags - centre, n_theta)) <= half_width
     idx = np.flatnonzero(window)
     best = idx[np.argmax(corr[idx])]
     s_int = float(lags[best])
-    at_edge = abs(((s_int - centre) + n_theta / 2) % n_theta - n_theta / 2) >= half_width - 1
+    at_edge = abs(_circular(s_int - centre, n_theta)) >= half_width - 1
     modes = np.arange(mode_lo, mode_hi + 1)
     shift = refine_peak(2 * spectrum[mode_lo:mode_hi + 1], modes, n_theta, s_int)
-    far = np.abs(((lags - s_int) + n_theta / 2) % n_theta - n_theta / 2) > exclusion
+    far = np.abs(_circular(lags - s_int, n_theta)) > exclusion
     second = corr[far].max() if far.any() else 0.0
     ratio = corr[best] / second if second > 0 else math.inf
     strength = corr[best] * n_theta / power if power > 0 else 0.0
