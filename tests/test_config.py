@@ -65,3 +65,23 @@ def test_bad_files(tmp_path):
     bad.write_text("schema_version = 99\n")
     with pytest.raises(InputError, match="schema_version"):
         config.load(bad)
+
+
+def test_every_shipped_config_is_valid():
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    paths = sorted([*root.glob("configs/*.toml"), *root.glob("data-samples/*.toml")])
+    assert len(paths) >= 5
+    for path in paths:
+        config.load(path)
+
+
+def test_paper_config_lists_every_key(cfg):
+    import tomllib
+    from pathlib import Path
+
+    text = (Path(__file__).parent.parent / "configs/paper.toml").read_text()
+    listed = tomllib.loads(text)
+    for section, keys in config.SCHEMA.items():
+        assert set(keys) == set(listed[section]), section
