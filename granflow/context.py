@@ -14,7 +14,7 @@ class RunContext:
     command_line: str = "granflow"
     show_progress: bool = True
 
-    def progress(self, total: int, label: str, unit: str = "") -> Progress:
+    def progress(self, total: int | None, label: str, unit: str = "") -> Progress:
         return Progress(total, label, unit, enabled=self.show_progress)
 
 

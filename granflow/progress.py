@@ -9,9 +9,11 @@ import time
 
 
 class Progress:
-    def __init__(self, total: int, label: str, unit: str = "", enabled: bool = True,
+    """total = None (or 0) when the amount of work is not known: counts and rate only."""
+
+    def __init__(self, total: int | None, label: str, unit: str = "", enabled: bool = True,
                  stream=None):
-        self.total = max(int(total), 1)
+        self.total = int(total) if total else None
         self.label = label
         self.unit = unit
         self.enabled = enabled
@@ -25,7 +27,9 @@ class Progress:
 
     def advance(self, n: int = 1) -> None:
         with self._lock:
-            self.done = min(self.done + n, self.total)
+            self.done += n
+            if self.total is not None:
+                self.done = min(self.done, self.total)
             if self.enabled:
                 self._draw(final=False)
 
@@ -39,8 +43,11 @@ class Progress:
 
     def _draw(self, final: bool) -> None:
         now = time.monotonic()
-        frac = self.done / self.total
         elapsed = now - self._start
+        if self.total is None:
+            self._draw_count(now, elapsed, final)
+            return
+        frac = self.done / self.total
         eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
         text = (f"{self.label} {100 * frac:5.1f}% {self.done}/{self.total} {self.unit} "
                 f"{elapsed:6.1f} s" + ("" if final else f", eta {eta:5.0f} s"))
@@ -57,3 +64,12 @@ class Progress:
                 self._last_decile = decile
                 self.stream.write(text + "\n")
                 self.stream.flush()
+
+    def _draw_count(self, now: float, elapsed: float, final: bool) -> None:
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        text = f"{self.label} {self.done} {self.unit} {elapsed:6.1f} s ({rate:.0f}/s)"
+        due = now - self._last_draw > (0.2 if self.tty else 10.0)
+        if final or due:
+            self.stream.write(("\r" if self.tty else "") + text + ("" if self.tty else "\n"))
+            self.stream.flush()
+            self._last_draw = now

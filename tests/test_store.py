@@ -66,3 +66,21 @@ def test_map_threads_with_a_cost_still_returns_results_in_order():
 
     assert map_threads(task, [1, 5, 3], threads=1, cost=lambda x: x) == [-1, -5, -3]
     assert started == [5, 3, 1]  # dearest first
+
+
+def test_progress_without_a_known_total_counts_and_never_claims_100_percent():
+    import io
+
+    from granflow.progress import Progress
+
+    out = io.StringIO()
+    bar = Progress(None, "piv", "frames", stream=out)
+    for _ in range(5):
+        bar.advance()
+    bar.close()
+    assert "piv 5 frames" in out.getvalue() and "%" not in out.getvalue()
+    out = io.StringIO()
+    bar = Progress(4, "sim", "slips", stream=out)
+    bar.advance(10)
+    bar.close()
+    assert "100.0% 4/4" in out.getvalue()

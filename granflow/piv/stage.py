@@ -71,6 +71,9 @@ def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
              "at %g mm/px), edge residual %.2f px", *fit.center_px, fit.r_inner_px,
              fit.r_outer_px, fit.r_inner_px * mm_per_px, fit.r_outer_px * mm_per_px,
              mm_per_px, fit.residual_px)
+    if abs(fit.r_outer_px / r_o - 1) > 0.03:
+        log.warning("auto axis: the outer wall is at %.1f mm, not cell.r_outer = %g mm: check "
+                    "camera.mm_per_px", fit.r_outer_px * mm_per_px, c["r_outer"])
     return Calibration(fit.center_px, mm_per_px, "auto")
 
 
@@ -138,7 +141,7 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
 
     acc = CorrelationAccumulator(sampler, lags, n_frames, p["subsets"], p["series_window"],
                                  workers=threads, window_estimate=window_shifts)
-    bar = ctx.progress(n_frames or 0, "piv", "frames")
+    bar = ctx.progress(n_frames, "piv", "frames")
     for spec in _spectra(source, sampler, n_frames, threads):
         acc.add_spectrum(spec)
         bar.advance()
