@@ -109,3 +109,24 @@ def test_piv_gives_identical_results_on_1_and_2_threads(small, tmp_path):
             omegas.append((f["profile/omega"][()], f["profile/omega_err"][()]))
     np.testing.assert_array_equal(omegas[0][0], omegas[1][0])
     np.testing.assert_array_equal(omegas[0][1], omegas[1][1])
+
+
+def test_synth_follows_a_simulated_or_measured_profile(tmp_path):
+    runner = CliRunner()
+    sim = tmp_path / "sim"
+    assert runner.invoke(main, ["simulate", "-o", str(sim), "-q", "--set", "model.slips=2000",
+                                "--set", "cell.fill_height=40"]).exit_code == 0
+    with h5py.File(sim / "simulate.h5") as f:
+        r, w = f["r"][()], f["omega_norm"][0, 0]
+    for source in (sim / "simulate.h5", None):
+        out = tmp_path / ("from-sim" if source else "from-csv")
+        if source is None:  # a measured-style table in rad/s
+            source = tmp_path / "table.csv"
+            pd.DataFrame({"r_mm": r, "omega": 0.15 * w}).to_csv(source, index=False)
+        result = runner.invoke(main, ["synth", "-o", str(out), *SMALL, "--set",
+                                      f'synth.profile="{source}"', "--set",
+                                      "cell.fill_height=40", "--set", "synth.frames=3"])
+        assert result.exit_code == 0, result.output
+        with h5py.File(out / "frames.h5") as f:
+            grid, cont = f["truth/r"][()], f["truth/omega_continuum"][()]
+        np.testing.assert_allclose(cont, 0.15 * np.interp(grid, r, w), rtol=1e-9, atol=1e-12)
