@@ -99,7 +99,7 @@ def memory_flat(cfg, scene, frames):
     out = {}
     for n in (100, 1000):
         acc = CorrelationAccumulator(sampler, p["lags"], n, p["subsets"], 200, 2,
-                                     window_estimate=lambda a, cross: np.zeros(1))
+                                     window_estimate=lambda a, cross, pairs: np.zeros(1))
         for k in range(n):
             acc.add(frames[k % len(frames)])
         out[n] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

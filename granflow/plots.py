@@ -97,9 +97,14 @@ def strain_rate(r, omega, err):
 
 
 def piv_series(t, r, omega_norm) -> plt.Figure:
-    """omega/Omega over time and radius (time-resolved PIV)."""
-    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-    mesh = ax.pcolormesh(r, t, omega_norm, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="ω/Ω")
-    ax.set(xlabel="r (mm)", ylabel="t (s)", title="time-resolved surface profile")
+    """omega/Omega over time and radius (time-resolved PIV), and its course at a few radii
+    (switching between wall zones, the paper's Fig. 5, shows there)."""
+    fig, (ax_map, ax_t) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    mesh = ax_map.pcolormesh(r, t, omega_norm, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax_map, label="ω/Ω")
+    ax_map.set(xlabel="r (mm)", ylabel="t (s)", title="time-resolved surface profile")
+    for k in np.linspace(0, len(r) - 1, 4).astype(int):
+        ax_t.plot(t, omega_norm[:, k], "o-", ms=3, label=f"r = {r[k]:.1f} mm")
+    ax_t.set(xlabel="t (s)", ylabel="ω/Ω", title="at four radii")
+    ax_t.legend(fontsize=8)
     return fig

@@ -88,8 +88,8 @@ class CorrelationAccumulator:
 
     def __init__(self, sampler: PolarSampler, lags: list[int], n_frames: int | None,
                  subsets: int, series_window: int, workers: int,
-                 window_estimate: Callable[[CorrelationAccumulator, np.ndarray], np.ndarray]
-                 | None = None):
+                 window_estimate: Callable[[CorrelationAccumulator, np.ndarray, np.ndarray],
+                                           np.ndarray] | None = None):
         self.sampler = sampler
         self.lags = lags
         self.n_frames = n_frames
@@ -106,7 +106,9 @@ class CorrelationAccumulator:
         self.half = series_window // 2 if series_window else 0
         self.block = (np.zeros((1, len(lags)) + shape, dtype=np.complex128) if self.half
                       else None)
+        self.block_pairs = np.zeros(len(lags), dtype=np.int64)
         self.previous_block = None
+        self.previous_pairs = None
         # each closed window is reduced at once to its shifts, so memory stays flat
         self.window_estimate = window_estimate
         self.series: list[tuple[int, np.ndarray]] = []  # (first frame, shift per ring)
@@ -138,15 +140,18 @@ class CorrelationAccumulator:
             if self.block is not None:
                 _kernels.accumulate_lags(self.block, spec, self.history, slot,
                                          np.zeros(n_used, dtype=np.int64), start)
+                self.block_pairs[:n_used] += 1
         self.history[t % self.history.shape[0]] = spec
         self.frames += 1
         if self.half and self.frames % self.half == 0:
             if self.previous_block is not None and self.window_estimate is not None:
                 window = (self.previous_block + self.block)[0]
+                pairs = self.previous_pairs + self.block_pairs
                 self.series.append((self.frames - 2 * self.half,
-                                    self.window_estimate(self, window)))
-            self.previous_block = self.block
+                                    self.window_estimate(self, window, pairs)))
+            self.previous_block, self.previous_pairs = self.block, self.block_pairs
             self.block = np.zeros_like(self.previous_block)
+            self.block_pairs = np.zeros_like(self.previous_pairs)
 
     def contrast(self) -> np.ndarray:
         """rms of each ring's band-passed texture / its mean intensity."""

@@ -133,10 +133,10 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
              info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
              sampler.n_theta)
 
-    def window_shifts(acc: CorrelationAccumulator, cross: np.ndarray) -> np.ndarray:
-        est = estimate_rings(acc, cross, np.ones(len(acc.lags), int), p["target_shift"],
-                             p["max_shift"], p["min_peak_ratio"], acc.contrast(),
-                             p["min_contrast"])
+    def window_shifts(acc: CorrelationAccumulator, cross: np.ndarray,
+                      pairs: np.ndarray) -> np.ndarray:
+        est = estimate_rings(acc, cross, pairs, p["target_shift"], p["max_shift"],
+                             p["min_peak_ratio"], acc.contrast(), p["min_contrast"])
         return est.shift
 
     acc = CorrelationAccumulator(sampler, lags, n_frames, p["subsets"], p["series_window"],
