@@ -20,13 +20,11 @@ class Cancelled(Exception):
 
 
 def map_threads(fn: Callable[[T, threading.Event], R], items: Sequence[T], threads: int,
-                on_done: Callable[[int, R], None] | None = None,
                 cost: Callable[[T], float] | None = None) -> list[R]:
     """[fn(item, stop) for item in items] on `threads` workers, in order of items.
 
     With `cost`, the dearest tasks start first, so that no worker is left with a long task
-    at the end (longest-processing-time scheduling). on_done(index, result) runs in the
-    calling thread as each task finishes.
+    at the end (longest-processing-time scheduling).
     """
     stop = threading.Event()
     results: list = [None] * len(items)
@@ -40,10 +38,7 @@ def map_threads(fn: Callable[[T, threading.Event], R], items: Sequence[T], threa
             while pending:
                 done, pending = wait(pending, return_when=FIRST_EXCEPTION)
                 for fut in done:
-                    k = futures[fut]
-                    results[k] = fut.result()
-                    if on_done is not None:
-                        on_done(k, results[k])
+                    results[futures[fut]] = fut.result()
         except BaseException:
             stop.set()
             for fut in pending:
