@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from granflow import config
-from granflow.frames.synth import Renderer, build_scene, ring_truth
+from granflow.frames.synth import Renderer, build_scene
+from granflow.frames.truth import ring_truth
 from granflow.piv.correlation import CorrelationAccumulator, estimate_rings
 from granflow.piv.polar import Calibration, PolarSampler
 from granflow.piv.stage import _spectra

@@ -6,7 +6,7 @@ import pytest
 from scenes import QUIET, render
 
 from granflow import config
-from granflow.frames.synth import ring_truth
+from granflow.frames.truth import ring_truth
 from granflow.piv import stage
 
 OMEGA = 0.15

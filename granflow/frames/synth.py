@@ -3,14 +3,15 @@
 The scene: polydisperse beads (d_bulk, 15 %) in rings across the gap, each carried rigidly
 around the axis at omega of its centre radius; the top of the inner cylinder (with marks)
 turning at Omega; the outer rim at rest. Camera effects, each switchable in [synth]: grain
-jitter, grains renewed at the surface, a static illumination gradient with vignetting,
-flicker, motion blur, sensor noise, 8-bit quantisation, an axis off the image centre.
+jitter, beads renewed at the surface (replaced in their seat by another of new brightness,
+slightly moved), a static illumination gradient with vignetting, flicker, motion blur,
+sensor noise, texture contrast, 8-bit quantisation, an axis off the image centre.
 
 Ground truth. A grain moves rigidly, so what an ideal measurement sees at radius r is the
-average of omega over the grains whose image covers r, weighted by how much each
-contributes to a correlation there: the texture power (squared contrast against the gaps)
-of its shaded image along the circle of radius r. `/truth`
-stores that weight density and the weighted omega on a fine radial grid; ring_truth()
+average of omega over the grains whose image covers r, weighted by what each adds to the
+curvature of a correlation peak there: the gradient energy of its shaded image along the
+circle of radius r, at the resolution of an ideal measurement. `/truth` stores that weight
+density and the weighted omega on a fine radial grid; granflow.frames.truth.ring_truth()
 averages them over any ring, the number a PIV ring should return. Near a steep gradient it
 differs from the continuum omega(r), also stored.
 """
@@ -150,17 +151,6 @@ def _truth(cfg, r, radius, value, omega, omega_norm):
     with np.errstate(invalid="ignore", divide="ignore"):
         truth = np.where(den > 0, num / den, np.nan)
     return grid, truth, den, omega_norm(grid) * c["omega"]
-
-
-def ring_truth(truth_r, truth_omega, truth_weight, edges) -> np.ndarray:
-    """The weighted true omega over each ring [edges[k], edges[k + 1])."""
-    out = np.full(len(edges) - 1, np.nan)
-    ok = truth_weight > 0
-    for k in range(len(edges) - 1):
-        sel = ok & (truth_r >= edges[k]) & (truth_r < edges[k + 1])
-        if sel.any():
-            out[k] = np.sum(truth_omega[sel] * truth_weight[sel]) / np.sum(truth_weight[sel])
-    return out
 
 
 def build_scene(cfg: dict) -> Scene:
@@ -320,8 +310,8 @@ def run(cfg: dict, out_dir: Path, ctx) -> Path:
         bar.close()
         g = f.create_group("truth")
         g.attrs["definition"] = ("omega averaged over the grains covering r, weighted by "
-                                 "each grain's texture power along the circle r; average "
-                                 "over a ring with weight (granflow.frames.synth.ring_truth)")
+                                 "each grain's gradient energy along the circle r; average "
+                                 "over a ring with weight (granflow.frames.truth.ring_truth)")
         put(g, "r", scene.truth_r, "mm")
         put(g, "omega", scene.truth_omega, "rad/s", long_name="grain-weighted true omega")
         put(g, "weight", scene.truth_weight, "mm", long_name="grain weight density")

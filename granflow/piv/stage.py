@@ -264,7 +264,7 @@ def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
 
 def _synthetic_truth(input_spec: str, sampler: PolarSampler) -> np.ndarray | None:
     """The rings' true omega when the input is a `granflow synth` file, else None."""
-    from granflow.frames.synth import ring_truth
+    from granflow.frames.truth import ring_truth
 
     path = Path(str(input_spec).split(":", 1)[0])
     if path.suffix.lower() not in (".h5", ".hdf5"):
