@@ -124,5 +124,22 @@ def piv(cfg, out_dir, ctx, input_spec):
     stage.run(cfg, input_spec, out_dir, ctx)
 
 
+@stage_command("Shear zones (Eq. 3), mu_rel and scaling laws of profiles -> fit.h5")
+@click.argument("profiles", nargs=-1, metavar="PROFILE...")
+def fit(cfg, out_dir, ctx, profiles):
+    """Fit each PROFILE (piv.h5, a CSV with columns r_mm,omega[,omega_err] in rad/s, or a
+    simulate.h5 point near model.mu_rel, cell.fill_height) with Eq. 3: all seven subsets
+    of {inner, outer, bulk} zones, chosen by zones.criterion; and fit μ_rel with the band
+    model at the profile's H (cell.fill_height, or FILE@H=60 per file; also omega,
+    d_wall, d_bulk, e.g. FILE@H=60,d_wall=3).
+
+    Writes fit.h5 (/eq3 and /mu_rel attributes, details per profile in /profiles) and
+    fit.png; for several profiles also the scaling laws: /series, series.csv, series.png.
+    """
+    from granflow.fit import stage
+
+    stage.run(cfg, list(profiles), out_dir, ctx)
+
+
 if __name__ == "__main__":
     main()

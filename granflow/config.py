@@ -131,6 +131,47 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "most 5 px); false uses it as it is"),
         "max_frames": Key("int", 0, "1", "use at most this many frames; 0 = all", low=0),
     },
+    "zones": {
+        "criterion": Key("str", "bic", "", "model selection over the 7 subsets of Eq. 3 zones: "
+                         '"bic" or "aic"', choices=("bic", "aic")),
+        "min_weight": Key("float", 0.03, "1", "smallest drop in omega/Omega a zone must carry "
+                          "to count as present", low=0.0, high=1.0),
+        "error_floor": Key("float", 0.002, "1", "added in quadrature to every profile error "
+                           "(omega/Omega): Eq. 3 is not trusted beyond it", low=0.0, high=0.5),
+        "free_offset": Key("bool", False, "", "fit omega(R_i)/Omega instead of fixing it at 1 "
+                           "(use when Omega is not known exactly)"),
+    },
+    "fit": {
+        "form": Key("str", "integrated", "", 'Eq. 3 form that selects the zones: "integrated" '
+                    '(omega) or "strain_rate" (-d omega/dr by differences)',
+                    choices=("integrated", "strain_rate")),
+        "mu_rel": Key("bool", True, "", "fit mu_rel with the band model"),
+        "mu_rel_range": Key("float_list", [0.3, 1.6], "1", "[low, high] of the mu_rel table",
+                            low=0.0, low_open=True, high=100.0),
+        "mu_rel_points": Key("int", 14, "1", "mu_rel values in the table", low=4, high=200),
+        "replicas": Key("int", 4, "1", "independent replicas of the table (their spread is the "
+                        "model noise in the interval)", low=1, high=32),
+        "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),
+    },
+    "phase": {
+        "mu_rel_range": Key("float_list", [0.4, 1.2], "1", "[low, high] of mu_rel when "
+                            "sweep.mu_rel is empty", low=0.0, low_open=True, high=100.0),
+        "mu_rel_points": Key("int", 17, "1", "mu_rel values when sweep.mu_rel is empty", low=1,
+                             high=10000),
+        "fill_height_range": Key("float_list", [10.0, 130.0], "mm", "[low, high] of H when "
+                                 "sweep.fill_height is empty", low=0.0, low_open=True),
+        "fill_height_points": Key("int", 25, "1", "H values when sweep.fill_height is empty",
+                                  low=1, high=10000),
+        "precision": Key("float", 0.01, "1", "a point stops once the largest standard error of "
+                         "its profile omega/Omega is below this", low=0.0, low_open=True,
+                         high=0.5),
+        "block": Key("int", 500, "1", "slips per block (the unit of the error estimate)",
+                     low=10),
+        "min_blocks": Key("int", 10, "1", "blocks before the precision is first tested", low=4),
+        "max_slips": Key("int", 200000, "1", "slips at most per point", low=100),
+        "max_seconds": Key("float", 3600.0, "s", "refuse (without --force) a sweep estimated "
+                           "to take longer", low=0.0, low_open=True),
+    },
     "run": {
         "threads": Key("int", 0, "1", "worker threads; 0 means one per core", low=0, high=256),
         "memory_fraction": Key(
@@ -315,6 +356,16 @@ def validate(cfg: dict) -> dict:
     if not lags or any(lag != int(lag) for lag in lags) or sorted(set(lags)) != lags:
         raise InputError(f"piv.lags must be increasing whole numbers of frames, got {lags}")
     out["piv"]["lags"] = [int(lag) for lag in lags]
+    for section, name in (("fit", "mu_rel_range"), ("phase", "mu_rel_range"),
+                          ("phase", "fill_height_range")):
+        pair = out[section][name]
+        if len(pair) != 2 or not pair[0] < pair[1]:
+            raise InputError(f"{section}.{name} must be [low, high] with low < high, "
+                             f"got {pair}")
+    for h in out["phase"]["fill_height_range"]:
+        if round(h / ell) < 2:
+            raise InputError(f"phase.fill_height_range: {h:g} mm is less than two lattice "
+                             f"cells of {ell:g} mm")
     for name in ("mu_rel", "fill_height"):
         values = out["sweep"][name]
         if len(set(values)) != len(values):

@@ -81,19 +81,14 @@ def piv_profile(r, omega_norm, err_norm, flag, lag, source: str,
         ax_w.plot(r[~ok], np.zeros((~ok).sum()), "rx", label="flagged ring")
     ax_w.set(ylabel="ω/Ω", title=f"surface profile: {source}")
     ax_w.legend(fontsize=8)
-    mid, rate, rate_err = strain_rate(r[ok], omega_norm[ok], err_norm[ok])
+    from granflow.zones import strain_rate_data
+
+    mid, rate, rate_err = strain_rate_data(r[ok], omega_norm[ok], err_norm[ok])
     ax_s.errorbar(mid, rate, yerr=2 * rate_err, fmt="s", ms=3, capsize=2)
     ax_s.set(ylabel="−d(ω/Ω)/dr (1/mm)")
     ax_l.semilogy(r[ok], lag[ok], "k.", drawstyle="steps-mid")
     ax_l.set(xlabel="r (mm)", ylabel="lag (frames)")
     return fig
-
-
-def strain_rate(r, omega, err):
-    """−dω/dr between neighbouring points, with its propagated error."""
-    dr = np.diff(r)
-    return (0.5 * (r[1:] + r[:-1]), -np.diff(omega) / dr,
-            np.hypot(err[1:], err[:-1]) / dr)
 
 
 def piv_series(t, r, omega_norm) -> plt.Figure:
@@ -108,3 +103,140 @@ def piv_series(t, r, omega_norm) -> plt.Figure:
     ax_t.set(xlabel="t (s)", ylabel="ω/Ω", title="at four radii")
     ax_t.legend(fontsize=8)
     return fig
+
+
+def _legend(ax, **kw) -> None:
+    """A legend only when something is labelled."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
+_ZONE_COLOURS = {"inner": "tab:blue", "outer": "tab:red", "bulk": "tab:green"}
+
+
+def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> plt.Figure:
+    """Per profile: omega/Omega with error bars, the Eq. 3 fit, each zone's share of the drop,
+    the band model at the fitted mu_rel, residuals; the strain rate with both Eq. 3 forms."""
+    from granflow.zones import Eq3, strain_rate_data
+
+    rows = min(len(results), max_rows)
+    fig, axes = plt.subplots(2 * rows, 2, figsize=(12, 4.6 * rows), squeeze=False,
+                             constrained_layout=True,
+                             gridspec_kw={"height_ratios": [3, 1] * rows})
+    for k in range(rows):
+        res = results[k]
+        p, best = res.item.profile, res.selection.best
+        ax_w, ax_s = axes[2 * k]
+        ax_res, ax_mu = axes[2 * k + 1]
+        err = p.omega_norm_err if p.omega_norm_err is not None else np.zeros_like(p.r)
+        ax_w.errorbar(p.r, p.omega_norm, yerr=err, fmt="o", ms=3, color="k", capsize=1.5,
+                      label="data (±1 s.e.)")
+        fine = np.linspace(r_inner, r_outer, 400)
+        title = f"{p.source}\nH = {res.item.fill_height:g} mm"
+        if best.converged:
+            ax_w.plot(fine, best.params.omega(fine, r_inner, r_outer, best.omega_inner), "-",
+                      color="tab:orange", lw=1.6,
+                      label=f"Eq. 3 ({best.form}): {'+'.join(best.zones)}")
+            for z in best.zones:
+                only = {"inner": Eq3(a_i=best.params.a_i, b_i=best.params.b_i),
+                        "outer": Eq3(a_o=best.params.a_o, b_o=best.params.b_o),
+                        "bulk": Eq3(a_w=best.params.a_w, r_w=best.params.r_w,
+                                    xi=best.params.xi)}[z]
+                ax_w.plot(fine, only.drop(fine, r_inner, r_outer), "--",
+                          color=_ZONE_COLOURS[z], lw=1,
+                          label=f"{z} zone: drop {best.weights[z]:.3f}")
+            model = best.params.omega(p.r, r_inner, r_outer, best.omega_inner)
+            ax_res.errorbar(p.r, p.omega_norm - model, yerr=err, fmt=".", color="tab:orange",
+                            label="data − Eq. 3")
+        else:
+            title += "  (Eq. 3 fit did not converge)"
+        mu = res.mu_rel
+        if mu is not None:
+            label = (f"band model, μ_rel = {mu.value:.3f} [{mu.ci_low:.3f}, {mu.ci_high:.3f}]"
+                     if mu.identifiable else f"band model, μ_rel = {mu.value:.3f} "
+                     "(not constrained)")
+            ax_w.plot(mu.r, mu.model, "s-", ms=2.5, lw=0.8, color="tab:purple", label=label)
+            ax_res.plot(mu.r, mu.data - mu.model, "s", ms=2.5, color="tab:purple",
+                        label="data − band model")
+            ax_mu.plot(mu.mu_grid, mu.chi2_grid - mu.chi2_min, "k-", lw=1)
+            if mu.identifiable:
+                ax_mu.axvspan(mu.ci_low, mu.ci_high, color="tab:purple", alpha=0.25,
+                              label="68 % interval")
+            ax_mu.axvline(mu.value, color="tab:purple", lw=0.8)
+            ax_mu.set_yscale("symlog", linthresh=1.0)
+            ax_mu.set(xlabel="μ_rel", ylabel="χ² − χ²_min", ylim=(0, None),
+                      title="misfit against the band-model table")
+            _legend(ax_mu, fontsize=7)
+        else:
+            ax_mu.axis("off")
+        ax_w.set(ylabel="ω/Ω", title=title)
+        ax_w.title.set_fontsize(8)
+        _legend(ax_w, fontsize=7)
+        ax_res.axhline(0, color="0.5", lw=0.5)
+        ax_res.set(xlabel="r (mm)", ylabel="residual")
+        _legend(ax_res, fontsize=7)
+        mid, rate, rate_err = strain_rate_data(p.r, p.omega_norm, p.omega_norm_err)
+        ax_s.errorbar(mid, rate, yerr=rate_err, fmt="o", ms=3, color="k", capsize=1.5,
+                      label="data (differences)")
+        for fit, style in ((best, "-"), (res.other_form, ":")):
+            if fit.converged:
+                ax_s.plot(fine, fit.params.strain_rate(fine, r_inner, r_outer), style,
+                          color="tab:orange", label=f"Eq. 3, {fit.form} form")
+        ax_s.set(xlabel="r (mm)", ylabel="−d(ω/Ω)/dr (1/mm)", title="strain rate")
+        _legend(ax_s, fontsize=7)
+    return fig
+
+
+def fit_series(series) -> plt.Figure:
+    """The scaling laws of a series, like the paper's Fig. 2b and Fig. 4."""
+    t = series.table
+    laws = {law.name: law for law in series.laws}
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8), constrained_layout=True)
+    h = t["H_mm"]
+    fine = np.linspace(max(np.nanmin(h) * 0.8, 1e-3), np.nanmax(h) * 1.1, 200)
+
+    def panel(ax, key, law_names, ylabel, title, log=False):
+        ok = np.isfinite(t[key])
+        ax.errorbar(h[ok], t[key][ok], yerr=t[key + "_err"][ok], fmt="o", color="k",
+                    capsize=2)
+        for name, style in zip(law_names, ("-", "--"), strict=False):
+            law = laws[name]
+            if law.ok:
+                y = law.curve(fine)
+                ax.plot(fine, y, style, label=law.formula + ": " + ", ".join(
+                    f"{k} = {v:.3g}" for k, v in law.params.items()))
+            else:
+                ax.plot([], [], " ", label=f"{law.formula}: {law.message}")
+        ax.set(xlabel="H (mm)", ylabel=ylabel, title=title)
+        if log:
+            ax.set_yscale("log")
+        ax.legend(fontsize=7)
+
+    panel(axes[0, 0], "xi", ["xi_two_thirds", "xi_power"], "ξ (mm)", "wide-zone width")
+    panel(axes[0, 1], "R_w", ["r_w"], "R_w (mm)", "wide-zone centre")
+    panel(axes[1, 0], "b_o", ["b_o"], "b_o (1/mm)", "outer decay (Fig. 4a)", log=True)
+    panel(axes[1, 1], "b_i", ["b_i"], "b_i (1/mm)", "inner decay (Fig. 4b)")
+    ax = axes[0, 2]
+    mu, lo, hi = t["mu_rel"], t["mu_rel_low"], t["mu_rel_high"]
+    ok = np.isfinite(mu)
+    ax.errorbar(h[ok], mu[ok], yerr=[mu[ok] - lo[ok], hi[ok] - mu[ok]], fmt="o", color="k",
+                capsize=2)
+    s = series.mu_summary
+    if s.get("n", 0):
+        ax.axhline(s["mean"], color="tab:purple",
+                   label=f"mean {s['mean']:.3f}, spread {100 * s['relative_spread']:.1f} %")
+        ax.legend(fontsize=7)
+    ax.set(xlabel="H (mm)", ylabel="μ_rel", title="μ_rel against H (Fig. 2b)")
+    ax = axes[1, 2]
+    law = laws["mu_rel_eta"]
+    eta = t["eta"]
+    ax.plot(eta[ok], mu[ok], "o", color="k")
+    if law.ok:
+        e = np.linspace(0, max(np.nanmax(eta) * 1.5, 0.5), 200)
+        ax.plot(e, law.curve(e), "-", label=law.formula)
+    else:
+        ax.plot([], [], " ", label=f"{law.formula}: {law.message}")
+    ax.set(xlabel="η", ylabel="μ_rel", title="μ_rel against wall roughness (Fig. 4c)")
+    ax.legend(fontsize=7)
+    return fig
+

@@ -19,6 +19,30 @@ class Profile:
     omega_norm: np.ndarray  # omega / Omega
     omega_norm_err: np.ndarray | None
     source: str
+    fill_height: float | None = None  # mm, when the file knows it (a simulate.h5 point)
+
+
+def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int) -> None:
+    """One clear error for a profile that cannot be fitted."""
+    name = p.source
+    if p.r.ndim != 1 or p.omega_norm.shape != p.r.shape:
+        raise InputError(f"{name}: r and omega must be 1-d of equal length")
+    if p.r.size < min_points:
+        raise InputError(f"{name}: {p.r.size} points, fewer than the {min_points} "
+                         f"parameters of the fit")
+    for label, values in (("r", p.r), ("omega", p.omega_norm),
+                          ("omega_err", p.omega_norm_err)):
+        if values is not None and not np.all(np.isfinite(values)):
+            bad = int(np.count_nonzero(~np.isfinite(values)))
+            raise InputError(f"{name}: {bad} NaN or infinite value(s) in {label}")
+    if np.any(np.diff(p.r) <= 0):
+        raise InputError(f"{name}: radii must be strictly increasing")
+    tol = 1e-9 * r_outer
+    if p.r[0] < r_inner - tol or p.r[-1] > r_outer + tol:
+        raise InputError(f"{name}: radii {p.r[0]:g}..{p.r[-1]:g} mm lie outside the gap "
+                         f"[{r_inner:g}, {r_outer:g}] mm (cell.r_inner, cell.r_outer)")
+    if p.omega_norm_err is not None and np.any(p.omega_norm_err < 0):
+        raise InputError(f"{name}: negative values in omega_err")
 
 
 def _from_csv(path: Path, omega: float) -> Profile:
@@ -39,6 +63,9 @@ def _from_csv(path: Path, omega: float) -> Profile:
         err = table["omega_err"].to_numpy(dtype=float) if "omega_err" in columns else None
     except ValueError as exc:
         raise InputError(f"{path}: non-numeric values ({exc})") from None
+    if "flag" in columns:
+        ok = table["flag"].to_numpy() == 0
+        r, w, err = r[ok], w[ok], None if err is None else err[ok]
     return Profile(r, w / omega, None if err is None else err / omega, str(path))
 
 
@@ -46,7 +73,8 @@ def _from_simulate(f, path: Path, mu_rel: float, fill_height: float) -> Profile:
     a = int(np.argmin(abs(f["mu_rel"][()] - mu_rel)))
     b = int(np.argmin(abs(f["fill_height"][()] - fill_height)))
     return Profile(f["r"][()], f["omega_norm"][a, b], f["omega_norm_err"][a, b],
-                   f"{path} at mu_rel={f['mu_rel'][a]:g}, H={f['fill_height'][b]:g} mm")
+                   f"{path} at mu_rel={f['mu_rel'][a]:g}, H={f['fill_height'][b]:g} mm",
+                   fill_height=float(f["fill_height"][b]))
 
 
 def read_profile(path: str | Path, omega: float, mu_rel: float = 0.8,
@@ -62,7 +90,9 @@ def read_profile(path: str | Path, omega: float, mu_rel: float = 0.8,
         if stage == "simulate":
             return _from_simulate(f, path, mu_rel, fill_height)
         if stage == "piv":
+            # flagged rings (no texture, ambiguous peak, out of range) carry no measurement
             p = f["profile"]
-            return Profile(p["r"][()], p["omega"][()] / omega, p["omega_err"][()] / omega,
-                           str(path))
+            ok = p["flag"][()] == 0 if "flag" in p else slice(None)
+            return Profile(p["r"][()][ok], p["omega"][()][ok] / omega,
+                           p["omega_err"][()][ok] / omega, str(path))
     raise InputError(f"{path} is a '{stage}' result, not a profile (piv.h5, simulate.h5 or CSV)")

@@ -10,9 +10,11 @@ phase-diagram.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 from scipy.special import erf
 
 ZONES = ("inner", "outer", "bulk")
@@ -54,3 +56,259 @@ class Eq3:
     def omega(self, r, r_inner: float, r_outer: float, omega_inner: float = 1.0) -> np.ndarray:
         """omega(r) given omega at the inner wall."""
         return omega_inner - self.drop(r, r_inner, r_outer)
+
+
+# ---------------------------------------------------------------- fitting and selection
+
+SUBSETS = tuple(tuple(z for z, bit in zip(ZONES, (1, 2, 4), strict=True) if mask & bit)
+                for mask in range(1, 8))
+_PARAMS = {"inner": ("a_i", "b_i"), "outer": ("a_o", "b_o"), "bulk": ("a_w", "r_w", "xi")}
+FORMS = ("integrated", "strain_rate")
+WALL_DECAY_MAX = 0.25  # longest wall-zone decay length 1/b, as a fraction of the gap
+
+
+@dataclass
+class Eq3Fit:
+    """One least-squares fit of Eq. 3 with a given set of zones."""
+
+    zones: tuple[str, ...]
+    form: str
+    params: Eq3
+    errors: dict[str, float]  # standard error of each fitted parameter (NaN if unknown)
+    weights: dict[str, float]  # the drop in omega/Omega each zone carries across the gap
+    chi2: float  # sum of squared weighted residuals
+    n_points: int
+    n_params: int
+    converged: bool
+    message: str
+    at_bound: tuple[str, ...] = ()
+    omega_inner: float = 1.0  # omega/Omega at R_i (fitted only with free_offset)
+    weighted: bool = True  # the data carried standard errors
+
+    def criterion(self, kind: str) -> float:
+        """AIC or BIC. With known errors chi2 is -2 log L up to a constant; without them the
+        Gaussian likelihood with the variance estimated from the residuals."""
+        n, k = self.n_points, self.n_params
+        fit_term = self.chi2 if self.weighted else n * np.log(max(self.chi2, 1e-300) / n)
+        return fit_term + (2.0 * k if kind == "aic" else k * np.log(n))
+
+
+@dataclass
+class Selection:
+    """The subset of zones a profile supports, with every subset's fit and criterion."""
+
+    best: Eq3Fit
+    fits: list[Eq3Fit]
+    criterion: str
+    scores: dict[tuple[str, ...], float]
+    admissible: dict[tuple[str, ...], bool]
+
+
+@dataclass(frozen=True)
+class ZoneRules:
+    """How zones are told apart (documented in docs/zones.md; config section [zones])."""
+
+    criterion: str = "bic"
+    min_weight: float = 0.03
+    free_offset: bool = False
+    error_floor: float = 0.002  # omega/Omega added in quadrature to every error
+
+
+def strain_rate_data(r, omega, err):
+    """-d omega/dr by central differences at the midpoints of neighbouring samples."""
+    r = np.asarray(r, float)
+    omega = np.asarray(omega, float)
+    mid = 0.5 * (r[1:] + r[:-1])
+    dr = np.diff(r)
+    rate = -np.diff(omega) / dr
+    rate_err = None if err is None else np.hypot(err[1:], err[:-1]) / dr
+    return mid, rate, rate_err
+
+
+class _Model:
+    """Eq. 3 for one subset of zones in internal parameters that keep the problem well
+    conditioned: each wall zone by its drop D and decay length 1/b, the bulk zone by a_w,
+    R_w and xi (and omega(R_i) with a free offset)."""
+
+    def __init__(self, zones, r_inner, r_outer, spacing, free_offset):
+        self.zones, self.ri, self.ro = zones, r_inner, r_outer
+        self.gap = r_outer - r_inner
+        self.free_offset = free_offset
+        shortest = max(0.5 * spacing, 1e-3 * self.gap)
+        lo, hi, names = [], [], []
+        if free_offset:
+            names.append("omega_inner")
+            lo.append(0.0)
+            hi.append(2.0)
+        for z in zones:
+            if z == "bulk":
+                names += ["a_w", "r_w", "xi"]
+                lo += [0.0, r_inner, shortest]
+                hi += [2.0, r_outer, self.gap]
+            else:
+                # a wall zone is localised: beyond a quarter of the gap it is no longer told
+                # apart from a broad bulk zone (both are then a near-linear shear)
+                names += [f"D_{z}", f"len_{z}"]
+                lo += [0.0, shortest]
+                hi += [2.0, WALL_DECAY_MAX * self.gap]
+        self.names, self.lower, self.upper = names, np.array(lo), np.array(hi)
+
+    def eq3(self, x) -> tuple[Eq3, float]:
+        values = dict(zip(self.names, x, strict=True))
+        kw = {}
+        for z in self.zones:
+            if z == "bulk":
+                kw.update(a_w=values["a_w"], r_w=values["r_w"], xi=values["xi"])
+            else:
+                b = 1.0 / values[f"len_{z}"]
+                a = values[f"D_{z}"] * b / -np.expm1(-b * self.gap)
+                kw.update({f"a_{z[0]}": a, f"b_{z[0]}": b})
+        return Eq3(**kw), values.get("omega_inner", 1.0)
+
+    def contract_params(self, x) -> np.ndarray:
+        """The fitted Eq. 3 parameters (a_i, b_i, ...) in _PARAMS order for the zones."""
+        p, _ = self.eq3(x)
+        return np.array([getattr(p, n) for z in self.zones for n in _PARAMS[z]])
+
+    def starts(self, r, omega):
+        """Starting points that do not rely on one guess: the bulk zone at the steepest
+        interior drop and at mid-gap, a short and a long decay length per wall."""
+        total = float(np.clip(omega[0] - omega[-1], 0.05, 1.5))
+        n_zones = len(self.zones)
+        mid, rate, _ = strain_rate_data(r, omega, None)
+        inside = (mid > self.ri + 0.15 * self.gap) & (mid < self.ro - 0.15 * self.gap)
+        centres = [self.ri + 0.5 * self.gap]
+        if inside.any():
+            centres.append(float(mid[inside][np.argmax(rate[inside])]))
+        lengths = [0.03 * self.gap, 0.12 * self.gap]
+        widths = [0.15 * self.gap]
+        per_zone = []
+        for z in self.zones:
+            if z == "bulk":
+                per_zone.append([[total / n_zones, c, w] for c in centres for w in widths])
+            else:
+                per_zone.append([[total / n_zones, length] for length in lengths])
+        head = [1.0] if self.free_offset else []
+        for combo in itertools.product(*per_zone):
+            x = np.array(head + [v for part in combo for v in part])
+            yield np.clip(x, self.lower + 1e-9, self.upper - 1e-9)
+
+    def predict(self, x, r, form):
+        p, w0 = self.eq3(x)
+        if form == "integrated":
+            return p.omega(r, self.ri, self.ro, w0)
+        return p.strain_rate(r, self.ri, self.ro)
+
+
+def zone_weights(params: Eq3, zones, r_inner: float, r_outer: float) -> dict[str, float]:
+    """The drop in omega/Omega that each zone carries between the walls."""
+    out = {}
+    for z in ZONES:
+        if z not in zones:
+            out[z] = 0.0
+            continue
+        only = {"inner": Eq3(a_i=params.a_i, b_i=params.b_i),
+                "outer": Eq3(a_o=params.a_o, b_o=params.b_o),
+                "bulk": Eq3(a_w=params.a_w, r_w=params.r_w, xi=params.xi)}[z]
+        out[z] = float(only.drop(r_outer, r_inner, r_outer))
+    return out
+
+
+def fit_zones(r, omega, err, zones, r_inner: float, r_outer: float, *,
+              form: str = "integrated", free_offset: bool = False,
+              error_floor: float = 0.0) -> Eq3Fit:
+    """Least-squares fit of Eq. 3 with the given zones, multi-start, bounded.
+
+    `omega` is omega/Omega at radii `r` (increasing, mm) with standard errors `err` (None:
+    unweighted), `error_floor` added to them in quadrature. The strain-rate form fits
+    -d omega/dr by central differences.
+    """
+    r = np.asarray(r, float)
+    omega = np.asarray(omega, float)
+    weighted = err is not None
+    if weighted:
+        err = np.hypot(np.asarray(err, float), error_floor)
+    spacing = float(np.median(np.diff(r)))
+    model = _Model(tuple(zones), r_inner, r_outer, spacing, free_offset and form == "integrated")
+    if form == "integrated":
+        x_data, y, sigma = r, omega, err
+    else:
+        x_data, y, sigma = strain_rate_data(r, omega, err)
+    sigma = np.ones_like(y) if sigma is None else np.asarray(sigma, float)
+
+    def residual(x):
+        return (model.predict(x, x_data, form) - y) / sigma
+
+    best = None
+    for x0 in model.starts(r, omega):
+        with np.errstate(over="ignore", invalid="ignore"):
+            res = least_squares(residual, x0, bounds=(model.lower, model.upper), x_scale="jac",
+                                method="trf", max_nfev=2000)
+        if np.isfinite(res.cost) and (best is None or res.cost < best.cost):
+            best = res
+    n, k = y.size, len(model.names)
+    names = [n_ for z in model.zones for n_ in _PARAMS[z]]
+    if best is None or best.status <= 0:
+        nan = {name: float("nan") for name in names}
+        return Eq3Fit(tuple(zones), form, Eq3(), nan, dict.fromkeys(ZONES, float("nan")),
+                      float("inf"), n, k, False,
+                      "no start converged" if best is None else best.message, weighted=weighted)
+    chi2 = 2.0 * best.cost
+    params, w0 = model.eq3(best.x)
+    errors, message = _errors(model, best, chi2, n, k, weighted)
+    span = model.upper - model.lower
+    hit = tuple(nm for nm, x, lo, hi, s in zip(model.names, best.x, model.lower, model.upper,
+                                                 span, strict=True)
+                if nm not in ("omega_inner",) and nm[:2] != "D_" and nm != "a_w"
+                and (x - lo < 1e-6 * s or hi - x < 1e-6 * s))
+    return Eq3Fit(tuple(zones), form, params, dict(zip(names, errors, strict=True)),
+                  zone_weights(params, zones, r_inner, r_outer), chi2, n, k, True, message,
+                  at_bound=hit, omega_inner=w0, weighted=weighted)
+
+
+def _errors(model: _Model, res, chi2: float, n: int, k: int, weighted: bool):
+    """Standard errors of the contract parameters from the Jacobian at the optimum, scaled by
+    the reduced chi^2 when it exceeds 1 (the model or the errors do not describe the data
+    fully) or when the data carry no errors."""
+    jac = res.jac
+    try:
+        cov = np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        return np.full(len(model.contract_params(res.x)), np.nan), "singular Jacobian"
+    dof = max(n - k, 1)
+    scale = chi2 / dof
+    if weighted:
+        scale = max(scale, 1.0)
+    cov *= scale
+    # propagate to (a, b, ...) by a numerical Jacobian of the transformation
+    x = res.x
+    p0 = model.contract_params(x)
+    t = np.empty((p0.size, x.size))
+    for j in range(x.size):
+        step = 1e-6 * max(abs(x[j]), 1e-3)
+        xp = x.copy()
+        xp[j] += step
+        t[:, j] = (model.contract_params(xp) - p0) / step
+    var = np.einsum("ij,jk,ik->i", t, cov, t)
+    return np.sqrt(np.where(var >= 0, var, np.nan)), "converged"
+
+
+def select_zones(r, omega, err, r_inner: float, r_outer: float,
+                 rules: ZoneRules | None = None, form: str = "integrated") -> Selection:
+    """Fit all seven non-empty subsets of {inner, outer, bulk} and choose the one with the
+    lowest criterion among those whose every zone carries at least rules.min_weight of the
+    drop (a zone below it is not one the profile shows)."""
+    rules = ZoneRules() if rules is None else rules
+    fits = [fit_zones(r, omega, err, s, r_inner, r_outer, form=form,
+                      free_offset=rules.free_offset, error_floor=rules.error_floor)
+            for s in SUBSETS]
+    scores = {f.zones: f.criterion(rules.criterion) if f.converged else float("inf")
+              for f in fits}
+    admissible = {f.zones: f.converged and all(f.weights[z] >= rules.min_weight
+                                                for z in f.zones) for f in fits}
+    pool = [f for f in fits if admissible[f.zones]] or [f for f in fits if f.converged]
+    if not pool:
+        best = fits[-1]
+    else:
+        best = min(pool, key=lambda f: scores[f.zones])
+    return Selection(best, fits, rules.criterion, scores, admissible)

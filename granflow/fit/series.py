@@ -1,0 +1,128 @@
+"""The scaling laws of a series of fits of one material at several H (physics.md section 4).
+
+Each law is a weighted least-squares fit over the profiles that show the zone it needs;
+a law with too few such profiles says so instead of returning numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import curve_fit
+
+
+@dataclass
+class Law:
+    name: str
+    formula: str
+    params: dict[str, float] = field(default_factory=dict)
+    errors: dict[str, float] = field(default_factory=dict)
+    n_points: int = 0
+    message: str = ""
+    x: np.ndarray | None = None  # the points fitted
+    y: np.ndarray | None = None
+    y_err: np.ndarray | None = None
+    fn: Callable | None = None  # fn(x, *params)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.params)
+
+    def curve(self, x) -> np.ndarray:
+        return self.fn(np.asarray(x, float), *self.params.values())
+
+
+def _fit(name, formula, fn, names, x, y, y_err, p0, bounds, need=None) -> Law:
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    y_err = None if y_err is None else np.asarray(y_err, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if y_err is not None:
+        ok &= np.isfinite(y_err) & (y_err > 0)
+    x, y = x[ok], y[ok]
+    y_err = None if y_err is None else y_err[ok]
+    law = Law(name, formula, n_points=int(x.size), x=x, y=y, y_err=y_err, fn=fn)
+    need = len(names) + 1 if need is None else need
+    if x.size < need:
+        law.message = f"needs at least {need} profiles showing the zone, has {x.size}"
+        return law
+    try:
+        popt, pcov = curve_fit(fn, x, y, p0=p0, sigma=y_err, absolute_sigma=False,
+                               bounds=bounds, maxfev=20000)
+    except (RuntimeError, ValueError) as exc:
+        law.message = f"did not converge: {exc}"
+        return law
+    perr = np.sqrt(np.diag(pcov)) if np.all(np.isfinite(pcov)) else np.full(len(names), np.nan)
+    law.params = dict(zip(names, map(float, popt), strict=True))
+    law.errors = dict(zip(names, map(float, perr), strict=True))
+    law.message = "converged"
+    return law
+
+
+def _largest(y) -> float:
+    """A start for an amplitude: the largest finite value (1 if there is none)."""
+    y = np.asarray(y, float)
+    y = y[np.isfinite(y)]
+    return float(y.max()) if y.size else 1.0
+
+
+def width_law(h, xi, xi_err, free: bool) -> Law:
+    """xi = c H^(2/3), or xi = c H^beta with the exponent free."""
+    if free:
+        return _fit("xi_power", "xi = c H^beta", lambda x, c, b: c * x**b, ["c", "beta"],
+                    h, xi, xi_err, [1.0, 0.67], ([0, 0], [np.inf, 3]))
+    return _fit("xi_two_thirds", "xi = c H^(2/3)", lambda x, c: c * x ** (2 / 3), ["c"],
+                h, xi, xi_err, [1.0], ([0], [np.inf]))
+
+
+def centre_law(h, r_w, r_w_err, r_outer: float) -> Law:
+    """R_w = R_o (1 - (H/R_o)^alpha)."""
+    return _fit("r_w", "R_w = R_o (1 - (H/R_o)^alpha)",
+                lambda x, a: r_outer * (1 - (x / r_outer) ** a), ["alpha"],
+                h, r_w, r_w_err, [2.0], ([0.1], [10.0]))
+
+
+def outer_decay_law(h, b_o, b_o_err) -> Law:
+    """b_o = A exp(-lambda_o H)."""
+    return _fit("b_o", "b_o = A exp(-lambda_o H)", lambda x, a, lam: a * np.exp(-lam * x),
+                ["A", "lambda_o"], h, b_o, b_o_err,
+                [_largest(b_o), 0.01],
+                ([0, -1], [np.inf, 1]))
+
+
+def inner_decay_law(h, b_i, b_i_err) -> Law:
+    """b_i = b_inf (1 + tanh[(H - H_o)/(2 w)]) / 2."""
+    h = np.asarray(h, float)
+    h0 = float(np.median(h)) if h.size else 50.0
+    return _fit("b_i", "b_i = b_inf (1 + tanh[(H - H_o)/(2 w)]) / 2",
+                lambda x, b, ho, w: b * 0.5 * (1 + np.tanh((x - ho) / (2 * w))),
+                ["b_inf", "H_o", "w"], h, b_i, b_i_err,
+                [_largest(b_i), h0, 10.0],
+                ([0, 0, 0.1], [np.inf, 1000, 1000]))
+
+
+def roughness_law(eta, mu, mu_err) -> Law:
+    """mu_rel(eta) = 1 - (1 - mu_0) exp(-eta / eta_c): saturation towards 1."""
+    return _fit("mu_rel_eta", "mu_rel = 1 - (1 - mu_0) exp(-eta/eta_c)",
+                lambda x, m0, ec: 1 - (1 - m0) * np.exp(-x / ec), ["mu_0", "eta_c"],
+                eta, mu, mu_err, [0.5, 0.3], ([0, 1e-3], [2, 100]), need=3)
+
+
+def mu_rel_summary(mu, mu_err) -> dict[str, float]:
+    """Mean, weighted mean, spread and relative spread of mu_rel over a series."""
+    mu = np.asarray(mu, float)
+    err = np.asarray(mu_err, float)
+    ok = np.isfinite(mu)
+    mu, err = mu[ok], err[ok]
+    if mu.size == 0:
+        return {"n": 0}
+    out = {"n": int(mu.size), "mean": float(mu.mean()),
+           "std": float(mu.std(ddof=1)) if mu.size > 1 else float("nan")}
+    good = np.isfinite(err) & (err > 0)
+    if good.any():
+        w = 1.0 / err[good] ** 2
+        out["weighted_mean"] = float(np.sum(w * mu[good]) / w.sum())
+        out["weighted_mean_err"] = float(1.0 / np.sqrt(w.sum()))
+    out["relative_spread"] = out["std"] / out["mean"] if mu.size > 1 else float("nan")
+    return out

@@ -1,0 +1,418 @@
+"""The `granflow fit` stage: the shear zones of each profile (Eq. 3 with model selection),
+mu_rel from the band model at the profile's H, and, for a series, the scaling laws."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from granflow import config as config_mod
+from granflow import plots
+from granflow.band import simulate_point
+from granflow.cell import roughness_eta
+from granflow.context import RunContext, resolve_threads
+from granflow.errors import InputError
+from granflow.fit import series as laws
+from granflow.fit.mu_rel import ModelTable, MuRelFit, TablePlan, fit_mu_rel
+from granflow.parallel import Cancelled, map_threads
+from granflow.profiles import Profile, check_profile, read_profile
+from granflow.store import Provenance, mark_nxdata, put, save_figure, write_result
+from granflow.zones import (
+    FORMS,
+    SUBSETS,
+    ZONES,
+    Eq3Fit,
+    Selection,
+    ZoneRules,
+    fit_zones,
+    select_zones,
+)
+
+log = logging.getLogger(__name__)
+
+EQ3_NAMES = ("a_i", "b_i", "a_o", "b_o", "a_w", "R_w", "xi")
+_FIELD = {"R_w": "r_w"}  # contract name -> Eq3 attribute
+_ZONE_OF = {"a_i": "inner", "b_i": "inner", "a_o": "outer", "b_o": "outer", "a_w": "bulk",
+            "R_w": "bulk", "xi": "bulk"}
+# per-file settings: H, the drive, the bead sizes (for eta), and which simulate.h5 point
+SPEC_KEYS = ("H", "omega", "d_wall", "d_bulk", "mu_rel")
+
+
+@dataclass
+class Item:
+    """One profile to fit, with the cell parameters that hold for it."""
+
+    profile: Profile
+    fill_height: float
+    omega: float
+    d_wall: float
+    d_bulk: float
+
+
+@dataclass
+class Result:
+    item: Item
+    selection: Selection
+    other_form: Eq3Fit  # the chosen zones fitted with the other form of Eq. 3
+    mu_rel: MuRelFit | None
+    table: ModelTable | None
+
+
+def parse_spec(spec: str) -> tuple[str, dict[str, float]]:
+    """'FILE' or 'FILE@H=60,omega=0.15,d_wall=3': per-file values over the config
+    (mu_rel picks the point of a simulate.h5)."""
+    if "@" not in spec:
+        return spec, {}
+    path, _, tail = spec.rpartition("@")
+    values = {}
+    for part in tail.split(","):
+        key, eq, raw = part.partition("=")
+        key = key.strip()
+        if not eq or key not in SPEC_KEYS:
+            raise InputError(f"'{spec}': per-file settings are KEY=VALUE with KEY one of "
+                             f"{', '.join(SPEC_KEYS)}, got '{part}'")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise InputError(f"'{spec}': {key} must be a number, got '{raw}'") from None
+        if not np.isfinite(value) or value <= 0:
+            raise InputError(f"'{spec}': {key} must be positive, got {raw}")
+        values[key] = value
+    return path, values
+
+
+def load_items(specs: list[str], cfg: dict, n_params: int) -> list[Item]:
+    c = cfg["cell"]
+    items = []
+    for spec in specs:
+        path, over = parse_spec(spec)
+        omega = over.get("omega", c["omega"])
+        h = over.get("H", c["fill_height"])
+        profile = read_profile(path, omega, mu_rel=over.get("mu_rel", cfg["model"]["mu_rel"]),
+                               fill_height=h)
+        if "H" not in over and profile.fill_height is not None:
+            h = profile.fill_height
+        check_profile(profile, c["r_inner"], c["r_outer"], n_params)
+        if round(h / cfg["model"]["cell_size"]) < 2:
+            raise InputError(f"{spec}: H = {h:g} mm is less than two lattice cells")
+        items.append(Item(profile, h, omega, over.get("d_wall", c["d_wall"]),
+                          over.get("d_bulk", c["d_bulk"])))
+    return items
+
+
+def zone_rules(cfg: dict) -> ZoneRules:
+    z = cfg["zones"]
+    return ZoneRules(criterion=z["criterion"], min_weight=z["min_weight"],
+                     free_offset=z["free_offset"], error_floor=z["error_floor"])
+
+
+def _tables(items: list[Item], cfg: dict, threads: int, ctx: RunContext
+            ) -> dict[float, ModelTable]:
+    """One mu_rel table per distinct H; all their runs share the worker threads."""
+    f, m, c = cfg["fit"], cfg["model"], cfg["cell"]
+    mus = np.linspace(*f["mu_rel_range"], f["mu_rel_points"])
+    plans = [TablePlan.make(c["r_inner"], c["r_outer"], h, m["cell_size"], m["neighbours"],
+                            mus, f["replicas"], m["seed"])
+             for h in sorted({it.fill_height for it in items})]
+    runs = [run for plan in plans for run in plan.runs()]
+    per_point = (f["slips"] // m["batches"]) * m["batches"]
+    bar = ctx.progress(per_point * len(runs), "mu_rel table", "slips")
+
+    def one(run, stop):
+        def on_progress(n):
+            if stop.is_set():
+                raise Cancelled
+            bar.advance(n)
+
+        lat, seed = run
+        return simulate_point(lat, slips=f["slips"], transient=m["transient"],
+                              batches=m["batches"], seed=seed, on_progress=on_progress)
+
+    results = map_threads(one, runs, threads, cost=lambda run: run[0].n_nodes)
+    bar.close()
+    tables, start = {}, 0
+    for plan in plans:
+        n = len(plan.runs())
+        tables[plan.fill_height] = plan.assemble(results[start:start + n])
+        start += n
+    return tables
+
+
+def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) -> Result:
+    p, c = item.profile, cfg["cell"]
+    form = cfg["fit"]["form"]
+    sel = select_zones(p.r, p.omega_norm, p.omega_norm_err, c["r_inner"], c["r_outer"],
+                       rules, form=form)
+    other = next(f for f in FORMS if f != form)
+    other_fit = fit_zones(p.r, p.omega_norm, p.omega_norm_err, sel.best.zones, c["r_inner"],
+                          c["r_outer"], form=other, free_offset=rules.free_offset,
+                          error_floor=rules.error_floor)
+    best = sel.best
+    if not best.converged:
+        log.warning("fit: %s: the Eq. 3 fit did not converge (%s); its parameters are "
+                    "reported as NaN", p.source, best.message)
+    else:
+        log.info("fit: %s: zones %s (%s), weights %s", p.source, "+".join(best.zones),
+                 rules.criterion.upper(),
+                 ", ".join(f"{z} {best.weights[z]:.3f}" for z in best.zones))
+        if best.at_bound:
+            log.warning("fit: %s: %s at a bound of its physical range", p.source,
+                        ", ".join(best.at_bound))
+    mu = None
+    if table is not None:
+        mu = fit_mu_rel(p.r, p.omega_norm, p.omega_norm_err, table,
+                        error_floor=rules.error_floor)
+        if mu.identifiable:
+            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
+                     mu.value, mu.ci_low, mu.ci_high, item.fill_height)
+            if (mu.ci_high - mu.ci_low) > 0.2 * mu.value:
+                log.warning("fit: %s: mu_rel is only weakly constrained at H = %g mm "
+                            "(68 %% interval wider than 20 %%)", p.source, item.fill_height)
+        else:
+            log.warning("fit: %s: mu_rel is not constrained by this profile at H = %g mm: "
+                        "%s", p.source, item.fill_height, mu.message)
+    return Result(item, sel, other_fit, mu, table)
+
+
+def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
+    if not specs:
+        raise InputError("fit needs at least one PROFILE (piv.h5, a CSV table or simulate.h5)")
+    rules = zone_rules(cfg)
+    n_params = 7 + int(rules.free_offset)
+    items = load_items(specs, cfg, n_params)
+    threads = resolve_threads(cfg["run"]["threads"])
+    start = time.monotonic()
+    tables = _tables(items, cfg, threads, ctx) if cfg["fit"]["mu_rel"] else {}
+    results = [_fit_one(it, cfg, rules, tables.get(it.fill_height)) for it in items]
+    seconds = time.monotonic() - start
+    log.info("fit: %d profile(s) in %.1f s", len(results), seconds)
+    series = _series(results, cfg) if len(results) > 1 else None
+
+    out_dir = Path(out_dir)
+    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
+                      threads=threads, seeds=[cfg["model"]["seed"]])
+    path = out_dir / "fit.h5"
+    with write_result(path, "fit", prov) as f:
+        _write(f, cfg, results, series, seconds)
+    save_figure(plots.fit_profiles(results, cfg["cell"]["r_inner"], cfg["cell"]["r_outer"]),
+                out_dir / "fit.png")
+    if series is not None:
+        _write_series_csv(out_dir / "series.csv", series)
+        save_figure(plots.fit_series(series), out_dir / "series.png")
+    log.info("wrote %s", path)
+    return path
+
+
+# ------------------------------------------------------------------------------ series
+
+
+@dataclass
+class Series:
+    table: dict[str, np.ndarray]  # one entry per profile
+    laws: list[laws.Law]
+    mu_summary: dict[str, float]
+
+
+def _param(fit: Eq3Fit, name: str) -> tuple[float, float]:
+    if not fit.converged or _ZONE_OF[name] not in fit.zones:
+        return float("nan"), float("nan")
+    return float(getattr(fit.params, _FIELD.get(name, name))), float(fit.errors[_FIELD.get(
+        name, name)])
+
+
+def _series(results: list[Result], cfg: dict) -> Series:
+    cols: dict[str, list] = {k: [] for k in ("source", "H_mm", "d_bulk_mm", "d_wall_mm", "eta",
+                                              "zones")}
+    for name in EQ3_NAMES:
+        cols[name] = []
+        cols[name + "_err"] = []
+    for k in ("mu_rel", "mu_rel_low", "mu_rel_high", "mu_rel_err"):
+        cols[k] = []
+    for res in results:
+        it, best = res.item, res.selection.best
+        cols["source"].append(it.profile.source)
+        cols["H_mm"].append(it.fill_height)
+        cols["d_bulk_mm"].append(it.d_bulk)
+        cols["d_wall_mm"].append(it.d_wall)
+        cols["eta"].append(roughness_eta(it.d_wall, it.d_bulk))
+        cols["zones"].append(",".join(best.zones))
+        for name in EQ3_NAMES:
+            v, e = _param(best, name)
+            cols[name].append(v)
+            cols[name + "_err"].append(e)
+        mu = res.mu_rel
+        good = mu is not None and mu.identifiable
+        cols["mu_rel"].append(mu.value if good else np.nan)
+        cols["mu_rel_low"].append(mu.ci_low if good else np.nan)
+        cols["mu_rel_high"].append(mu.ci_high if good else np.nan)
+        cols["mu_rel_err"].append(0.5 * (mu.ci_high - mu.ci_low) if good else np.nan)
+    t = {k: np.array(v) for k, v in cols.items()}
+    h = t["H_mm"]
+    r_outer = cfg["cell"]["r_outer"]
+    fitted = [
+        laws.width_law(h, t["xi"], t["xi_err"], free=False),
+        laws.width_law(h, t["xi"], t["xi_err"], free=True),
+        laws.centre_law(h, t["R_w"], t["R_w_err"], r_outer),
+        laws.outer_decay_law(h, t["b_o"], t["b_o_err"]),
+        laws.inner_decay_law(h, t["b_i"], t["b_i_err"]),
+    ]
+    eta_values = np.unique(t["eta"])
+    mu_eta = [t["mu_rel"][t["eta"] == e] for e in eta_values]
+    means = np.array([np.nanmean(v) if np.isfinite(v).any() else np.nan for v in mu_eta])
+    spread = np.array([np.nanstd(v, ddof=1) if np.isfinite(v).sum() > 1 else np.nan
+                       for v in mu_eta])
+    fitted.append(laws.roughness_law(eta_values, means, spread))
+    for law in fitted:
+        if law.ok:
+            log.info("fit: series law %s: %s", law.formula, ", ".join(
+                f"{k} = {v:.4g} ± {law.errors[k]:.2g}" for k, v in law.params.items()))
+        else:
+            log.info("fit: series law %s: %s", law.formula, law.message)
+    summary = laws.mu_rel_summary(t["mu_rel"], t["mu_rel_err"])
+    return Series(t, fitted, summary)
+
+
+def _write_series_csv(path: Path, series: Series) -> None:
+    import pandas as pd
+
+    from granflow.store import atomic_path
+
+    with atomic_path(path) as tmp:
+        pd.DataFrame(series.table).to_csv(tmp, index=False, float_format="%.8g")
+
+
+# ------------------------------------------------------------------------------ writing
+
+
+def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: float) -> None:
+    def pack(values):
+        """A scalar for one profile; an array (strings as HDF5 strings) for a series."""
+        if len(results) == 1:
+            return values[0]
+        if isinstance(values[0], str):
+            return np.array(values, dtype=h5py.string_dtype())
+        return np.asarray(values)
+
+    eq3 = f.create_group("eq3")
+    eq3.attrs["form"] = cfg["fit"]["form"]
+    eq3.attrs["criterion"] = cfg["zones"]["criterion"]
+    eq3.attrs["min_weight"] = cfg["zones"]["min_weight"]
+    eq3.attrs["zones"] = pack([",".join(r.selection.best.zones) for r in results])
+    eq3.attrs["converged"] = pack([bool(r.selection.best.converged) for r in results])
+    for name in EQ3_NAMES:
+        values = [_param(r.selection.best, name) for r in results]
+        eq3.attrs[name] = pack([v for v, _ in values])
+        eq3.attrs[name + "_err"] = pack([e for _, e in values])
+    for z in ZONES:
+        eq3.attrs[f"weight_{z}"] = pack([r.selection.best.weights[z] for r in results])
+    eq3.attrs["source"] = pack([r.item.profile.source for r in results])
+    eq3.attrs["fill_height"] = pack([r.item.fill_height for r in results])
+
+    g = f.create_group("mu_rel")
+    g.attrs["fill_height"] = pack([r.item.fill_height for r in results])
+    if cfg["fit"]["mu_rel"]:
+        for key in ("value", "ci_low", "ci_high", "identifiable", "message", "chi2_min",
+                    "dof", "birge", "model_sigma"):
+            g.attrs[key] = pack([getattr(r.mu_rel, key) for r in results])
+        g.attrs["interval"] = ("68 %: profile likelihood of the measurement (chi^2 + "
+                               "max(1, chi^2/dof)) combined in quadrature with the spread "
+                               "of the replica fits / sqrt(replicas)")
+        f_cfg = cfg["fit"]
+        g.attrs["table_points"] = f_cfg["mu_rel_points"]
+        g.attrs["replicas"] = f_cfg["replicas"]
+        g.attrs["slips_per_run"] = results[0].table.slips
+    else:
+        for key in ("value", "ci_low", "ci_high"):
+            g.attrs[key] = pack([float("nan")] * len(results))
+        g.attrs["message"] = "not fitted (fit.mu_rel = false)"
+    f.attrs["seconds"] = seconds
+
+    for k, res in enumerate(results):
+        _write_profile(f.create_group(f"profiles/{k:03d}"), cfg, res)
+    if series is not None:
+        _write_series(f.create_group("series"), series)
+
+
+def _write_profile(g, cfg: dict, res: Result) -> None:
+    c = cfg["cell"]
+    p, best = res.item.profile, res.selection.best
+    g.attrs["source"] = p.source
+    g.attrs["fill_height"] = res.item.fill_height
+    g.attrs["omega_drive"] = res.item.omega
+    data = g.create_group("data")
+    put(data, "r", p.r, "mm")
+    put(data, "omega_norm", p.omega_norm, "1", long_name="measured omega/Omega")
+    if p.omega_norm_err is not None:
+        put(data, "omega_norm_err", p.omega_norm_err, "1")
+    if best.converged:
+        put(data, "eq3", best.params.omega(p.r, c["r_inner"], c["r_outer"], best.omega_inner),
+            "1", long_name=f"Eq. 3 fit ({best.form} form), zones {'+'.join(best.zones)}")
+    mark_nxdata(data, "omega_norm", ["r"], title=p.source)
+    for form_fit in (best, res.other_form):
+        e = g.create_group(f"eq3_{form_fit.form}")
+        e.attrs["zones"] = ",".join(form_fit.zones)
+        e.attrs["converged"] = form_fit.converged
+        e.attrs["message"] = form_fit.message
+        e.attrs["chi2"] = form_fit.chi2
+        e.attrs["n_points"] = form_fit.n_points
+        e.attrs["at_bound"] = ",".join(form_fit.at_bound)
+        e.attrs["omega_inner"] = form_fit.omega_inner
+        for name in EQ3_NAMES:
+            v, err = _param(form_fit, name)
+            e.attrs[name] = v
+            e.attrs[name + "_err"] = err
+    sel = g.create_group("selection")
+    names = ["+".join(s) for s in SUBSETS]
+    put(sel, "subset", np.array(names, dtype="S"), "", long_name="zones of each candidate")
+    put(sel, "criterion", [res.selection.scores[s] for s in SUBSETS], "1",
+        long_name=res.selection.criterion.upper())
+    put(sel, "chi2", [fit.chi2 for fit in res.selection.fits], "1")
+    put(sel, "n_params", [fit.n_params for fit in res.selection.fits], "1")
+    put(sel, "admissible", [res.selection.admissible[s] for s in SUBSETS], "1",
+        long_name="converged and every zone above zones.min_weight")
+    if res.mu_rel is not None:
+        m, t = res.mu_rel, res.table
+        mg = g.create_group("mu_rel")
+        for key in ("value", "ci_low", "ci_high", "identifiable", "message"):
+            mg.attrs[key] = getattr(m, key)
+        put(mg, "mu_grid", m.mu_grid, "1")
+        put(mg, "chi2", m.chi2_grid, "1", long_name="misfit against the pooled table")
+        mark_nxdata(mg, "chi2", ["mu_grid"], title="misfit chi^2(mu_rel)")
+        put(mg, "replica_values", m.replica_values, "1")
+        put(mg, "r", m.r, "mm", long_name="radii compared")
+        put(mg, "data", m.data, "1", long_name="measured omega/Omega on the lattice columns")
+        put(mg, "model", m.model, "1", long_name="band model at the fitted mu_rel")
+        put(mg, "model_err", m.model_err, "1")
+        tg = mg.create_group("table")
+        put(tg, "mu_rel", t.mu_rel, "1")
+        put(tg, "r", t.r, "mm")
+        put(tg, "omega_norm", t.omega_norm, "1", long_name="band model (replica, mu_rel, r)")
+        put(tg, "omega_norm_err", t.omega_norm_err, "1")
+        tg.attrs["slips"] = t.slips
+        tg.attrs["seed"] = t.seed
+
+
+def _write_series(g, series: Series) -> None:
+    for key, values in series.table.items():
+        if values.dtype.kind in "US":
+            put(g, key, values.astype("S"), "")
+        else:
+            unit = "mm" if key.endswith("_mm") or key.startswith(("R_w", "xi")) else (
+                "1/mm" if key[:2] in ("a_", "b_") and key[:3] != "a_w" else "1")
+            put(g, key, values, unit)
+    for law in series.laws:
+        lg = g.create_group(f"law_{law.name}")
+        lg.attrs["formula"] = law.formula
+        lg.attrs["message"] = law.message
+        lg.attrs["n_points"] = law.n_points
+        for k, v in law.params.items():
+            lg.attrs[k] = v
+            lg.attrs[k + "_err"] = law.errors[k]
+    s = g.create_group("mu_rel_summary")
+    for k, v in series.mu_summary.items():
+        s.attrs[k] = v
