@@ -33,6 +33,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_band.py
 	$(BIN)/python benchmarks/bench_piv.py
 	$(BIN)/python benchmarks/piv_stability.py
+	$(BIN)/python benchmarks/fit_stability.py
+	$(BIN)/python benchmarks/bench_phase.py
 
 clean:
 	rm -rf runs benchmarks/results

@@ -141,5 +141,27 @@ def fit(cfg, out_dir, ctx, profiles):
     stage.run(cfg, list(profiles), out_dir, ctx)
 
 
+@stage_command("Shear-zone phase diagram over (mu_rel, H) and the variational minimum "
+               "-> phase.h5")
+@click.option("--fit", "fit_files", multiple=True, type=click.Path(dir_okay=False),
+              help="fit.h5 whose measured profiles are drawn in the diagram; repeatable.")
+@click.option("--force", is_flag=True,
+              help="Run a sweep estimated to exceed phase.max_seconds or the memory limit.")
+def phase_diagram(cfg, out_dir, ctx, fit_files, force):
+    """Run the band model over the grid sweep.mu_rel x sweep.fill_height (or the
+    phase.*_range defaults, like the paper's Fig. 3), each point until its profile's
+    standard error is below phase.precision, and classify each point's zones with the
+    Eq. 3 selection that `granflow fit` uses (zones.*). Beside it, the deterministic
+    minimum of Eq. 1 for every family of paths.
+
+    Finished points are kept in OUT/phase_points/: an interrupted sweep continues on rerun
+    (a stored sweep from another config is refused). Writes phase.h5, phase.png (Fig. 3)
+    and dissipation.png (Fig. 2c).
+    """
+    from granflow import phase as stage
+
+    stage.run(cfg, out_dir, ctx, list(fit_files), force=force)
+
+
 if __name__ == "__main__":
     main()

@@ -57,7 +57,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "neighbours": Key("int", 16, "1", "lattice steps: 8 or 16 neighbours", choices=(8, 16)),
         "slips": Key("int", 20000, "1", "slips averaged per point (after the transient)", low=1),
-        "transient": Key("int", 1000, "1", "slips discarded before averaging", low=0),
+        "transient": Key("int", 500, "1", "slips discarded before averaging (the mean band "
+                         "end relaxes within about 150)", low=0),
         "batches": Key("int", 20, "1", "batches for the batch-means standard error", low=2),
         "seed": Key("int", 20130923, "1", "random seed (every point uses the same stream)", low=0),
         "field": Key("bool", False, "", "also accumulate the field omega(r, h)/Omega"),
@@ -165,7 +166,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "precision": Key("float", 0.01, "1", "a point stops once the largest standard error of "
                          "its profile omega/Omega is below this", low=0.0, low_open=True,
                          high=0.5),
-        "block": Key("int", 500, "1", "slips per block (the unit of the error estimate)",
+        "block": Key("int", 200, "1", "slips per block (the unit of the error estimate; the "
+                     "band end decorrelates within 1-3 slips)",
                      low=10),
         "min_blocks": Key("int", 10, "1", "blocks before the precision is first tested", low=4),
         "max_slips": Key("int", 200000, "1", "slips at most per point", low=100),

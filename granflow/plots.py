@@ -240,3 +240,92 @@ def fit_series(series) -> plt.Figure:
     ax.legend(fontsize=7)
     return fig
 
+
+
+_FAMILY_COLOURS = {"outer": "#f4cccc", "inner": "#cfe2f3", "bulk": "#d9ead3",
+                   "mixed_outer": "#fce5cd", "mixed_bottom": "#fff2cc", "mixed_inner": "#d9d2e9"}
+
+
+def phase_diagram(result) -> plt.Figure:
+    """Fig. 3: a marker for each zone at each (mu_rel, H) (square outer, circle inner, star
+    bulk; filled by weight), over the cheapest family of the variational minimum, with its
+    boundaries mu_rel*(H) and H*, and measured profiles from fit.h5 files."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    from granflow.variational import FAMILIES
+
+    mu = np.asarray(result.grid.mu_rel)
+    h = np.asarray(result.grid.fill_height)
+    zones, weight = result.zones, result.zone_weight
+    index, _, _ = result.winners()
+    fig, ax = plt.subplots(figsize=(9, 7), constrained_layout=True)
+    cmap = ListedColormap([_FAMILY_COLOURS[f] for f in FAMILIES])
+    if mu.size > 1 and h.size > 1:
+        ax.pcolormesh(mu, h, index.T, cmap=cmap, vmin=-0.5, vmax=len(FAMILIES) - 0.5,
+                      shading="nearest")
+    present = sorted(set(index.ravel()))
+    handles = [Patch(color=_FAMILY_COLOURS[FAMILIES[k]],
+                     label=f"variational minimum: {FAMILIES[k]}") for k in present]
+    dmu = 0.22 * (np.diff(mu).min() if mu.size > 1 else 0.1)
+    dh = 0.22 * (np.diff(h).min() if h.size > 1 else 5.0)
+    offsets = {"outer": (dmu, 0), "inner": (-dmu, 0), "bulk": (0, dh)}
+    markers = {"outer": "s", "inner": "o", "bulk": "*"}
+    colours = {"outer": "tab:red", "inner": "tab:blue", "bulk": "tab:green"}
+    mm, hh = np.meshgrid(mu, h, indexing="ij")
+    for k, z in enumerate(("inner", "outer", "bulk")):
+        on = zones[..., k]
+        ox, oy = offsets[z]
+        size = 15 + 70 * np.clip(np.nan_to_num(weight[..., k]), 0, 1)
+        ax.scatter(mm[on] + ox, hh[on] + oy, s=size[on], marker=markers[z], c=colours[z],
+                   edgecolors="k", linewidths=0.3, label=f"{z} zone (size: its drop)")
+    star = np.array([var.mu_rel_star for var in result.families])
+    ax.plot(star, h, "k--", lw=1.2, label="μ_rel*(H): bulk band = outer wall")
+    ax.axhline(result.cell.h_star, color="k", ls=":", lw=1.2,
+               label=f"H* = {result.cell.h_star:.1f} mm: inner route = outer wall")
+    for p in result.measured:
+        ax.errorbar(p["mu_rel"], p["fill_height"],
+                    xerr=[[p["mu_rel"] - p["ci_low"]], [p["ci_high"] - p["mu_rel"]]],
+                    fmt="D", ms=7, mfc="none", mec="k", ecolor="k", capsize=2)
+        ax.annotate(p["zones"].replace(",", "+"), (p["mu_rel"], p["fill_height"]),
+                    xytext=(6, 4), textcoords="offset points", fontsize=7)
+    if result.measured:
+        ax.plot([], [], "D", mfc="none", mec="k", label="measured profiles (fit.h5)")
+    ax.set(xlabel="μ_rel", ylabel="H (mm)", xlim=(mu.min() - 2 * dmu, mu.max() + 2 * dmu),
+           ylim=(h.min() - 2 * dh, h.max() + 2 * dh),
+           title="shear-zone phase diagram (band model, Eq. 3 zones)")
+    leg = ax.legend(handles=ax.get_legend_handles_labels()[0] + handles, fontsize=7,
+                    loc="upper left", bbox_to_anchor=(1.01, 1))
+    leg.set_title("")
+    return fig
+
+
+def dissipation(result) -> plt.Figure:
+    """Fig. 2c: dissipation of the wide (bulk) zone and of the outer-wall zone at several
+    mu_rel against H, scaled by the bulk band's largest; and R_c(H), mu_rel*(H)."""
+    fine_h = np.asarray(result.grid.fill_height)
+    cell = result.cell
+    bulk = np.array([var.bulk.cost for var in result.families])
+    ref = bulk.max()
+    fig, (ax, ax_r, ax_m) = plt.subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
+    ax.plot(fine_h, bulk / ref, "k--", lw=1.6, label="wide zone (bulk band)")
+    for mu, colour in zip((0.6, 0.8, 1.0, 1.2), plt.cm.plasma(np.linspace(0.1, 0.8, 4)),
+                          strict=True):
+        ax.plot(fine_h, [cell.outer_wall_cost(hh, mu) / ref for hh in fine_h], "-",
+                color=colour, label=f"outer wall, μ_rel = {mu:g}")
+    ax.plot(fine_h, [cell.inner_route_cost(hh, 0.8) / ref for hh in fine_h], ":",
+            color="tab:blue", label="inner route, μ_rel = 0.8")
+    ax.set(xlabel="H (mm)", ylabel="χ / χ_ref", title="dissipation (Fig. 2c); χ_ref = "
+           "largest bulk-band value")
+    ax.legend(fontsize=7)
+    r_c = np.array([var.bulk.r_c for var in result.families])
+    ax_r.plot(fine_h, r_c, "ko-", ms=3, label="bulk band R_c (variational)")
+    for alpha in (1.4, 2.5):
+        ax_r.plot(fine_h, cell.r_outer * (1 - np.clip(fine_h / cell.r_outer, 0, 1) ** alpha),
+                  "--", lw=0.8, label=f"R_o (1 − (H/R_o)^α), α = {alpha}")
+    ax_r.set(xlabel="H (mm)", ylabel="R_c (mm)", ylim=(cell.r_inner - 2, cell.r_outer + 2),
+             title="where the bulk band meets the surface")
+    ax_r.legend(fontsize=7)
+    ax_m.plot(fine_h, [var.mu_rel_star for var in result.families], "k-")
+    ax_m.set(xlabel="H (mm)", ylabel="μ_rel*", title="bulk band beats the outer wall above")
+    return fig

@@ -1,20 +1,39 @@
-"""The deterministic minimum of Eq. 1 in the continuum: the bulk band by direct minimisation.
+"""The deterministic minimum of Eq. 1 in the continuum: every family of bands and the
+cheapest of them, for uniform mu_bulk = 1 and mu_wall = mu_rel on the walls and the bottom.
 
-The band is a curve r(h) from the split point (R_o, 0) to the free surface h = H, sampled
-at n + 1 equally spaced heights; Eq. 1 is summed with the midpoint rule over its segments
-and minimised over r_1..r_n in [R_i, R_o] by L-BFGS-B with the exact gradient. The result
-converges as n grows: n = 200 (the default) is within 0.02 mm of n = 800 in R_c.
+A band through the grains is a curve r(h) from a start point (r_0, h_0) to the free surface
+h = H, sampled at n + 1 equally spaced heights; Eq. 1 is summed with the midpoint rule over
+its segments. Each segment's cost depends on its two ends only, so the Hessian is
+tridiagonal and damped Newton steps with a banded solve converge in a few tens of
+iterations (r kept inside [R_i, R_o]). The free end needs no condition: meeting the surface
+vertically is the natural boundary condition the minimum satisfies by itself. n = 200 is
+within 0.02 mm of n = 800 in R_c.
+
+Families (physics.md section 2):
+- outer: straight up the outer wall, mu_wall R_o^2 H^2 / 2;
+- inner: along the bottom plate, then up the inner wall;
+- bulk: through the grains from the split point (R_o, 0);
+- mixed: along a wall for a while, then through the grains: up the outer wall to h_1
+  (mixed_outer), along the bottom to r_0 (mixed_bottom), or along the bottom and up the
+  inner wall to h_1 (mixed_inner). The bulk part from each departure point is precomputed
+  once per H on a grid of departures; the wall part scales with mu_rel, so a mu_rel sweep
+  costs nothing more. Between grid departures the cost is interpolated (cubic).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.interpolate import CubicSpline
+from scipy.linalg import solve_banded
+from scipy.optimize import minimize_scalar
 
 from granflow.cell import Cell
 from granflow.errors import InputError
+
+FAMILIES = ("outer", "inner", "bulk", "mixed_outer", "mixed_bottom", "mixed_inner")
+TIE = 1e-5  # relative cost difference below which two families are taken as equal
 
 
 @dataclass
@@ -30,37 +49,215 @@ class BulkBand:
         return float(self.r[-1])
 
 
-def _cost_and_gradient(r_free, r_split, h, fill_height):
-    r = np.concatenate(([r_split], r_free))
-    dh = h[1] - h[0]
+def _segments(r, h, fill_height):
     d = np.diff(r)
+    dh = h[1] - h[0]
     m = 0.5 * (r[:-1] + r[1:])
     g = fill_height - 0.5 * (h[:-1] + h[1:])
     length = np.sqrt(d * d + dh * dh)
-    cost = np.sum(m * m * g * length)
-    # d cost / d r for the segment's lower (a) and upper (b) end
-    common = m * g * length
-    slope = m * m * g * d / length
-    grad = np.zeros_like(r)
-    grad[:-1] += common - slope
-    grad[1:] += common + slope
-    return cost, grad[1:]
+    return d, dh, m, g, length
+
+
+def _cost(r, h, fill_height) -> float:
+    _, _, m, g, length = _segments(r, h, fill_height)
+    return float(np.sum(m * m * g * length))
+
+
+def _gradient_hessian(r, h, fill_height):
+    """Gradient and tridiagonal Hessian (banded storage) with respect to r[1:]."""
+    d, dh, m, g, length = _segments(r, h, fill_height)
+    f_m = 2 * m * g * length
+    f_d = m * m * g * d / length
+    f_mm = 2 * g * length
+    f_md = 2 * m * g * d / length
+    f_dd = m * m * g * dh * dh / length**3
+    n = r.size
+    grad = np.zeros(n)
+    grad[:-1] += 0.5 * f_m - f_d
+    grad[1:] += 0.5 * f_m + f_d
+    diag = np.zeros(n)
+    diag[:-1] += 0.25 * f_mm - f_md + f_dd
+    diag[1:] += 0.25 * f_mm + f_md + f_dd
+    off = 0.25 * f_mm - f_dd  # d^2 c_k / dr_k dr_{k+1}
+    return grad[1:], diag[1:], off[1:]
+
+
+def _newton(r, h, fill_height, lo, hi, iterations=200):
+    """Damped Newton (Levenberg) on r[1:] with r[0] fixed, projected onto [lo, hi]."""
+    r = r.copy()
+    cost = _cost(r, h, fill_height)
+    damping = 1e-3
+    for _ in range(iterations):
+        grad, diag, off = _gradient_hessian(r, h, fill_height)
+        scale = np.maximum(np.abs(diag), 1e-300)
+        # components held at a bound with the gradient pushing outwards stay there
+        held = ((r[1:] <= lo) & (grad > 0)) | ((r[1:] >= hi) & (grad < 0))
+        g_free = np.where(held, 0.0, grad)
+        improved = False
+        for _ in range(30):
+            ab = np.zeros((3, diag.size))
+            ab[1] = np.where(held, scale, diag + damping * scale)
+            ab[0, 1:] = np.where(held[1:] | held[:-1], 0.0, off)
+            ab[2, :-1] = ab[0, 1:]
+            try:
+                step = solve_banded((1, 1), ab, -g_free)
+            except (np.linalg.LinAlgError, ValueError):
+                step = -g_free / (scale * (1 + damping))
+            trial = r.copy()
+            trial[1:] = np.clip(r[1:] + step, lo, hi)
+            trial_cost = _cost(trial, h, fill_height)
+            if trial_cost < cost:
+                improved = True
+                break
+            damping *= 10.0
+        if not improved:
+            break
+        change = np.max(np.abs(trial - r))
+        r, cost = trial, trial_cost
+        damping = max(damping / 10.0, 1e-9)
+        if change < 1e-9:
+            break
+    return r, cost
+
+
+def band_from(cell: Cell, fill_height: float, r_start: float, h_start: float = 0.0,
+              n: int = 200, guess: np.ndarray | None = None) -> BulkBand:
+    """The least-dissipation band through uniform grains from (r_start, h_start) to the
+    free surface. Without `guess`, several straight starts to the surface are tried (the
+    problem is smooth but not convex)."""
+    if not 0 < fill_height:
+        raise InputError(f"fill height must be positive, got {fill_height}")
+    if not 0 <= h_start < fill_height:
+        raise InputError(f"start height {h_start} outside [0, {fill_height})")
+    h = np.linspace(h_start, fill_height, n + 1)
+    if guess is not None:
+        starts = [np.clip(guess, cell.r_inner, cell.r_outer)]
+    else:
+        starts = [np.linspace(r_start, r_end, n + 1)
+                  for r_end in np.linspace(cell.r_inner, cell.r_outer, 5)]
+    best = None
+    for start in starts:
+        start = start.copy()
+        start[0] = r_start
+        r, cost = _newton(start, h, fill_height, cell.r_inner, cell.r_outer)
+        if best is None or cost < best[1]:
+            best = (r, cost)
+    return BulkBand(fill_height=fill_height, h=h, r=best[0], cost=best[1])
 
 
 def bulk_band(cell: Cell, fill_height: float, n: int = 200) -> BulkBand:
     """The least-dissipation band through uniform material, from (R_o, 0) to the surface."""
-    if not 0 < fill_height:
-        raise InputError(f"fill height must be positive, got {fill_height}")
-    h = np.linspace(0.0, fill_height, n + 1)
-    bounds = [(cell.r_inner, cell.r_outer)] * n
-    best = None
-    # Several straight starts to the surface: the minimisation is smooth but not convex.
-    for r_end in np.linspace(cell.r_inner, cell.r_outer, 6):
-        start = np.linspace(cell.r_outer, r_end, n + 1)[1:]
-        res = minimize(_cost_and_gradient, start, args=(cell.r_outer, h, fill_height),
-                       jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"maxiter": 20000, "ftol": 1e-15, "gtol": 1e-10})
-        if best is None or res.fun < best.fun:
-            best = res
-    r = np.concatenate(([cell.r_outer], best.x))
-    return BulkBand(fill_height=fill_height, h=h, r=r, cost=float(best.fun))
+    return band_from(cell, fill_height, cell.r_outer, 0.0, n)
+
+
+@dataclass
+class Departures:
+    """The bulk part of one mixed family: bands from departure points along a wall."""
+
+    where: np.ndarray  # departure coordinate (h_1 for walls, r_0 for the bottom), mm
+    wall_cost: np.ndarray  # Eq. 1 along the wall up to the departure, per unit mu_wall
+    bulk_cost: np.ndarray  # Eq. 1 of the band from the departure to the surface
+    r_c: np.ndarray  # where that band meets the surface, mm
+
+    def best(self, mu_rel: float) -> tuple[float, float, float]:
+        """(cost, departure, R_c) of the cheapest mixed path at mu_rel."""
+        total = mu_rel * self.wall_cost + self.bulk_cost
+        k = int(np.argmin(total))
+        if k == 0 or k == total.size - 1:  # at an end of the departures: nothing to refine
+            return float(total[k]), float(self.where[k]), float(self.r_c[k])
+        spline = CubicSpline(self.where, total)
+        lo, hi = self.where[max(k - 1, 0)], self.where[min(k + 1, self.where.size - 1)]
+        res = minimize_scalar(spline, bounds=(lo, hi), method="bounded")
+        x, cost = (float(res.x), float(res.fun)) if res.fun < total[k] else (
+            float(self.where[k]), float(total[k]))
+        return cost, x, float(np.interp(x, self.where, self.r_c))
+
+
+@dataclass
+class Variational:
+    """All families at one fill height; costs in mu_bulk * mm^4 (without 2 pi rho g Omega)."""
+
+    cell: Cell
+    fill_height: float
+    bulk: BulkBand
+    mixed: dict[str, Departures] = field(default_factory=dict)
+
+    @classmethod
+    def at(cls, cell: Cell, fill_height: float, n: int = 200, departures: int = 16
+           ) -> Variational:
+        h_ = fill_height
+        bulk = bulk_band(cell, h_, n)
+        ro, ri = cell.r_outer, cell.r_inner
+        mixed = {}
+        n_sub = max(n // 2, 40)
+        # up the outer wall to h_1, then through the grains
+        heights = np.linspace(0.0, h_, departures, endpoint=False)
+        mixed["mixed_outer"] = _departures(
+            cell, h_, [(ro, h1) for h1 in heights], heights,
+            ro**2 * (h_ * heights - heights**2 / 2), n_sub)
+        # along the bottom to r_0, then through the grains
+        radii = np.linspace(ro, ri, departures)
+        mixed["mixed_bottom"] = _departures(
+            cell, h_, [(r0, 0.0) for r0 in radii], radii, h_ * (ro**3 - radii**3) / 3, n_sub)
+        # along the bottom and up the inner wall to h_1, then through the grains
+        mixed["mixed_inner"] = _departures(
+            cell, h_, [(ri, h1) for h1 in heights], heights,
+            h_ * (ro**3 - ri**3) / 3 + ri**2 * (h_ * heights - heights**2 / 2), n_sub)
+        # departing at once is the bulk band itself: give it the bulk band's own cost, so
+        # that the coarser departure bands never undercut it by discretisation alone
+        for name in ("mixed_outer", "mixed_bottom"):
+            dep = mixed[name]
+            start = 0 if name == "mixed_outer" else dep.where.size - 1
+            dep.bulk_cost[start], dep.r_c[start] = bulk.cost, bulk.r_c
+        return cls(cell, h_, bulk, mixed)
+
+    def costs(self, mu_rel: float) -> dict[str, float]:
+        c, h_ = self.cell, self.fill_height
+        out = {"outer": c.outer_wall_cost(h_, mu_rel), "inner": c.inner_route_cost(h_, mu_rel),
+               "bulk": self.bulk.cost}
+        for name, dep in self.mixed.items():
+            out[name] = dep.best(mu_rel)[0]
+        return out
+
+    def winner(self, mu_rel: float) -> tuple[str, float]:
+        """The cheapest family and where its band meets the surface (R_c, mm)."""
+        costs = self.costs(mu_rel)
+        # on a tie (within the 1e-5 the discretisation is good for) the simpler family wins
+        least = min(costs.values())
+        name = next(k for k in FAMILIES if costs[k] <= least * (1 + TIE))
+        if name == "outer":
+            return name, self.cell.r_outer
+        if name == "inner":
+            return name, self.cell.r_inner
+        if name == "bulk":
+            return name, self.bulk.r_c
+        return name, self.mixed[name].best(mu_rel)[2]
+
+    @property
+    def mu_rel_star(self) -> float:
+        """mu_rel above which the bulk band beats the outer wall: E(H) / (R_o^2 H^2 / 2)."""
+        return self.bulk.cost / self.cell.outer_wall_cost(self.fill_height)
+
+
+def _departures(cell, fill_height, points, where, wall_cost, n) -> Departures:
+    bulk_cost, r_c = [], []
+    guess = None
+    for r0, h0 in points:
+        band = band_from(cell, fill_height, r0, h0, n) if guess is None else band_from(
+            cell, fill_height, r0, h0, n, guess=_shifted(guess, r0))
+        # a warm start from the neighbour, checked against a cold start now and then
+        if guess is not None and len(bulk_cost) % 4 == 0:
+            cold = band_from(cell, fill_height, r0, h0, n)
+            band = cold if cold.cost < band.cost else band
+        guess = band.r
+        bulk_cost.append(band.cost)
+        r_c.append(band.r_c)
+    order = np.argsort(where)
+    return Departures(np.asarray(where, float)[order], np.asarray(wall_cost, float)[order],
+                      np.asarray(bulk_cost)[order], np.asarray(r_c)[order])
+
+
+def _shifted(previous: np.ndarray, r_start: float) -> np.ndarray:
+    out = previous.copy()
+    out[0] = r_start
+    return out

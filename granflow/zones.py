@@ -172,7 +172,9 @@ class _Model:
 
     def starts(self, r, omega):
         """Starting points that do not rely on one guess: the bulk zone at the steepest
-        interior drop and at mid-gap, a short and a long decay length per wall."""
+        interior drop and at mid-gap; each wall zone at a decay length of 5 % of the gap
+        (a second start at 3 % and 12 % changed no fit of 35 band-model profiles and of the
+        synthetic tests, at 2.7 times the cost)."""
         total = float(np.clip(omega[0] - omega[-1], 0.05, 1.5))
         n_zones = len(self.zones)
         mid, rate, _ = strain_rate_data(r, omega, None)
@@ -180,7 +182,7 @@ class _Model:
         centres = [self.ri + 0.5 * self.gap]
         if inside.any():
             centres.append(float(mid[inside][np.argmax(rate[inside])]))
-        lengths = [0.03 * self.gap, 0.12 * self.gap]
+        lengths = [0.05 * self.gap]
         widths = [0.15 * self.gap]
         per_zone = []
         for z in self.zones:
@@ -198,6 +200,46 @@ class _Model:
         if form == "integrated":
             return p.omega(r, self.ri, self.ro, w0)
         return p.strain_rate(r, self.ri, self.ro)
+
+    def omega_jacobian(self, x, r) -> np.ndarray:
+        """d omega(r) / d x of the integrated form, analytically (columns as self.names).
+        A wall zone's drop is D u(s)/u(G) with u(s) = 1 - exp(-s/L), s its distance from
+        the wall's far side; the bulk zone's is a_w/2 [erf(z) - erf(z_0)]."""
+        values = dict(zip(self.names, x, strict=True))
+        jac = np.empty((r.size, len(self.names)))
+        col = 0
+        if self.free_offset:
+            jac[:, 0] = 1.0
+            col = 1
+        gap = self.gap
+        for z in self.zones:
+            if z == "bulk":
+                a, rw, xi = values["a_w"], values["r_w"], values["xi"]
+                zz, z0 = (r - rw) / xi, (self.ri - rw) / xi
+                g, g0 = np.exp(-zz * zz), np.exp(-z0 * z0)
+                k = 1.0 / np.sqrt(np.pi)
+                jac[:, col] = -0.5 * (erf(zz) - erf(z0))
+                jac[:, col + 1] = -a * k * (g0 - g) / xi
+                jac[:, col + 2] = -a * k * (z0 * g0 - zz * g) / xi
+                col += 3
+                continue
+            d, length = values[f"D_{z}"], values[f"len_{z}"]
+            if z == "inner":
+                num = -np.expm1(-(r - self.ri) / length)
+                dnum = -(r - self.ri) / length**2 * np.exp(-(r - self.ri) / length)
+                shift, dshift = 0.0, 0.0
+            else:  # outer: e^{-(R_o - r)/L} - e^{-G/L}
+                num = np.exp(-(self.ro - r) / length)
+                dnum = (self.ro - r) / length**2 * num
+                shift = np.exp(-gap / length)
+                dshift = gap / length**2 * shift
+            den = -np.expm1(-gap / length)
+            dden = -gap / length**2 * np.exp(-gap / length)
+            frac = (num - shift) / den
+            jac[:, col] = -frac
+            jac[:, col + 1] = -d * ((dnum - dshift) * den - (num - shift) * dden) / den**2
+            col += 2
+        return jac
 
 
 def zone_weights(params: Eq3, zones, r_inner: float, r_outer: float) -> dict[str, float]:
@@ -239,11 +281,17 @@ def fit_zones(r, omega, err, zones, r_inner: float, r_outer: float, *,
     def residual(x):
         return (model.predict(x, x_data, form) - y) / sigma
 
+    if form == "integrated":
+        def jacobian(x):
+            return model.omega_jacobian(x, x_data) / sigma[:, None]
+    else:
+        jacobian = "2-point"
+
     best = None
     for x0 in model.starts(r, omega):
         with np.errstate(over="ignore", invalid="ignore"):
-            res = least_squares(residual, x0, bounds=(model.lower, model.upper), x_scale="jac",
-                                method="trf", max_nfev=2000)
+            res = least_squares(residual, x0, jac=jacobian, bounds=(model.lower, model.upper),
+                                x_scale="jac", method="trf", max_nfev=2000)
         if np.isfinite(res.cost) and (best is None or res.cost < best.cost):
             best = res
     n, k = y.size, len(model.names)

@@ -94,3 +94,20 @@ def test_unweighted_fit_without_errors():
     assert best.zones == zones
     assert best.params.r_w == pytest.approx(truth.r_w, rel=0.01)
     assert np.isfinite(best.errors["r_w"]) and best.errors["r_w"] > 0
+
+
+@pytest.mark.parametrize("free_offset", [False, True])
+def test_analytic_jacobian_matches_finite_differences(free_offset):
+    from granflow.zones import _Model
+
+    model = _Model(("inner", "outer", "bulk"), RI, RO, 1.0, free_offset)
+    x = np.array(([0.97] if free_offset else []) + [0.1, 3.0, 0.05, 2.0, 0.6, 80.0, 7.0])
+    jac = model.omega_jacobian(x, R)
+    for j in range(x.size):
+        step = 1e-6 * max(abs(x[j]), 1.0)
+        up, down = x.copy(), x.copy()
+        up[j] += step
+        down[j] -= step
+        numeric = (model.predict(up, R, "integrated") - model.predict(down, R, "integrated")
+                   ) / (2 * step)
+        assert np.allclose(jac[:, j], numeric, rtol=1e-6, atol=1e-9), model.names[j]

@@ -10,12 +10,14 @@ from granflow.band.model import (
     minimum_band,
     profile_from_counts,
     simulate_point,
+    simulate_to_precision,
     stream_state,
     zone_fractions_from_counts,
 )
 
 __all__ = [
     "ZONE_ORDER", "Band", "Lattice", "PointResult", "bulk_centres", "deterministic_band",
-    "minimum_band", "profile_from_counts", "simulate_point", "stream_state",
+    "minimum_band", "profile_from_counts", "simulate_point", "simulate_to_precision",
+    "stream_state",
     "zone_fractions_from_counts",
 ]

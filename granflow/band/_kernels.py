@@ -222,3 +222,16 @@ def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_s
                     if stamp[q] != counter:
                         stamp[q] = counter
                         weights[q] = _uniform(rng_state) * scale[q]
+
+
+@njit(cache=True, nogil=True)
+def run_blocks(n_blocks, first, block, weights, scale, n_r, n_h, offsets, heads, half_len,
+               rng_state, stamp, dist, pred, heap_d, heap_n, path, side, stack,
+               block_counts, block_costs, field_sum):
+    """run_slips for blocks first .. first + n_blocks - 1 of `block` recorded slips each,
+    every block into its own row of block_counts and block_costs: many blocks for one
+    call from Python (each call needs the GIL, which the fits of other threads hold)."""
+    for b in range(first, first + n_blocks):
+        run_slips(block, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state,
+                  stamp, dist, pred, heap_d, heap_n, path, side, stack,
+                  block_counts[b], block_costs[b], field_sum, True, False)

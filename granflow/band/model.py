@@ -8,6 +8,7 @@ per-batch averages divided by sqrt(batches).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -149,6 +150,68 @@ def _batch_mean_and_error(per_batch: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return per_batch.mean(axis=0), per_batch.std(axis=0, ddof=1) / np.sqrt(b)
 
 
+def simulate_to_precision(lattice: Lattice, *, precision: float, block: int, min_blocks: int,
+                          max_slips: int, transient: int, seed: int,
+                          on_progress: Callable[[int], None] | None = None,
+                          max_round: int = 25) -> PointResult:
+    """Run the band model at one point until the largest standard error of its profile is
+    at most `precision` (or `max_slips` are recorded).
+
+    Slips are recorded in blocks of `block`; the error is the batch-means error over the
+    blocks so far. After `min_blocks` blocks it is tested, and the next round runs half the
+    blocks the error predicts are still missing (SE ~ 1/sqrt(blocks)), at most `max_round`
+    at a time, so that Ctrl-C is seen within a round. The result depends on the seed only,
+    never on threads. `on_progress(n)` follows each round.
+    """
+    if block < 1 or min_blocks < 2:
+        raise InputError("block must be >= 1 and min_blocks >= 2")
+    max_blocks = max(min_blocks, max_slips // block)
+    ws = _Workspace(lattice, stream_state(seed))
+    _kernels.draw_weights(ws.weights, ws.scale, ws.rng_state)
+    n_r = lattice.n_r
+    no_field = np.zeros(1)
+    if transient:
+        ws.run(transient, np.zeros(n_r, np.int64), np.zeros(1), no_field, False, False)
+    counts = np.zeros((max_blocks, n_r), dtype=np.int64)
+    cost = np.zeros((max_blocks, 1))
+    done, want = 0, min_blocks
+    while done < max_blocks:
+        n = min(want - done, max_round, max_blocks - done)
+        _kernels.run_blocks(n, done, block, ws.weights, ws.scale, n_r, lattice.n_h,
+                            ws.offsets, ws.heads, ws.half_len, ws.rng_state, ws.stamp,
+                            ws.dist, ws.pred, ws.heap_d, ws.heap_n, ws.path, ws.side,
+                            ws.stack, counts, cost, no_field)
+        done += n
+        if on_progress is not None:
+            on_progress(n * block)
+        if done < want:
+            continue
+        _, err = _batch_mean_and_error(profile_from_counts(counts[:done]))
+        worst = float(err.max())
+        if worst <= precision:
+            break
+        # half the blocks the error predicts are missing: the estimate from few blocks is
+        # noisy, and overshooting costs more than one more test
+        want = done + max(1, math.ceil(0.5 * done * ((worst / precision) ** 2 - 1)))
+    return _summarise(lattice, counts[:done], cost[:done, 0] / block, block * done, None)
+
+
+def _summarise(lattice: Lattice, counts: np.ndarray, cost_per_slip: np.ndarray, recorded: int,
+               field: np.ndarray | None) -> PointResult:
+    """Averages and batch-means errors from per-batch end counts and costs."""
+    profile, profile_err = _batch_mean_and_error(profile_from_counts(counts))
+    zones, zones_err = _batch_mean_and_error(zone_fractions_from_counts(counts))
+    diss, diss_err = _batch_mean_and_error(cost_per_slip)
+    with np.errstate(invalid="ignore"):
+        centre, centre_err = _batch_mean_and_error(bulk_centres(counts, lattice.r))
+    return PointResult(
+        lattice=lattice, omega_norm=profile, omega_norm_err=profile_err,
+        end_distribution=counts.sum(axis=0) / recorded, zone_fraction=zones,
+        zone_fraction_err=zones_err, dissipation=float(diss), dissipation_err=float(diss_err),
+        bulk_centre=float(centre), bulk_centre_err=float(centre_err), slips=recorded,
+        field=field)
+
+
 def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int, seed: int,
                    field: bool = False,
                    on_progress: Callable[[int], None] | None = None,
@@ -180,15 +243,6 @@ def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int
             ws.run(n_chunk, counts[b], cost[b], field_sum, True, field)
             if on_progress is not None:
                 on_progress(n_chunk)
-    profile, profile_err = _batch_mean_and_error(profile_from_counts(counts))
-    zones, zones_err = _batch_mean_and_error(zone_fractions_from_counts(counts))
-    diss, diss_err = _batch_mean_and_error(cost[:, 0] / per_batch)
-    with np.errstate(invalid="ignore"):
-        centre, centre_err = _batch_mean_and_error(bulk_centres(counts, lattice.r))
     recorded = per_batch * batches
-    return PointResult(
-        lattice=lattice, omega_norm=profile, omega_norm_err=profile_err,
-        end_distribution=counts.sum(axis=0) / recorded, zone_fraction=zones,
-        zone_fraction_err=zones_err, dissipation=float(diss), dissipation_err=float(diss_err),
-        bulk_centre=float(centre), bulk_centre_err=float(centre_err), slips=recorded,
-        field=(field_sum / recorded).reshape(lattice.n_h, n_r) if field else None)
+    return _summarise(lattice, counts, cost[:, 0] / per_batch, recorded,
+                      (field_sum / recorded).reshape(lattice.n_h, n_r) if field else None)

@@ -1,0 +1,89 @@
+"""The continuum minimum of Eq. 1: reference values, a slow independent minimiser, and the
+families' consistency."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from granflow.cell import Cell
+from granflow.variational import FAMILIES, Variational, band_from, bulk_band
+
+CELL = Cell(57.0, 99.0)
+
+
+@pytest.mark.parametrize(("fill_height", "r_c"), [(30, 94.2), (50, 84.2), (70, 59.1)])
+def test_bulk_band_reproduces_the_reference_surface_positions(fill_height, r_c):
+    assert bulk_band(CELL, fill_height).r_c == pytest.approx(r_c, abs=0.5)
+
+
+def _slow_reference(cell, fill_height, r_start, h_start, n):
+    """The same discretised Eq. 1 minimised by L-BFGS-B with a numerical gradient."""
+    h = np.linspace(h_start, fill_height, n + 1)
+
+    def cost(free):
+        r = np.concatenate(([r_start], free))
+        d = np.diff(r)
+        m = 0.5 * (r[:-1] + r[1:])
+        g = fill_height - 0.5 * (h[:-1] + h[1:])
+        return np.sum(m * m * g * np.hypot(d, h[1] - h[0]))
+
+    best = None
+    for r_end in np.linspace(cell.r_inner, cell.r_outer, 6):
+        res = minimize(cost, np.linspace(r_start, r_end, n + 1)[1:], method="L-BFGS-B",
+                       bounds=[(cell.r_inner, cell.r_outer)] * n,
+                       options={"maxiter": 50000, "ftol": 1e-15, "gtol": 1e-9})
+        if best is None or res.fun < best.fun:
+            best = res
+    return best.fun, best.x[-1]
+
+
+@pytest.mark.parametrize(("fill_height", "r_start", "h_start"),
+                         [(40, 99.0, 0.0), (60, 99.0, 20.0), (90, 57.0, 30.0), (50, 80.0, 0.0)])
+def test_newton_minimum_matches_a_slow_reference(fill_height, r_start, h_start):
+    band = band_from(CELL, fill_height, r_start, h_start, n=40)
+    cost, r_c = _slow_reference(CELL, fill_height, r_start, h_start, 40)
+    assert band.cost <= cost * (1 + 1e-7)
+    assert band.r_c == pytest.approx(r_c, abs=0.05)
+
+
+def test_band_meets_the_surface_vertically():
+    band = bulk_band(CELL, 50, n=400)
+    slope = (band.r[-1] - band.r[-2]) / (band.h[-1] - band.h[-2])
+    assert abs(slope) < 0.05
+
+
+def test_wall_crossover_is_h_star():
+    """Bisect the fill height where the cheapest family at small mu_rel changes from the
+    outer wall to the inner route (mixed paths included)."""
+    lo, hi = 60.0, 100.0
+    assert Variational.at(CELL, lo, n=80).winner(0.5)[0] == "outer"
+    assert Variational.at(CELL, hi, n=80).winner(0.5)[0] == "inner"
+    while hi - lo > 0.05:
+        mid = 0.5 * (lo + hi)
+        if Variational.at(CELL, mid, n=80).winner(0.5)[0] == "outer":
+            lo = mid
+        else:
+            hi = mid
+    assert 0.5 * (lo + hi) == pytest.approx(79.9, abs=0.2)
+    assert CELL.h_star == pytest.approx(79.9, abs=0.05)
+
+
+@pytest.mark.parametrize("fill_height", [20, 50, 80, 120])
+def test_mixed_families_are_bounded_by_the_pure_ones(fill_height):
+    var = Variational.at(CELL, fill_height, n=100)
+    for mu in (0.5, 0.8, 1.0, 1.3):
+        costs = var.costs(mu)
+        assert set(costs) == set(FAMILIES)
+        # departing at once is the bulk band; departing at the top nearly the wall route
+        assert costs["mixed_outer"] <= costs["bulk"] * (1 + 1e-9)
+        assert costs["mixed_bottom"] <= costs["bulk"] * (1 + 1e-9)
+        assert costs["mixed_outer"] <= costs["outer"] * 1.05
+        assert costs["mixed_inner"] <= costs["inner"] * 1.05
+        if mu >= 1.0:  # walls no cheaper than grains: following one never pays
+            assert var.winner(mu)[0] == "bulk"
+
+
+def test_threshold_falls_with_depth():
+    stars = [Variational.at(CELL, h, n=100).mu_rel_star for h in (20, 40, 60, 80)]
+    assert np.all(np.diff(stars) < 0)
+    assert 0.7 < stars[2] < 1.0  # the paper: the bulk band needs mu_rel of about 0.8 or more
