@@ -1,17 +1,42 @@
 # granflow: `make all` runs the whole chain on data-samples/ and configs/; `make test` the suite.
+SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all install test lint bench clean
+.PHONY: all paper install test lint bench clean
+
+# the measured series of make all, mu_rel:H:d_wall:truth of each recording (the truth is
+# the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from)
+SERIES := 0.45:20:2:truth 0.45:35:2:truth 0.45:50:2:truth 0.45:65:2:truth \
+	0.45:80:2:truth 0.45:100:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials
+PHASE_CONFIG ?= configs/phase-quick.toml
 
 all: $(STAMP)
 	$(BIN)/granflow synth -c configs/synth-default.toml -o runs/synth
 	$(BIN)/granflow piv runs/synth/frames.h5 -o runs/piv-synth
 	$(BIN)/granflow piv data-samples/cell-sample.mkv -c configs/sample-recording.toml \
 		-o runs/piv-sample
+	$(BIN)/granflow simulate -c configs/truth-series.toml -o runs/truth
+	$(BIN)/granflow simulate -c configs/truth-materials.toml -o runs/truth-materials
+	set -e; specs=""; for s in $(SERIES); do \
+		IFS=: read mu h dw truth <<< "$$s"; name=mu$${mu}_H$${h}; \
+		$(BIN)/granflow synth -c configs/series-scene.toml -q --set model.mu_rel=$$mu \
+			--set cell.fill_height=$$h --set synth.profile=runs/$$truth/simulate.h5 \
+			-o runs/scenes/$$name; \
+		$(BIN)/granflow piv runs/scenes/$$name/frames.h5 -q -o runs/piv/$$name; \
+		specs="$$specs runs/piv/$$name/piv.h5@H=$$h,d_wall=$$dw"; \
+	done; $(BIN)/granflow fit $$specs -o runs/fit
 	$(BIN)/granflow simulate -c configs/simulate-sweep.toml -o runs/simulate
+	$(BIN)/granflow phase-diagram -c $(PHASE_CONFIG) --fit runs/fit/fit.h5 -o runs/phase
+	$(BIN)/granflow report runs -o runs/report
+
+# the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts
+paper: $(STAMP)
+	$(MAKE) all PHASE_CONFIG=configs/paper.toml
+	$(MAKE) bench
+	$(BIN)/granflow report runs -o runs/report
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)

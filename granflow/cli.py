@@ -163,5 +163,19 @@ def phase_diagram(cfg, out_dir, ctx, fit_files, force):
     stage.run(cfg, out_dir, ctx, list(fit_files), force=force)
 
 
+@stage_command("An HTML report of a run directory of the chain -> index.html")
+@click.argument("runs_dir", metavar="RUNS", default="runs")
+def report(cfg, out_dir, ctx, runs_dir):
+    """Gather the figures of RUNS (the directory `make all` writes: piv-*, fit, phase,
+    simulate) into OUT/index.html: the analogues of the paper's Fig. 1c, 2a-c, 3 and 4, with
+    a caption saying what was run, a table of the fitted μ_rel against the μ_rel each
+    synthetic recording was rendered with, the identifiability map of μ_rel, and the charts
+    of `make bench` where they exist.
+    """
+    from granflow import report as stage
+
+    stage.run(cfg, Path(runs_dir), out_dir, ctx)
+
+
 if __name__ == "__main__":
     main()

@@ -111,6 +111,14 @@ def _legend(ax, **kw) -> None:
         ax.legend(**kw)
 
 
+def _note(ax, text: str) -> None:
+    """A message inside the axes (a law that could not be fitted, and why)."""
+    import textwrap
+
+    ax.text(0.03, 0.97, textwrap.fill(text, 45), transform=ax.transAxes, fontsize=7,
+            va="top", color="0.3")
+
+
 _ZONE_COLOURS = {"inner": "tab:blue", "outer": "tab:red", "bulk": "tab:green"}
 
 
@@ -195,8 +203,11 @@ def fit_series(series) -> plt.Figure:
     h = t["H_mm"]
     fine = np.linspace(max(np.nanmin(h) * 0.8, 1e-3), np.nanmax(h) * 1.1, 200)
 
+    same = series.material
+    eta_label = f"η = {t['eta'][same][0]:.3f}" if same.any() else ""
+
     def panel(ax, key, law_names, ylabel, title, log=False):
-        ok = np.isfinite(t[key])
+        ok = np.isfinite(t[key]) & same
         ax.errorbar(h[ok], t[key][ok], yerr=t[key + "_err"][ok], fmt="o", color="k",
                     capsize=2)
         for name, style in zip(law_names, ("-", "--"), strict=False):
@@ -206,11 +217,11 @@ def fit_series(series) -> plt.Figure:
                 ax.plot(fine, y, style, label=law.formula + ": " + ", ".join(
                     f"{k} = {v:.3g}" for k, v in law.params.items()))
             else:
-                ax.plot([], [], " ", label=f"{law.formula}: {law.message}")
-        ax.set(xlabel="H (mm)", ylabel=ylabel, title=title)
-        if log:
+                _note(ax, f"{law.formula}: {law.message}")
+        ax.set(xlabel="H (mm)", ylabel=ylabel, title=f"{title}, {eta_label}")
+        if log and np.any(ok):
             ax.set_yscale("log")
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
 
     panel(axes[0, 0], "xi", ["xi_two_thirds", "xi_power"], "ξ (mm)", "wide-zone width")
     panel(axes[0, 1], "R_w", ["r_w"], "R_w (mm)", "wide-zone centre")
@@ -219,25 +230,27 @@ def fit_series(series) -> plt.Figure:
     ax = axes[0, 2]
     mu, lo, hi = t["mu_rel"], t["mu_rel_low"], t["mu_rel_high"]
     ok = np.isfinite(mu)
-    ax.errorbar(h[ok], mu[ok], yerr=[mu[ok] - lo[ok], hi[ok] - mu[ok]], fmt="o", color="k",
+    on = ok & same
+    ax.errorbar(h[on], mu[on], yerr=[mu[on] - lo[on], hi[on] - mu[on]], fmt="o", color="k",
                 capsize=2)
     s = series.mu_summary
     if s.get("n", 0):
         ax.axhline(s["mean"], color="tab:purple",
                    label=f"mean {s['mean']:.3f}, spread {100 * s['relative_spread']:.1f} %")
         ax.legend(fontsize=7)
-    ax.set(xlabel="H (mm)", ylabel="μ_rel", title="μ_rel against H (Fig. 2b)")
+    ax.set(xlabel="H (mm)", ylabel="μ_rel", title=f"μ_rel against H (Fig. 2b), {eta_label}")
     ax = axes[1, 2]
     law = laws["mu_rel_eta"]
     eta = t["eta"]
-    ax.plot(eta[ok], mu[ok], "o", color="k")
+    ax.errorbar(eta[ok], mu[ok], yerr=[mu[ok] - lo[ok], hi[ok] - mu[ok]], fmt="o", color="k",
+                capsize=2)
     if law.ok:
         e = np.linspace(0, max(np.nanmax(eta) * 1.5, 0.5), 200)
         ax.plot(e, law.curve(e), "-", label=law.formula)
     else:
-        ax.plot([], [], " ", label=f"{law.formula}: {law.message}")
+        _note(ax, f"{law.formula}: {law.message}")
     ax.set(xlabel="η", ylabel="μ_rel", title="μ_rel against wall roughness (Fig. 4c)")
-    ax.legend(fontsize=7)
+    _legend(ax, fontsize=7)
     return fig
 
 
@@ -328,4 +341,49 @@ def dissipation(result) -> plt.Figure:
     ax_r.legend(fontsize=7)
     ax_m.plot(fine_h, [var.mu_rel_star for var in result.families], "k-")
     ax_m.set(xlabel="H (mm)", ylabel="μ_rel*", title="bulk band beats the outer wall above")
+    return fig
+
+
+def report_profiles(profiles, r_inner: float, r_outer: float) -> plt.Figure:
+    """Fig. 1c and 2a: measured profiles at several H with the band model at the fitted
+    mu_rel and the Eq. 3 fit; their strain rates with Eq. 3's. `profiles`: dicts with r,
+    omega, err, eq3 (an Eq3 or None), model_r, model (or None), label."""
+    from granflow.zones import strain_rate_data
+
+    fig, (ax_w, ax_s) = plt.subplots(1, 2, figsize=(13, 5), constrained_layout=True)
+    colours = plt.cm.viridis(np.linspace(0, 0.85, max(len(profiles), 1)))
+    fine = np.linspace(r_inner, r_outer, 400)
+    for p, colour in zip(profiles, colours, strict=False):
+        ax_w.errorbar(p["r"], p["omega"], yerr=p["err"], fmt="o", ms=2.5, color=colour,
+                      capsize=1, label=p["label"])
+        if p["eq3"] is not None:
+            ax_w.plot(fine, p["eq3"].omega(fine, r_inner, r_outer), "-", color=colour, lw=1)
+            ax_s.plot(fine, p["eq3"].strain_rate(fine, r_inner, r_outer), "-", color=colour,
+                      lw=1)
+        if p["model"] is not None:
+            ax_w.plot(p["model_r"], p["model"], "--", color=colour, lw=1.2)
+        mid, rate, rate_err = strain_rate_data(p["r"], p["omega"], p["err"])
+        ax_s.errorbar(mid, rate, yerr=rate_err, fmt="o", ms=2.5, color=colour, capsize=1)
+    ax_w.plot([], [], "k-", lw=1, label="Eq. 3 fit")
+    ax_w.plot([], [], "k--", lw=1.2, label="band model at the fitted μ_rel")
+    ax_w.set(xlabel="r (mm)", ylabel="ω/Ω", title="surface profiles (Fig. 1c)")
+    ax_w.legend(fontsize=7)
+    ax_s.set(xlabel="r (mm)", ylabel="−d(ω/Ω)/dr (1/mm)", ylim=(-0.02, None),
+             title="strain rates (Fig. 2a): differences and Eq. 3")
+    return fig
+
+
+def mu_identifiability(mu, h, rel_sigma, limit: float = 0.03) -> plt.Figure:
+    """Where mu_rel can be measured: the predicted relative error of a fitted mu_rel over
+    (mu_rel, H), with the accuracy target as a contour."""
+    fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
+    shown = np.clip(rel_sigma, 1e-3, 1.0)
+    mesh = ax.pcolormesh(mu, h, shown.T, shading="nearest", cmap="magma_r",
+                         norm=matplotlib.colors.LogNorm(1e-3, 1.0))
+    fig.colorbar(mesh, ax=ax, label="predicted σ(μ_rel)/μ_rel")
+    if len(mu) > 1 and len(h) > 1:
+        cs = ax.contour(mu, h, shown.T, levels=[limit], colors="c", linewidths=1.5)
+        ax.clabel(cs, fmt={limit: f"{100 * limit:g} %"}, fontsize=8)
+    ax.set(xlabel="μ_rel", ylabel="H (mm)",
+           title="where a profile constrains μ_rel (1 mm rings, 0.003 Ω each)")
     return fig

@@ -25,6 +25,7 @@ class Law:
     y: np.ndarray | None = None
     y_err: np.ndarray | None = None
     fn: Callable | None = None  # fn(x, *params)
+    eta: float | None = None  # the material (wall roughness) a law in H was fitted for
 
     @property
     def ok(self) -> bool:
@@ -56,7 +57,9 @@ def _fit(name, formula, fn, names, x, y, y_err, p0, bounds, need=None) -> Law:
     perr = np.sqrt(np.diag(pcov)) if np.all(np.isfinite(pcov)) else np.full(len(names), np.nan)
     law.params = dict(zip(names, map(float, popt), strict=True))
     law.errors = dict(zip(names, map(float, perr), strict=True))
-    law.message = "converged"
+    loose = [n for n in names if not abs(law.errors[n]) < abs(law.params[n])]
+    law.message = ("converged" if not loose else
+                   f"converged, but {', '.join(loose)} not constrained (error above value)")
     return law
 
 

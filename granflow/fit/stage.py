@@ -216,6 +216,7 @@ class Series:
     table: dict[str, np.ndarray]  # one entry per profile
     laws: list[laws.Law]
     mu_summary: dict[str, float]
+    material: np.ndarray  # the profiles the laws in H were fitted to (one wall roughness)
 
 
 def _param(fit: Eq3Fit, name: str) -> tuple[float, float]:
@@ -252,29 +253,41 @@ def _series(results: list[Result], cfg: dict) -> Series:
         cols["mu_rel_high"].append(mu.ci_high if good else np.nan)
         cols["mu_rel_err"].append(0.5 * (mu.ci_high - mu.ci_low) if good else np.nan)
     t = {k: np.array(v) for k, v in cols.items()}
-    h = t["H_mm"]
     r_outer = cfg["cell"]["r_outer"]
+    # the laws in H hold for one material: the wall roughness most of the profiles share
+    etas, counts = np.unique(t["eta"], return_counts=True)
+    material = t["eta"] == etas[np.argmax(counts)]
+    h = t["H_mm"][material]
+
+    def col(key):
+        return t[key][material], t[key + "_err"][material]
+
     fitted = [
-        laws.width_law(h, t["xi"], t["xi_err"], free=False),
-        laws.width_law(h, t["xi"], t["xi_err"], free=True),
-        laws.centre_law(h, t["R_w"], t["R_w_err"], r_outer),
-        laws.outer_decay_law(h, t["b_o"], t["b_o_err"]),
-        laws.inner_decay_law(h, t["b_i"], t["b_i_err"]),
+        laws.width_law(h, *col("xi"), free=False),
+        laws.width_law(h, *col("xi"), free=True),
+        laws.centre_law(h, *col("R_w"), r_outer),
+        laws.outer_decay_law(h, *col("b_o")),
+        laws.inner_decay_law(h, *col("b_i")),
     ]
-    eta_values = np.unique(t["eta"])
-    mu_eta = [t["mu_rel"][t["eta"] == e] for e in eta_values]
-    means = np.array([np.nanmean(v) if np.isfinite(v).any() else np.nan for v in mu_eta])
-    spread = np.array([np.nanstd(v, ddof=1) if np.isfinite(v).sum() > 1 else np.nan
-                       for v in mu_eta])
-    fitted.append(laws.roughness_law(eta_values, means, spread))
+    for law in fitted:
+        law.eta = float(etas[np.argmax(counts)])
+    # mu_rel of each material: its weighted mean over H, with the larger of its error and
+    # the spread of its values (mu_rel should not depend on H; where it does, that shows)
+    means, errors = [], []
+    for e in etas:
+        s = laws.mu_rel_summary(t["mu_rel"][t["eta"] == e], t["mu_rel_err"][t["eta"] == e])
+        means.append(s.get("weighted_mean", np.nan))
+        spread = s.get("std", np.nan) / np.sqrt(s["n"]) if s.get("n", 0) > 1 else 0.0
+        errors.append(np.nanmax([s.get("weighted_mean_err", np.nan), spread]))
+    fitted.append(laws.roughness_law(etas, np.array(means), np.array(errors)))
     for law in fitted:
         if law.ok:
             log.info("fit: series law %s: %s", law.formula, ", ".join(
                 f"{k} = {v:.4g} ± {law.errors[k]:.2g}" for k, v in law.params.items()))
         else:
             log.info("fit: series law %s: %s", law.formula, law.message)
-    summary = laws.mu_rel_summary(t["mu_rel"], t["mu_rel_err"])
-    return Series(t, fitted, summary)
+    summary = laws.mu_rel_summary(t["mu_rel"][material], t["mu_rel_err"][material])
+    return Series(t, fitted, summary, material)
 
 
 def _write_series_csv(path: Path, series: Series) -> None:
@@ -410,9 +423,13 @@ def _write_series(g, series: Series) -> None:
         lg.attrs["formula"] = law.formula
         lg.attrs["message"] = law.message
         lg.attrs["n_points"] = law.n_points
+        if law.eta is not None:
+            lg.attrs["eta"] = law.eta
         for k, v in law.params.items():
             lg.attrs[k] = v
             lg.attrs[k + "_err"] = law.errors[k]
+    put(g, "in_H_laws", series.material, "1", long_name="profile used by the laws in H "
+        "(the most common wall roughness)")
     s = g.create_group("mu_rel_summary")
     for k, v in series.mu_summary.items():
         s.attrs[k] = v

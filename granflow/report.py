@@ -1,0 +1,260 @@
+"""`granflow report`: one HTML page with the analogues of the paper's figures from a run
+directory of the chain (`make all`), each with a caption saying what was run, and the
+speed-against-accuracy and stability charts of `make bench` where they exist."""
+
+from __future__ import annotations
+
+import html
+import logging
+import shlex
+import shutil
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from granflow import plots
+from granflow.errors import InputError
+from granflow.store import atomic_path, open_result, save_figure
+from granflow.zones import Eq3
+
+log = logging.getLogger(__name__)
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
+
+
+@dataclass
+class Figure:
+    png: str  # file name inside the report directory
+    caption: str
+
+
+def _command(f) -> str:
+    return str(f["provenance"].attrs["command_line"])
+
+
+def _truth(piv_path: Path) -> str:
+    """The mu_rel a synthetic recording was rendered with, from its frames.h5 (if any)."""
+    try:
+        with open_result(piv_path, "piv") as f:
+            source = str(f.attrs.get("input", ""))
+        frames = Path(source.split(":/")[0])
+        with open_result(frames, "synth") as f:
+            cfg = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
+    except (InputError, OSError, KeyError, tomllib.TOMLDecodeError):
+        return ""
+    if not str(cfg["synth"]["profile"]).endswith(".h5"):
+        return ""
+    return f"{cfg['model']['mu_rel']:g}"
+
+
+def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
+    """The profile figures and the table of fitted against rendered mu_rel."""
+    path = run / "fit" / "fit.h5"
+    if not path.exists():
+        return [], []
+    figs = []
+    with open_result(path, "fit") as f:
+        ri, ro = _radii(f)
+        n = len(f["profiles"])
+        same = f["series/in_H_laws"][()] if "series" in f else np.ones(n, bool)
+        profiles, rows = [], []
+        for k in range(n):
+            g = f[f"profiles/{k:03d}"]
+            d = g["data"]
+            e = g["eq3_integrated"].attrs
+            eq3 = None
+            if e["converged"]:
+                eq3 = Eq3(*[np.nan_to_num(e[name], nan=v) for name, v in
+                            (("a_i", 0), ("b_i", 1), ("a_o", 0), ("b_o", 1), ("a_w", 0),
+                             ("R_w", 80), ("xi", 5))])
+            mu = g.get("mu_rel")
+            truth = _truth(Path(str(g.attrs["source"])))
+            rows.append((str(g.attrs["source"]), float(g.attrs["fill_height"]),
+                         str(e["zones"]), mu.attrs["value"] if mu else np.nan,
+                         mu.attrs["ci_low"] if mu else np.nan,
+                         mu.attrs["ci_high"] if mu else np.nan, truth))
+            if same[k]:
+                profiles.append({
+                    "r": d["r"][()], "omega": d["omega_norm"][()],
+                    "err": d["omega_norm_err"][()] if "omega_norm_err" in d else None,
+                    "eq3": eq3, "model_r": mu["r"][()] if mu else None,
+                    "model": mu["model"][()] if mu else None,
+                    "label": f"H = {g.attrs['fill_height']:g} mm"})
+        command = _command(f)
+    save_figure(plots.report_profiles(profiles, ri, ro), out / "fig1c_2a_profiles.png")
+    figs.append(Figure("fig1c_2a_profiles.png",
+                       f"Fig. 1c and 2a: {len(profiles)} recordings of one material measured by "
+                       "granflow piv, each with its Eq. 3 fit and the band model at its fitted "
+                       f"μ_rel. Run: <code>{html.escape(command)}</code>"))
+    for name, caption in (("series.png", "Fig. 2b, 4a, 4b, 4c: μ_rel against H with its "
+                           "mean, b_o and b_i against H with their laws, ξ and R_w, and μ_rel "
+                           "against η (the H laws for the material most profiles share)"),
+                          ("fit.png", "Each fit in detail: data, Eq. 3 and its zones, the band "
+                           "model, residuals, χ²(μ_rel) (first six profiles)")):
+        if (run / "fit" / name).exists():
+            shutil.copy(run / "fit" / name, out / name)
+            figs.append(Figure(name, caption + "."))
+    return figs, rows
+
+
+def _radii(f) -> tuple[float, float]:
+    cfg = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
+    return cfg["cell"]["r_inner"], cfg["cell"]["r_outer"]
+
+
+def _identifiability(phase_h5: Path, out: Path, cfg: dict, noise: float = 0.003
+                     ) -> Figure | None:
+    """The relative error a fit of mu_rel would have at each grid point, from how the
+    model's profile changes with mu_rel there (smoothing splines along mu_rel per column):
+    sigma = 1 / sqrt(sum_columns (dS/dmu)^2 / var_column). var_column: rings of 1 mm measured
+    to `noise` each, averaged onto the lattice's columns, plus the noise of the fit's table
+    (the grid's own error scaled to the table's replicas x slips)."""
+    from scipy.interpolate import make_smoothing_spline
+
+    with open_result(phase_h5, "phase") as f:
+        mu, h = f["mu_rel"][()], f["fill_height"][()]
+        omega, err = f["omega_norm"][()], f["omega_norm_err"][()]
+        slips = f["slips"][()]
+        r = f["r"][()]
+    if mu.size < 4:
+        return None
+    table_slips = cfg["fit"]["replicas"] * cfg["fit"]["slips"]
+    model_var = err**2 * (slips / table_slips)[..., None]
+    meas_var = noise**2 / max(r[1] - r[0], 1.0)
+    rel = np.zeros((mu.size, h.size))
+    for b in range(h.size):
+        slope = np.empty((mu.size, r.size))
+        for j in range(r.size):
+            w = 1.0 / np.maximum(err[:, b, j], 1e-3) ** 2
+            slope[:, j] = make_smoothing_spline(mu, omega[:, b, j], w=w).derivative()(mu)
+        sigma = 1.0 / np.sqrt(np.sum(slope**2 / (meas_var + model_var[:, b]), axis=1))
+        rel[:, b] = sigma / mu
+    save_figure(plots.mu_identifiability(mu, h, rel), out / "mu_identifiability.png")
+    return Figure("mu_identifiability.png",
+                  "Where μ_rel stops being identifiable: the predicted relative error of a "
+                  "fitted μ_rel from the sensitivity of the phase grid's profiles to μ_rel, "
+                  f"for a PIV profile of 1 mm rings with {noise:g} Ω error each and the "
+                  f"default table ({cfg['fit']['replicas']} × {cfg['fit']['slips']} slips per "
+                  "point). Errors taken as independent along r (true for PIV rings, "
+                  "optimistic for the model's cumulative profile). Inside the 3 % contour the "
+                  "target is reachable.")
+
+
+def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
+    runs = Path(runs_dir)
+    if not runs.is_dir():
+        raise InputError(f"no such run directory: {runs}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sections: list[tuple[str, list[Figure], str]] = []
+
+    piv = []
+    for name, what in (("piv-synth", "the default synthetic scene (truth drawn)"),
+                       ("piv-sample", "data-samples/cell-sample.mkv (axis found from the "
+                        "walls)")):
+        png = runs / name / "piv.png"
+        if png.exists():
+            shutil.copy(png, out / f"{name}.png")
+            with open_result(runs / name / "piv.h5", "piv") as f:
+                command = _command(f)
+            piv.append(Figure(f"{name}.png", f"granflow piv of {what}. Run: "
+                              f"<code>{html.escape(command)}</code>"))
+    sections.append(("Surface profiles by PIV", piv, ""))
+
+    fit_figs, rows = _fit_figures(runs, out)
+    table = ""
+    if rows:
+        lines = ["<table><tr><th>profile</th><th>H (mm)</th><th>zones</th><th>μ_rel</th>"
+                 "<th>68 % interval</th><th>rendered with</th></tr>"]
+        for src, h, zones, v, lo, hi, truth in rows:
+            lines.append(f"<tr><td>{html.escape(src)}</td><td>{h:g}</td><td>{zones}</td>"
+                         f"<td>{v:.3f}</td><td>[{lo:.3f}, {hi:.3f}]</td><td>{truth}</td></tr>")
+        table = "\n".join(lines) + "</table>"
+    sections.append(("Shear zones and μ_rel (granflow fit)", fit_figs, table))
+
+    phase_figs = []
+    phase_h5 = runs / "phase" / "phase.h5"
+    if phase_h5.exists():
+        with open_result(phase_h5, "phase") as f:
+            command, grid = _command(f), f["zones"].shape[:2]
+            precision = f.attrs["precision"]
+        for name, caption in (
+                ("phase.png", f"Fig. 3: shear-zone phase diagram, {grid[0]} × {grid[1]} "
+                              f"band-model points at profile precision {precision:g}, zones by "
+                              "the Eq. 3 selection of granflow fit, the variational minimum "
+                              "behind them, measured profiles as diamonds"),
+                ("dissipation.png", "Fig. 2c: dissipation of the wide zone and of the "
+                                    "outer-wall zone against H; R_c(H); μ_rel*(H)")):
+            shutil.copy(runs / "phase" / name, out / name)
+            phase_figs.append(Figure(name, f"{caption}. Run: <code>{html.escape(command)}"
+                                           "</code>"))
+        ident = _identifiability(phase_h5, out, cfg)
+        if ident is not None:
+            phase_figs.append(ident)
+    sections.append(("Phase diagram and the variational minimum", phase_figs, ""))
+
+    sim = runs / "simulate" / "simulate.png"
+    if sim.exists():
+        shutil.copy(sim, out / "simulate.png")
+        sections.append(("Band-model profiles (granflow simulate)",
+                         [Figure("simulate.png", "Band-model profiles and strain rates at "
+                                 "several H for three μ_rel (configs/simulate-sweep.toml).")],
+                         ""))
+
+    bench = []
+    for name, caption in BENCH_FIGURES:
+        if (BENCH / name).exists():
+            shutil.copy(BENCH / name, out / name)
+            bench.append(Figure(name, caption))
+    note = "" if bench else "<p>Run <code>make bench</code> to add these charts.</p>"
+    sections.append(("Speed against accuracy, and where methods fail (make bench)", bench,
+                     note))
+
+    path = out / "index.html"
+    with atomic_path(path) as tmp:
+        tmp.write_text(_html(sections, shlex.join(["granflow", "report", str(runs)])),
+                       encoding="utf-8")
+    log.info("wrote %s", path)
+    return path
+
+
+BENCH_FIGURES = (
+    ("pareto_piv.png", "PIV: RMS error of ω/Ω against seconds over ring width, angular "
+                       "sampling, frames and lags; the default marked."),
+    ("pareto_band.png", "Band model: error of the profile against seconds over lattice cell, "
+                        "neighbours and slips; the default marked."),
+    ("pareto_mu_rel.png", "μ_rel fit: error against seconds over table points and slips per "
+                          "evaluation; the default marked."),
+    ("piv_stability.png", "Where the PIV fails: error against noise, flicker, blur, "
+                          "texture, jitter, surface renewal, displacement per frame, axis."),
+    ("fit_stability.png", "Where the Eq. 3 fit fails: parameter error against noise for "
+                          "both forms; model-selection hit rate against noise and weight."),
+    ("band_error_vs_cost.png", "Band model: standard error of the profile against slips and "
+                               "seconds."),
+    ("band_lattice_bias.png", "Band model: the 8- and 16-neighbour lattices against the "
+                              "continuum minimum."),
+    ("phase_time_vs_precision.png", "Phase diagram: wall time against profile precision and "
+                                    "the share of points whose zones are settled."),
+)
+
+
+def _html(sections, command: str) -> str:
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>granflow report"
+             "</title><style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
+             "figure{margin:1.5em 0}img{max-width:100%;border:1px solid #ddd}"
+             "figcaption{font-size:90%;color:#333}table{border-collapse:collapse;"
+             "font-size:85%}td,th{border:1px solid #ccc;padding:2px 6px}</style></head><body>",
+             "<h1>granflow: the paper's figures from this run</h1>",
+             f"<p>Made by <code>{html.escape(command)}</code>.</p>"]
+    for title, figures, extra in sections:
+        parts.append(f"<h2>{html.escape(title)}</h2>")
+        if extra:
+            parts.append(extra)
+        if not figures and not extra:
+            parts.append("<p>(not in this run)</p>")
+        for fig in figures:
+            parts.append(f"<figure><img src='{fig.png}' alt='{html.escape(fig.png)}'>"
+                         f"<figcaption>{fig.caption}</figcaption></figure>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
