@@ -60,6 +60,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/piv_stability.py
 	$(BIN)/python benchmarks/fit_stability.py
 	$(BIN)/python benchmarks/bench_phase.py
+	$(BIN)/python benchmarks/pareto.py
 
 clean:
 	rm -rf runs benchmarks/results

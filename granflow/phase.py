@@ -47,6 +47,7 @@ POINTS_DIR = "phase_points"
 SECONDS_PER_NODE_STEP = 5.3e-9
 # profile standard error of one slip's worth of band ends: SE ~ ERROR_PER_SLIP / sqrt(slips)
 ERROR_PER_SLIP = 1.35
+CLASSIFY_SECONDS = 0.1  # the Eq. 3 selection of one point's profile
 
 
 @dataclass
@@ -134,14 +135,16 @@ class PointStore:
 
 
 def estimate(cfg: dict, grid: Grid, threads: int) -> tuple[float, int]:
-    """Upper estimates of the sweep's wall time (s) and memory (bytes)."""
+    """Estimates of the sweep's wall time (s; every point at the slips the precision needs
+    where the profile is least certain) and of its memory (bytes)."""
     c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
     need = min(p["max_slips"], max(p["block"] * p["min_blocks"],
                                    math.ceil((ERROR_PER_SLIP / p["precision"]) ** 2)))
     seconds, biggest = 0.0, 0
     for mu, h in grid.points():
         lat = Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
-        seconds += (need + m["transient"]) * lat.n_nodes * m["neighbours"] * SECONDS_PER_NODE_STEP
+        seconds += ((need + m["transient"]) * lat.n_nodes * m["neighbours"]
+                    * SECONDS_PER_NODE_STEP + CLASSIFY_SECONDS)
         biggest = max(biggest, lat.n_nodes)
     n_r = round((c["r_outer"] - c["r_inner"]) / m["cell_size"])
     memory = (threads * biggest * BYTES_PER_NODE
@@ -192,7 +195,7 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
     if not force:
         if seconds_est > p["max_seconds"]:
             raise InputError(
-                f"this sweep of {len(grid.points())} points is estimated to take up to "
+                f"this sweep of {len(grid.points())} points is estimated to take about "
                 f"{seconds_est / 60:.0f} min on {threads} threads, more than phase.max_seconds "
                 f"= {p['max_seconds']:g} s; coarsen the grid or phase.precision, or pass --force")
         check_memory(memory_est, cfg["run"]["memory_fraction"],
@@ -208,7 +211,7 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
             todo.append((mu, h))
         else:
             points[(mu, h)] = stored
-    log.info("phase: %d x %d grid, %d points stored, %d to run, up to ~%.0f s on %d threads",
+    log.info("phase: %d x %d grid, %d points stored, %d to run, about %.0f s on %d threads",
              len(grid.mu_rel), len(grid.fill_height), len(points), len(todo),
              seconds_est * len(todo) / max(len(grid.points()), 1), threads)
 

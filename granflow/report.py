@@ -38,7 +38,9 @@ def _truth(piv_path: Path) -> str:
     try:
         with open_result(piv_path, "piv") as f:
             source = str(f.attrs.get("input", ""))
-        frames = Path(source.split(":/")[0])
+        frames = Path(source)
+        if not frames.exists():  # FILE.h5:DATASET
+            frames = Path(source.rsplit(":", 1)[0])
         with open_result(frames, "synth") as f:
             cfg = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
     except (InputError, OSError, KeyError, tomllib.TOMLDecodeError):
@@ -84,7 +86,8 @@ def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
         command = _command(f)
     save_figure(plots.report_profiles(profiles, ri, ro), out / "fig1c_2a_profiles.png")
     figs.append(Figure("fig1c_2a_profiles.png",
-                       f"Fig. 1c and 2a: {len(profiles)} recordings of one material measured by "
+                       f"Fig. 1c and 2a: {len(profiles)} recording"
+                       f"{'s' if len(profiles) != 1 else ''} of one material measured by "
                        "granflow piv, each with its Eq. 3 fit and the band model at its fitted "
                        f"μ_rel. Run: <code>{html.escape(command)}</code>"))
     for name, caption in (("series.png", "Fig. 2b, 4a, 4b, 4c: μ_rel against H with its "

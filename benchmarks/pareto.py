@@ -1,0 +1,156 @@
+"""Speed against accuracy for each method, with the default marked (run by `make bench`):
+
+- PIV on the default synthetic scene (0.2 mm/px, 100 frames): RMS error of omega/Omega
+  against the truth over ring width, working resolution (samples per bead), frames, lags;
+  one setting changed at a time from the default.
+- Band model at (mu_rel, H) = (0.8, 60 mm): largest error of the profile against a long
+  reference run (l = 2 mm, 16 neighbours, 400 000 slips) over slips, 8 or 16 neighbours,
+  and the lattice cell l (l = 1 and 4 mm against the l = 2 reference: the bias a coarser or
+  finer lattice brings, interpolated onto the reference's columns).
+- mu_rel fit at H = 80 mm: the largest relative error over three band-model profiles with
+  known mu_rel (0.5, 0.8, 1.1; 100 000 slips, their own stream) over table points and slips
+  per table run.
+
+Each chart: error against seconds, the target as a line, the default as a red star.
+Writes benchmarks/results/pareto_{piv,band,mu_rel}.png and pareto.json.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from bench_piv import OUT, granflow_piv, rms_against_truth, scene_frames  # noqa: E402
+
+from granflow import config  # noqa: E402
+from granflow.band import Lattice, simulate_point  # noqa: E402
+from granflow.fit.mu_rel import TablePlan, fit_mu_rel  # noqa: E402
+from granflow.parallel import map_threads  # noqa: E402
+
+
+def chart(name, title, rows, target, xlabel="seconds", ylabel="error"):
+    """rows: dicts with label, group, seconds, error, default."""
+    fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
+    groups = sorted({r["group"] for r in rows})
+    for g, marker in zip(groups, "osD^v<>", strict=False):
+        pts = [r for r in rows if r["group"] == g]
+        ax.plot([r["seconds"] for r in pts], [r["error"] for r in pts], marker=marker, ls="-",
+                label=g)
+        for r in pts:
+            ax.annotate(r["label"], (r["seconds"], r["error"]), xytext=(4, 3),
+                        textcoords="offset points", fontsize=7)
+    default = [r for r in rows if r["default"]]
+    if default:
+        ax.plot(default[0]["seconds"], default[0]["error"], "r*", ms=16, label="default",
+                zorder=5)
+    ax.axhline(target, color="0.4", ls=":", label=f"target {target:g}")
+    ax.set(xscale="log", yscale="log", xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.legend(fontsize=7)
+    fig.savefig(OUT / f"pareto_{name}.png", dpi=110)
+    plt.close(fig)
+
+
+def piv_rows():
+    base = ["camera.mm_per_px=0.2"]
+    cfg0, scene, frames = scene_frames(0.2, 100)
+    variants = [("default", [], 100, True)]
+    variants += [(f"ring {w:g} mm", [f"piv.ring_width={w}"], 100, False) for w in (0.5, 2.0)]
+    variants += [(f"{s:g} px/bead", [f"piv.samples_per_grain={s}"], 100, False)
+                 for s in (4, 6, 12)]
+    variants += [(f"{n} frames", [], n, False) for n in (25, 50)]
+    variants += [(f"lags {lags}", [f"piv.lags={lags}"], 100, False)
+                 for lags in ([1], [1, 3], [1, 3, 9])]
+    rows = []
+    granflow_piv(cfg0, scene, frames[:10])  # warm up the kernels
+    for label, over, n, is_default in variants:
+        cfg = config.load(None, tuple(base + over))
+        best = None
+        for _ in range(2):  # the faster of two: the machine is shared
+            sampler, omega, seconds, _pairs = granflow_piv(cfg, scene, frames[:n])
+            best = seconds if best is None else min(best, seconds)
+        err, _ = rms_against_truth(scene, sampler.ring_edges, omega)
+        group = ("default" if is_default else label.split()[0] if "frames" not in label
+                 else "frames")
+        rows.append({"label": label, "group": group, "seconds": best, "error": err,
+                     "default": is_default})
+        print(f"piv {label}: {best:.2f} s, RMS {err:.4f}", flush=True)
+    return rows
+
+
+def band_rows():
+    mu, h = 0.8, 60.0
+    ref_lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
+    ref = simulate_point(ref_lat, slips=400_000, transient=500, batches=20, seed=11)
+    rows = []
+
+    def one(ell, nb, slips, is_default):
+        lat = Lattice(57.0, 99.0, h, ell, mu, nb)
+        t = time.perf_counter()
+        res = simulate_point(lat, slips=slips, transient=500, batches=20, seed=3)
+        seconds = time.perf_counter() - t
+        profile = np.interp(ref_lat.r, lat.r, res.omega_norm)
+        err = float(np.max(np.abs(profile - ref.omega_norm)))
+        rows.append({"label": f"{slips // 1000}k" if ell == 2 else f"ℓ={ell:g}",
+                     "group": f"{nb} neighbours" + ("" if ell == 2 else ", ℓ varied"),
+                     "seconds": seconds, "error": err, "default": is_default})
+        print(f"band l={ell} nb={nb} slips={slips}: {seconds:.2f} s, max error {err:.4f}",
+              flush=True)
+
+    simulate_point(ref_lat, slips=100, transient=0, batches=2, seed=1)
+    for nb in (16, 8):
+        for slips in (2000, 5000, 20000, 50000):
+            one(2.0, nb, slips, nb == 16 and slips == 20000)
+    for ell in (1.0, 4.0):
+        one(ell, 16, 20000, False)
+    return rows
+
+
+def mu_rows():
+    h = 80.0
+    truths = (0.5, 0.8, 1.1)
+    profiles = []
+    for mu in truths:
+        lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
+        p = simulate_point(lat, slips=100_000, transient=500, batches=20, seed=99)
+        profiles.append((lat.r, p.omega_norm, p.omega_norm_err))
+    rows = []
+    settings = [(14, 20000, True), (7, 20000, False), (28, 20000, False), (14, 5000, False),
+                (14, 10000, False), (14, 40000, False)]
+    for points, slips, is_default in settings:
+        plan = TablePlan.make(57.0, 99.0, h, 2.0, 16, np.linspace(0.3, 1.6, points), 4,
+                              20130923)
+        t = time.perf_counter()
+        results = map_threads(lambda run, stop, slips=slips: simulate_point(
+            run[0], slips=slips, transient=500, batches=20, seed=run[1]), plan.runs(), 2,
+            cost=lambda run: run[0].n_nodes)
+        table = plan.assemble(results)
+        errs = [abs(fit_mu_rel(r, w, e, table).value / mu - 1)
+                for (r, w, e), mu in zip(profiles, truths, strict=True)]
+        seconds = time.perf_counter() - t
+        rows.append({"label": f"{points} pts, {slips // 1000}k", "group":
+                     "table points" if slips == 20000 else "slips per run",
+                     "seconds": seconds, "error": max(errs), "default": is_default})
+        print(f"mu_rel table {points} x {slips}: {seconds:.1f} s, worst error "
+              f"{100 * max(errs):.2f} %", flush=True)
+    return rows
+
+
+def main() -> None:
+    OUT.mkdir(exist_ok=True)
+    result = {"piv": piv_rows(), "band": band_rows(), "mu_rel": mu_rows()}
+    (OUT / "pareto.json").write_text(json.dumps(result, indent=1))
+    chart("piv", "PIV: error against time (default scene, 1 Mpx)", result["piv"], 0.002,
+          "seconds (frames in memory, 2 threads)", "RMS error of ω/Ω")
+    chart("band", "band model at μ_rel = 0.8, H = 60 mm", result["band"], 0.01,
+          "seconds (one core)", "largest |ω/Ω − reference|")
+    chart("mu_rel", "μ_rel fit at H = 80 mm", result["mu_rel"], 0.03,
+          "seconds (table and fits, 2 threads)", "worst relative error of μ_rel (3 profiles)")
+
+
+if __name__ == "__main__":
+    main()
