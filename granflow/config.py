@@ -152,7 +152,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mu_rel_points": Key("int", 14, "1", "mu_rel values in the table", low=4, high=200),
         "replicas": Key("int", 4, "1", "independent replicas of the table (their spread is the "
                         "model noise in the interval)", low=1, high=32),
-        "slips": Key("int", 10000, "1", "slips per replica and table point", low=100),
+        "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),
     },
     "phase": {
         "mu_rel_range": Key("float_list", [0.4, 1.2], "1", "[low, high] of mu_rel when "
