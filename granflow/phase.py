@@ -186,9 +186,7 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
     grid = Grid.from_config(cfg)
     c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
     cell = Cell.from_config(cfg)
-    rules = ZoneRules(criterion=cfg["zones"]["criterion"], min_weight=cfg["zones"]["min_weight"],
-                      free_offset=cfg["zones"]["free_offset"],
-                      error_floor=cfg["zones"]["error_floor"])
+    rules = ZoneRules.from_config(cfg)
     measured = _measured(fit_files)
     threads = resolve_threads(cfg["run"]["threads"])
     seconds_est, memory_est = estimate(cfg, grid, threads)

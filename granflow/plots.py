@@ -307,9 +307,8 @@ def phase_diagram(result) -> plt.Figure:
     ax.set(xlabel="μ_rel", ylabel="H (mm)", xlim=(mu.min() - 2 * dmu, mu.max() + 2 * dmu),
            ylim=(h.min() - 2 * dh, h.max() + 2 * dh),
            title="shear-zone phase diagram (band model, Eq. 3 zones)")
-    leg = ax.legend(handles=ax.get_legend_handles_labels()[0] + handles, fontsize=7,
-                    loc="upper left", bbox_to_anchor=(1.01, 1))
-    leg.set_title("")
+    ax.legend(handles=ax.get_legend_handles_labels()[0] + handles, fontsize=7,
+              loc="upper left", bbox_to_anchor=(1.01, 1))
     return fig
 
 

@@ -113,6 +113,12 @@ class ZoneRules:
     free_offset: bool = False
     error_floor: float = 0.002  # omega/Omega added in quadrature to every error
 
+    @classmethod
+    def from_config(cls, cfg: dict) -> ZoneRules:
+        z = cfg["zones"]
+        return cls(criterion=z["criterion"], min_weight=z["min_weight"],
+                   free_offset=z["free_offset"], error_floor=z["error_floor"])
+
 
 def strain_rate_data(r, omega, err):
     """-d omega/dr by central differences at the midpoints of neighbouring samples."""

@@ -43,6 +43,10 @@ def test_single_profile_writes_the_contract(tmp_path):
         assert {"value", "ci_low", "ci_high"} <= set(f["mu_rel"].attrs)
         assert f["profiles/000/selection/criterion"].shape == (7,)
         assert "provenance" in f and f.attrs["stage"] == "fit"
+        missing = []
+        f.visititems(lambda name, obj: missing.append(name)
+                     if isinstance(obj, h5py.Dataset) and "units" not in obj.attrs else None)
+        assert missing == []
     assert (tmp_path / "out" / "fit.png").stat().st_size > 0
 
 

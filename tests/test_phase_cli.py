@@ -43,9 +43,10 @@ def test_writes_the_contract(small):
         assert v["R_c"].shape == (3,) and v["mu_rel_star"].shape == (3,)
         assert v.attrs["H_star"] == pytest.approx(79.9, abs=0.1)
         assert np.all(f["omega_norm_err"][()] <= 0.04 + 1e-12)
-        for name, ds in f.items():
-            if isinstance(ds, h5py.Dataset):
-                assert "units" in ds.attrs, name
+        missing = []
+        f.visititems(lambda name, obj: missing.append(name)
+                     if isinstance(obj, h5py.Dataset) and "units" not in obj.attrs else None)
+        assert missing == []
     for png in ("phase.png", "dissipation.png"):
         assert (small / png).stat().st_size > 0
 

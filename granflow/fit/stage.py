@@ -105,12 +105,6 @@ def load_items(specs: list[str], cfg: dict, n_params: int) -> list[Item]:
     return items
 
 
-def zone_rules(cfg: dict) -> ZoneRules:
-    z = cfg["zones"]
-    return ZoneRules(criterion=z["criterion"], min_weight=z["min_weight"],
-                     free_offset=z["free_offset"], error_floor=z["error_floor"])
-
-
 def _tables(items: list[Item], cfg: dict, threads: int, ctx: RunContext
             ) -> dict[float, ModelTable]:
     """One mu_rel table per distinct H; all their runs share the worker threads."""
@@ -182,7 +176,7 @@ def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) 
 def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
     if not specs:
         raise InputError("fit needs at least one PROFILE (piv.h5, a CSV table or simulate.h5)")
-    rules = zone_rules(cfg)
+    rules = ZoneRules.from_config(cfg)
     n_params = 7 + int(rules.free_offset)
     items = load_items(specs, cfg, n_params)
     threads = resolve_threads(cfg["run"]["threads"])
