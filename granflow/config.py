@@ -343,10 +343,13 @@ def validate(cfg: dict) -> dict:
     if (c["r_outer"] - c["r_inner"]) / ell < 3:
         raise InputError(f"the gap r_outer - r_inner = {c['r_outer'] - c['r_inner']:g} mm "
                          f"holds fewer than 3 lattice cells of {ell:g} mm")
-    for h in [c["fill_height"], *out["sweep"]["fill_height"]]:
-        if round(h / ell) < 2:
-            raise InputError(f"fill height {h:g} mm is less than two lattice cells "
-                             f"of {ell:g} mm")
+    for key, heights in (("cell.fill_height", [c["fill_height"]]),
+                         ("sweep.fill_height", out["sweep"]["fill_height"]),
+                         ("phase.fill_height_range", out["phase"]["fill_height_range"])):
+        for h in heights:
+            if round(h / ell) < 2:
+                raise InputError(f"{key}: fill height {h:g} mm is less than two lattice "
+                                 f"cells of {ell:g} mm")
     if m["slips"] < m["batches"]:
         raise InputError(f"model.slips ({m['slips']}) must be at least model.batches "
                          f"({m['batches']})")
@@ -364,10 +367,6 @@ def validate(cfg: dict) -> dict:
         if len(pair) != 2 or not pair[0] < pair[1]:
             raise InputError(f"{section}.{name} must be [low, high] with low < high, "
                              f"got {pair}")
-    for h in out["phase"]["fill_height_range"]:
-        if round(h / ell) < 2:
-            raise InputError(f"phase.fill_height_range: {h:g} mm is less than two lattice "
-                             f"cells of {ell:g} mm")
     for name in ("mu_rel", "fill_height"):
         values = out["sweep"][name]
         if len(set(values)) != len(values):

@@ -19,6 +19,20 @@ class Cancelled(Exception):
     """A task stopped early because the run was interrupted."""
 
 
+def progress_callback(stop: threading.Event, advance: Callable[[int], None] | None = None
+                      ) -> Callable[[int], None]:
+    """The on_progress(n) a long task calls: raises Cancelled once `stop` is set, else
+    passes n on to `advance` (a progress bar), if any."""
+
+    def on_progress(n: int) -> None:
+        if stop.is_set():
+            raise Cancelled
+        if advance is not None:
+            advance(n)
+
+    return on_progress
+
+
 def map_threads(fn: Callable[[T, threading.Event], R], items: Sequence[T], threads: int,
                 cost: Callable[[T], float] | None = None) -> list[R]:
     """[fn(item, stop) for item in items] on `threads` workers, in order of items.

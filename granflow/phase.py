@@ -15,6 +15,7 @@ import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
 from granflow.context import RunContext, check_memory, resolve_threads
 from granflow.errors import InputError
-from granflow.parallel import Cancelled, map_threads
+from granflow.parallel import map_threads, progress_callback
 from granflow.store import (
     Provenance,
     atomic_path,
@@ -36,7 +37,7 @@ from granflow.store import (
     save_figure,
     write_result,
 )
-from granflow.variational import FAMILIES, Variational
+from granflow.variational import FAMILIES, Variational, cheapest
 from granflow.zones import ZONES, ZoneRules, select_zones
 
 log = logging.getLogger(__name__)
@@ -224,15 +225,10 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
             mu, h = point
             lat = Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
             t0 = time.monotonic()
-
-            def on_progress(_n):
-                if stop.is_set():
-                    raise Cancelled
-
             res = simulate_to_precision(lat, precision=p["precision"], block=p["block"],
                                         min_blocks=p["min_blocks"], max_slips=p["max_slips"],
                                         transient=m["transient"], seed=m["seed"],
-                                        on_progress=on_progress)
+                                        on_progress=progress_callback(stop))
             saved = store.save(mu, h, res, time.monotonic() - t0)
             classified[point] = _classify(saved, cell, rules)
             bar.advance(1)
@@ -288,6 +284,7 @@ class PhaseResult:
         return np.array([[self.classified[(mu, h)][1] for h in self.grid.fill_height]
                          for mu in self.grid.mu_rel])
 
+    @cached_property
     def winners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per grid point: index of the cheapest family, its R_c, all families' costs."""
         shape = (len(self.grid.mu_rel), len(self.grid.fill_height))
@@ -296,11 +293,10 @@ class PhaseResult:
         costs = np.zeros(shape + (len(FAMILIES),))
         for a, mu in enumerate(self.grid.mu_rel):
             for b, var in enumerate(self.families):
-                name, rc = var.winner(mu)
+                evaluation = var.evaluate(mu)
+                name, r_c[a, b] = cheapest(evaluation)
                 index[a, b] = FAMILIES.index(name)
-                r_c[a, b] = rc
-                cost = var.costs(mu)
-                costs[a, b] = [cost[k] for k in FAMILIES]
+                costs[a, b] = [evaluation[k][0] for k in FAMILIES]
         return index, r_c, costs
 
 
@@ -342,7 +338,7 @@ def _write(f, cfg: dict, res: PhaseResult, seconds: float) -> None:
     put(v, "band_r", np.array([var.bulk.r for var in res.families]), "mm",
         long_name="the bulk band's radius at heights band_h")
     put(v, "band_h", np.array([var.bulk.h for var in res.families]), "mm")
-    index, r_c, costs = res.winners()
+    index, r_c, costs = res.winners
     put(v, "winner", index, "1", long_name="cheapest family at each (mu_rel, H), index "
         "into attr order")
     put(v, "winner_R_c", r_c, "mm", long_name="where the cheapest band meets the surface")

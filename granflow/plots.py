@@ -125,7 +125,7 @@ _ZONE_COLOURS = {"inner": "tab:blue", "outer": "tab:red", "bulk": "tab:green"}
 def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> plt.Figure:
     """Per profile: omega/Omega with error bars, the Eq. 3 fit, each zone's share of the drop,
     the band model at the fitted mu_rel, residuals; the strain rate with both Eq. 3 forms."""
-    from granflow.zones import Eq3, strain_rate_data
+    from granflow.zones import strain_rate_data
 
     rows = min(len(results), max_rows)
     fig, axes = plt.subplots(2 * rows, 2, figsize=(12, 4.6 * rows), squeeze=False,
@@ -146,10 +146,7 @@ def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> 
                       color="tab:orange", lw=1.6,
                       label=f"Eq. 3 ({best.form}): {'+'.join(best.zones)}")
             for z in best.zones:
-                only = {"inner": Eq3(a_i=best.params.a_i, b_i=best.params.b_i),
-                        "outer": Eq3(a_o=best.params.a_o, b_o=best.params.b_o),
-                        "bulk": Eq3(a_w=best.params.a_w, r_w=best.params.r_w,
-                                    xi=best.params.xi)}[z]
+                only = best.params.zone(z)
                 ax_w.plot(fine, only.drop(fine, r_inner, r_outer), "--",
                           color=_ZONE_COLOURS[z], lw=1,
                           label=f"{z} zone: drop {best.weights[z]:.3f}")
@@ -271,7 +268,7 @@ def phase_diagram(result) -> plt.Figure:
     mu = np.asarray(result.grid.mu_rel)
     h = np.asarray(result.grid.fill_height)
     zones, weight = result.zones, result.zone_weight
-    index, _, _ = result.winners()
+    index, _, _ = result.winners
     fig, ax = plt.subplots(figsize=(9, 7), constrained_layout=True)
     cmap = ListedColormap([_FAMILY_COLOURS[f] for f in FAMILIES])
     if mu.size > 1 and h.size > 1:

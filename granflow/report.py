@@ -67,9 +67,7 @@ def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
             e = g["eq3_integrated"].attrs
             eq3 = None
             if e["converged"]:
-                eq3 = Eq3(*[np.nan_to_num(e[name], nan=v) for name, v in
-                            (("a_i", 0), ("b_i", 1), ("a_o", 0), ("b_o", 1), ("a_w", 0),
-                             ("R_w", 80), ("xi", 5))])
+                eq3 = Eq3.from_contract(e)
             mu = g.get("mu_rel")
             truth = _truth(Path(str(g.attrs["source"])))
             rows.append((str(g.attrs["source"]), float(g.attrs["fill_height"]),

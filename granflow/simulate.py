@@ -23,7 +23,7 @@ from granflow.band import (
 )
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.context import RunContext, check_memory, resolve_threads
-from granflow.parallel import Cancelled, map_threads
+from granflow.parallel import map_threads, progress_callback
 from granflow.store import Provenance, linked_nxdata, put, save_figure, write_result
 
 log = logging.getLogger(__name__)
@@ -89,14 +89,9 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
         bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
 
         def one(lat: Lattice, stop) -> PointResult:
-            def on_progress(n: int) -> None:
-                if stop.is_set():
-                    raise Cancelled
-                bar.advance(n)
-
             return simulate_point(lat, slips=m["slips"], transient=m["transient"],
                                   batches=m["batches"], seed=m["seed"], field=m["field"],
-                                  on_progress=on_progress)
+                                  on_progress=progress_callback(stop, bar.advance))
 
         results = map_threads(one, lattices, threads, cost=lambda lat: lat.n_nodes)
         bar.close()

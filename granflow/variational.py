@@ -211,32 +211,36 @@ class Variational:
             dep.bulk_cost[start], dep.r_c[start] = bulk.cost, bulk.r_c
         return cls(cell, h_, bulk, mixed)
 
-    def costs(self, mu_rel: float) -> dict[str, float]:
+    def evaluate(self, mu_rel: float) -> dict[str, tuple[float, float]]:
+        """(cost, R_c) of every family at mu_rel, in FAMILIES order."""
         c, h_ = self.cell, self.fill_height
-        out = {"outer": c.outer_wall_cost(h_, mu_rel), "inner": c.inner_route_cost(h_, mu_rel),
-               "bulk": self.bulk.cost}
+        out = {"outer": (c.outer_wall_cost(h_, mu_rel), c.r_outer),
+               "inner": (c.inner_route_cost(h_, mu_rel), c.r_inner),
+               "bulk": (self.bulk.cost, self.bulk.r_c)}
         for name, dep in self.mixed.items():
-            out[name] = dep.best(mu_rel)[0]
+            cost, _, r_c = dep.best(mu_rel)
+            out[name] = (cost, r_c)
         return out
+
+    def costs(self, mu_rel: float) -> dict[str, float]:
+        return {name: cost for name, (cost, _) in self.evaluate(mu_rel).items()}
 
     def winner(self, mu_rel: float) -> tuple[str, float]:
         """The cheapest family and where its band meets the surface (R_c, mm)."""
-        costs = self.costs(mu_rel)
-        # on a tie (within the 1e-5 the discretisation is good for) the simpler family wins
-        least = min(costs.values())
-        name = next(k for k in FAMILIES if costs[k] <= least * (1 + TIE))
-        if name == "outer":
-            return name, self.cell.r_outer
-        if name == "inner":
-            return name, self.cell.r_inner
-        if name == "bulk":
-            return name, self.bulk.r_c
-        return name, self.mixed[name].best(mu_rel)[2]
+        return cheapest(self.evaluate(mu_rel))
 
     @property
     def mu_rel_star(self) -> float:
         """mu_rel above which the bulk band beats the outer wall: E(H) / (R_o^2 H^2 / 2)."""
         return self.bulk.cost / self.cell.outer_wall_cost(self.fill_height)
+
+
+def cheapest(evaluation: dict[str, tuple[float, float]]) -> tuple[str, float]:
+    """The cheapest family of Variational.evaluate() and its R_c; on a tie (within the 1e-5
+    the discretisation is good for) the simpler family wins."""
+    least = min(cost for cost, _ in evaluation.values())
+    name = next(k for k in FAMILIES if evaluation[k][0] <= least * (1 + TIE))
+    return name, evaluation[name][1]
 
 
 def _departures(cell, fill_height, points, where, wall_cost, n) -> Departures:

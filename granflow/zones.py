@@ -18,6 +18,11 @@ from scipy.optimize import least_squares
 from scipy.special import erf
 
 ZONES = ("inner", "outer", "bulk")
+# the parameters of each zone (Eq3 fields), and their names in fit.h5 (the design contract)
+_PARAMS = {"inner": ("a_i", "b_i"), "outer": ("a_o", "b_o"), "bulk": ("a_w", "r_w", "xi")}
+PARAM_ZONE = {field: zone for zone, fields in _PARAMS.items() for field in fields}
+CONTRACT_NAMES = {"a_i": "a_i", "b_i": "b_i", "a_o": "a_o", "b_o": "b_o", "a_w": "a_w",
+                  "R_w": "r_w", "xi": "xi"}
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,17 @@ class Eq3:
     @classmethod
     def from_list(cls, values) -> Eq3:
         return cls(*[float(v) for v in values])
+
+    @classmethod
+    def from_contract(cls, values) -> Eq3:
+        """From contract-named values (a_i, ..., R_w, xi), NaN for an absent zone's."""
+        kw = {field: float(values[name]) for name, field in CONTRACT_NAMES.items()
+              if np.isfinite(values[name])}
+        return cls(**kw)
+
+    def zone(self, name: str) -> Eq3:
+        """This zone's term alone (the others absent)."""
+        return Eq3(**{field: getattr(self, field) for field in _PARAMS[name]})
 
     def strain_rate(self, r, r_inner: float, r_outer: float) -> np.ndarray:
         """-d omega / dr."""
@@ -62,7 +78,6 @@ class Eq3:
 
 SUBSETS = tuple(tuple(z for z, bit in zip(ZONES, (1, 2, 4), strict=True) if mask & bit)
                 for mask in range(1, 8))
-_PARAMS = {"inner": ("a_i", "b_i"), "outer": ("a_o", "b_o"), "bulk": ("a_w", "r_w", "xi")}
 FORMS = ("integrated", "strain_rate")
 WALL_DECAY_MAX = 0.25  # longest wall-zone decay length 1/b, as a fraction of the gap
 
@@ -106,7 +121,7 @@ class Selection:
 
 @dataclass(frozen=True)
 class ZoneRules:
-    """How zones are told apart (documented in docs/zones.md; config section [zones])."""
+    """How zones are told apart (documented in docs/fit.md; config section [zones])."""
 
     criterion: str = "bic"
     min_weight: float = 0.03
@@ -255,10 +270,7 @@ def zone_weights(params: Eq3, zones, r_inner: float, r_outer: float) -> dict[str
         if z not in zones:
             out[z] = 0.0
             continue
-        only = {"inner": Eq3(a_i=params.a_i, b_i=params.b_i),
-                "outer": Eq3(a_o=params.a_o, b_o=params.b_o),
-                "bulk": Eq3(a_w=params.a_w, r_w=params.r_w, xi=params.xi)}[z]
-        out[z] = float(only.drop(r_outer, r_inner, r_outer))
+        out[z] = float(params.zone(z).drop(r_outer, r_inner, r_outer))
     return out
 
 

@@ -18,6 +18,5 @@ from granflow.band.model import (
 __all__ = [
     "ZONE_ORDER", "Band", "Lattice", "PointResult", "bulk_centres", "deterministic_band",
     "minimum_band", "profile_from_counts", "simulate_point", "simulate_to_precision",
-    "stream_state",
-    "zone_fractions_from_counts",
+    "stream_state", "zone_fractions_from_counts",
 ]

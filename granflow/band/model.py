@@ -98,6 +98,24 @@ class _Workspace:
                            self.path, self.side, self.stack, end_counts, cost_sum, field_sum,
                            record, with_field)
 
+    def run_blocks(self, n_blocks, first, block, block_counts, block_costs):
+        lat = self.lattice
+        _kernels.run_blocks(n_blocks, first, block, self.weights, self.scale, lat.n_r, lat.n_h,
+                            self.offsets, self.heads, self.half_len, self.rng_state,
+                            self.stamp, self.dist, self.pred, self.heap_d, self.heap_n,
+                            self.path, self.side, self.stack, block_counts, block_costs,
+                            np.zeros(1))
+
+    @classmethod
+    def started(cls, lattice: Lattice, seed: int, transient: int) -> _Workspace:
+        """Fresh strengths from the stream of `seed`, then `transient` unrecorded slips."""
+        ws = cls(lattice, stream_state(seed))
+        _kernels.draw_weights(ws.weights, ws.scale, ws.rng_state)
+        if transient:
+            ws.run(transient, np.zeros(lattice.n_r, np.int64), np.zeros(1), np.zeros(1),
+                   False, False)
+        return ws
+
 
 def minimum_band(lattice: Lattice, weights: np.ndarray) -> Band:
     """The least-cost band for given cell weights (mu * r^2 * (H - h), flattened)."""
@@ -166,21 +184,13 @@ def simulate_to_precision(lattice: Lattice, *, precision: float, block: int, min
     if block < 1 or min_blocks < 2:
         raise InputError("block must be >= 1 and min_blocks >= 2")
     max_blocks = max(min_blocks, max_slips // block)
-    ws = _Workspace(lattice, stream_state(seed))
-    _kernels.draw_weights(ws.weights, ws.scale, ws.rng_state)
-    n_r = lattice.n_r
-    no_field = np.zeros(1)
-    if transient:
-        ws.run(transient, np.zeros(n_r, np.int64), np.zeros(1), no_field, False, False)
-    counts = np.zeros((max_blocks, n_r), dtype=np.int64)
+    ws = _Workspace.started(lattice, seed, transient)
+    counts = np.zeros((max_blocks, lattice.n_r), dtype=np.int64)
     cost = np.zeros((max_blocks, 1))
     done, want = 0, min_blocks
     while done < max_blocks:
         n = min(want - done, max_round, max_blocks - done)
-        _kernels.run_blocks(n, done, block, ws.weights, ws.scale, n_r, lattice.n_h,
-                            ws.offsets, ws.heads, ws.half_len, ws.rng_state, ws.stamp,
-                            ws.dist, ws.pred, ws.heap_d, ws.heap_n, ws.path, ws.side,
-                            ws.stack, counts, cost, no_field)
+        ws.run_blocks(n, done, block, counts, cost)
         done += n
         if on_progress is not None:
             on_progress(n * block)
@@ -227,12 +237,8 @@ def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int
         raise InputError(f"slips ({slips}) must be at least batches ({batches})")
     if transient < 0:
         raise InputError(f"transient must be >= 0, got {transient}")
-    ws = _Workspace(lattice, stream_state(seed))
-    _kernels.draw_weights(ws.weights, ws.scale, ws.rng_state)
+    ws = _Workspace.started(lattice, seed, transient)
     n_r, n = lattice.n_r, lattice.n_nodes
-    dummy_counts, dummy_cost, dummy_field = np.zeros(n_r, np.int64), np.zeros(1), np.zeros(1)
-    if transient:
-        ws.run(transient, dummy_counts, dummy_cost, dummy_field, False, False)
     per_batch = slips // batches
     counts = np.zeros((batches, n_r), dtype=np.int64)
     cost = np.zeros((batches, 1))

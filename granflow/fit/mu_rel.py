@@ -2,17 +2,18 @@
 
 The model is stochastic, so its misfit is never minimised slip by slip. Instead:
 
-1. a table: the band model at `points` values of mu_rel across a range, all with the same
-   random stream (common random numbers: neighbouring mu_rel see the same strengths, so the
-   table's noise is smooth in mu_rel rather than jumping from value to value);
-2. a surrogate: at every lattice column a smoothing spline through the table in mu_rel
-   (penalty chosen by generalised cross-validation), weighted by the table's errors;
+1. a table: the band model at `points` values of mu_rel across a range, in replicas on
+   independent streams; within a replica every mu_rel has the same stream (common random
+   numbers: neighbouring mu_rel see the same strengths, so the table's noise is smooth in
+   mu_rel rather than jumping from value to value);
+2. a surrogate: at every lattice column a smoothing spline through the pooled table in
+   mu_rel (penalty chosen by generalised cross-validation), weighted by the table's errors;
 3. the misfit chi^2(mu) between the measured profile (averaged onto the lattice columns) and
-   the surrogate, with the measured and the model's variance added, minimised on a fine
-   grid and refined;
-4. a 68 % interval from the profile likelihood: where chi^2 rises by max(1, chi^2/dof) above
-   its minimum (the Birge factor widens it when the model does not describe the data to
-   within their errors).
+   the surrogate, with the measurement's variance, minimised on a fine grid and refined;
+4. a 68 % interval: the profile likelihood (where chi^2 rises by max(1, chi^2/dof) above
+   its minimum; the Birge factor widens it when the model does not describe the data to
+   within their errors) combined in quadrature with the spread of the values fitted to each
+   replica alone, over sqrt(replicas): the table's own noise.
 """
 
 from __future__ import annotations

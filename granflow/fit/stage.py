@@ -19,11 +19,13 @@ from granflow.context import RunContext, resolve_threads
 from granflow.errors import InputError
 from granflow.fit import series as laws
 from granflow.fit.mu_rel import ModelTable, MuRelFit, TablePlan, fit_mu_rel
-from granflow.parallel import Cancelled, map_threads
+from granflow.parallel import map_threads, progress_callback
 from granflow.profiles import Profile, check_profile, read_profile
 from granflow.store import Provenance, mark_nxdata, put, save_figure, write_result
 from granflow.zones import (
+    CONTRACT_NAMES,
     FORMS,
+    PARAM_ZONE,
     SUBSETS,
     ZONES,
     Eq3Fit,
@@ -35,10 +37,6 @@ from granflow.zones import (
 
 log = logging.getLogger(__name__)
 
-EQ3_NAMES = ("a_i", "b_i", "a_o", "b_o", "a_w", "R_w", "xi")
-_FIELD = {"R_w": "r_w"}  # contract name -> Eq3 attribute
-_ZONE_OF = {"a_i": "inner", "b_i": "inner", "a_o": "outer", "b_o": "outer", "a_w": "bulk",
-            "R_w": "bulk", "xi": "bulk"}
 # per-file settings: H, the drive, the bead sizes (for eta), and which simulate.h5 point
 SPEC_KEYS = ("H", "omega", "d_wall", "d_bulk", "mu_rel")
 
@@ -118,14 +116,10 @@ def _tables(items: list[Item], cfg: dict, threads: int, ctx: RunContext
     bar = ctx.progress(per_point * len(runs), "mu_rel table", "slips")
 
     def one(run, stop):
-        def on_progress(n):
-            if stop.is_set():
-                raise Cancelled
-            bar.advance(n)
-
         lat, seed = run
         return simulate_point(lat, slips=f["slips"], transient=m["transient"],
-                              batches=m["batches"], seed=seed, on_progress=on_progress)
+                              batches=m["batches"], seed=seed,
+                              on_progress=progress_callback(stop, bar.advance))
 
     results = map_threads(one, runs, threads, cost=lambda run: run[0].n_nodes)
     bar.close()
@@ -214,16 +208,16 @@ class Series:
 
 
 def _param(fit: Eq3Fit, name: str) -> tuple[float, float]:
-    if not fit.converged or _ZONE_OF[name] not in fit.zones:
+    field = CONTRACT_NAMES[name]
+    if not fit.converged or PARAM_ZONE[field] not in fit.zones:
         return float("nan"), float("nan")
-    return float(getattr(fit.params, _FIELD.get(name, name))), float(fit.errors[_FIELD.get(
-        name, name)])
+    return float(getattr(fit.params, field)), float(fit.errors[field])
 
 
 def _series(results: list[Result], cfg: dict) -> Series:
     cols: dict[str, list] = {k: [] for k in ("source", "H_mm", "d_bulk_mm", "d_wall_mm", "eta",
                                               "zones")}
-    for name in EQ3_NAMES:
+    for name in CONTRACT_NAMES:
         cols[name] = []
         cols[name + "_err"] = []
     for k in ("mu_rel", "mu_rel_low", "mu_rel_high", "mu_rel_err"):
@@ -236,7 +230,7 @@ def _series(results: list[Result], cfg: dict) -> Series:
         cols["d_wall_mm"].append(it.d_wall)
         cols["eta"].append(roughness_eta(it.d_wall, it.d_bulk))
         cols["zones"].append(",".join(best.zones))
-        for name in EQ3_NAMES:
+        for name in CONTRACT_NAMES:
             v, e = _param(best, name)
             cols[name].append(v)
             cols[name + "_err"].append(e)
@@ -311,7 +305,7 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
     eq3.attrs["min_weight"] = cfg["zones"]["min_weight"]
     eq3.attrs["zones"] = pack([",".join(r.selection.best.zones) for r in results])
     eq3.attrs["converged"] = pack([bool(r.selection.best.converged) for r in results])
-    for name in EQ3_NAMES:
+    for name in CONTRACT_NAMES:
         values = [_param(r.selection.best, name) for r in results]
         eq3.attrs[name] = pack([v for v, _ in values])
         eq3.attrs[name + "_err"] = pack([e for _, e in values])
@@ -369,7 +363,7 @@ def _write_profile(g, cfg: dict, res: Result) -> None:
         e.attrs["n_points"] = form_fit.n_points
         e.attrs["at_bound"] = ",".join(form_fit.at_bound)
         e.attrs["omega_inner"] = form_fit.omega_inner
-        for name in EQ3_NAMES:
+        for name in CONTRACT_NAMES:
             v, err = _param(form_fit, name)
             e.attrs[name] = v
             e.attrs[name + "_err"] = err
