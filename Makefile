@@ -10,7 +10,9 @@ STAMP := $(VENV)/.installed
 # the measured series of make all, mu_rel:H:d_wall:truth of each recording (the truth is
 # the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from)
 SERIES := 0.45:20:2:truth 0.45:35:2:truth 0.45:50:2:truth 0.45:65:2:truth \
-	0.45:80:2:truth 0.45:100:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials
+	0.45:80:2:truth 0.45:100:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials \
+	0.95:35:5:truth-bulk 0.95:50:5:truth-bulk 0.95:65:5:truth-bulk 0.95:80:5:truth-bulk \
+	0.95:100:5:truth-bulk
 PHASE_CONFIG ?= configs/phase-quick.toml
 
 all: $(STAMP)
@@ -20,6 +22,7 @@ all: $(STAMP)
 		-o runs/piv-sample
 	$(BIN)/granflow simulate -c configs/truth-series.toml -o runs/truth
 	$(BIN)/granflow simulate -c configs/truth-materials.toml -o runs/truth-materials
+	$(BIN)/granflow simulate -c configs/truth-bulk.toml -o runs/truth-bulk
 	set -e; specs=""; for s in $(SERIES); do \
 		IFS=: read mu h dw truth <<< "$$s"; name=mu$${mu}_H$${h}; \
 		$(BIN)/granflow synth -c configs/series-scene.toml -q --set model.mu_rel=$$mu \
@@ -60,6 +63,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/piv_stability.py
 	$(BIN)/python benchmarks/fit_stability.py
 	$(BIN)/python benchmarks/bench_phase.py
+	$(BIN)/python benchmarks/bench_scaling.py
 	$(BIN)/python benchmarks/pareto.py
 
 clean:

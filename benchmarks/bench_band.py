@@ -12,6 +12,7 @@ Results go to benchmarks/results/band.json and band_*.png.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
@@ -22,10 +23,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from granflow.band import Lattice, deterministic_band, simulate_point  # noqa: E402
+from granflow.band import (  # noqa: E402
+    Lattice,
+    deterministic_band,
+    simulate_point,
+    simulate_seeded,
+)
 from granflow.band.reference import reference_slips  # noqa: E402
 from granflow.cell import Cell  # noqa: E402
-from granflow.parallel import map_threads  # noqa: E402
+from granflow.executor import ThreadExecutor  # noqa: E402
 from granflow.variational import bulk_band  # noqa: E402
 
 OUT = Path(__file__).parent / "results"
@@ -60,9 +66,9 @@ def sweep_scaling():
                 for h in (30.0, 60.0, 90.0)]
 
     def sweep(threads):
-        map_threads(lambda lat, stop: simulate_point(lat, slips=4000, transient=200,
-                                                     batches=20, seed=3), lattices, threads,
-                    cost=lambda lat: lat.n_nodes)
+        ThreadExecutor(threads).map(
+            functools.partial(simulate_seeded, slips=4000, transient=200, batches=20),
+            [(lat, 3) for lat in lattices], cost=lambda run: run[0].n_nodes)
 
     seconds = {}
     for threads in (1, 2):

@@ -4,7 +4,8 @@
    precision 0.01, on all cores, with 16 and with 8 neighbours (target: 2 minutes on 2
    cores), each from an empty output directory.
 2. Wall time against precision on a 9 x 13 subgrid, and how many points keep the zones
-   they have at the finest precision (the least precision that settles the diagram).
+   they have at the finest precision (the least precision that settles the diagram), for
+   the zones from the bands' routes (/zones) and for the Eq. 3 reading (/zones_eq3).
 Results go to benchmarks/results/phase.json and phase_time_vs_precision.png.
 """
 
@@ -35,7 +36,8 @@ def run(overrides: list[str]) -> tuple[float, dict]:
         phase.run(cfg, Path(tmp), RunContext(show_progress=False), [])
         seconds = time.perf_counter() - start
         with h5py.File(Path(tmp) / "phase.h5") as f:
-            data = {"zones": f["zones"][()], "slips": int(f["slips"][()].sum())}
+            data = {"zones": f["zones"][()], "zones_eq3": f["zones_eq3"][()],
+                    "slips": int(f["slips"][()].sum())}
     return seconds, data
 
 
@@ -55,20 +57,30 @@ def main() -> None:
         seconds, data = run([*sub, f"phase.precision={p}"])
         runs[p] = (seconds, data)
         print(f"9 x 13 grid, precision {p}: {seconds:.1f} s", flush=True)
-    finest = runs[precisions[-1]][1]["zones"]
+    finest = runs[precisions[-1]][1]
+
+    def same(d, key):
+        return float(np.mean(np.all(d[key] == finest[key], axis=-1)))
+
     result["subgrid"] = {
-        str(p): {"seconds": s, "slips": d["slips"],
-                 "same_zones_as_finest": float(np.mean(np.all(d["zones"] == finest, axis=-1)))}
+        str(p): {"seconds": s, "slips": d["slips"], "same_zones_as_finest": same(d, "zones"),
+                 "same_eq3_zones_as_finest": same(d, "zones_eq3")}
         for p, (s, d) in runs.items()}
+    for p in precisions:
+        r = result["subgrid"][str(p)]
+        print(f"precision {p}: zones from the routes as at {precisions[-1]}: "
+              f"{100 * r['same_zones_as_finest']:.1f} %, Eq. 3 zones: "
+              f"{100 * r['same_eq3_zones_as_finest']:.1f} %", flush=True)
     (OUT / "phase.json").write_text(json.dumps(result, indent=1))
 
     fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
     sec = [result["subgrid"][str(p)]["seconds"] for p in precisions]
     agree = [result["subgrid"][str(p)]["same_zones_as_finest"] for p in precisions]
     ax.loglog(precisions, sec, "o-k")
-    for p, s, a in zip(precisions, sec, agree, strict=True):
-        ax.annotate(f"{100 * a:.0f} % same zones", (p, s), xytext=(5, 5),
-                    textcoords="offset points", fontsize=8)
+    agree_eq3 = [result["subgrid"][str(p)]["same_eq3_zones_as_finest"] for p in precisions]
+    for p, s, a, e in zip(precisions, sec, agree, agree_eq3, strict=True):
+        ax.annotate(f"same zones: {100 * a:.0f} % (routes), {100 * e:.0f} % (Eq. 3)", (p, s),
+                    xytext=(5, 5), textcoords="offset points", fontsize=7)
     ax.axvline(0.01, color="tab:red", lw=0.8, ls=":", label="default precision")
     ax.set(xlabel="profile precision (largest standard error of ω/Ω)",
            ylabel="wall time (s), 9 × 13 grid, 2 cores",

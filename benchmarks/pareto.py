@@ -17,6 +17,7 @@ Writes benchmarks/results/pareto_{piv,band,mu_rel}.png and pareto.json.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 
@@ -28,9 +29,9 @@ import numpy as np  # noqa: E402
 from bench_piv import OUT, granflow_piv, rms_against_truth, scene_frames  # noqa: E402
 
 from granflow import config  # noqa: E402
-from granflow.band import Lattice, simulate_point  # noqa: E402
-from granflow.fit.mu_rel import TablePlan, fit_mu_rel  # noqa: E402
-from granflow.parallel import map_threads  # noqa: E402
+from granflow.band import Lattice, simulate_point, simulate_seeded  # noqa: E402
+from granflow.executor import ThreadExecutor  # noqa: E402
+from granflow.fit.mu_rel import DataNoise, TablePlan, fit_mu_rel  # noqa: E402
 
 
 def chart(name, title, rows, target, xlabel="seconds", ylabel="error"):
@@ -125,11 +126,11 @@ def mu_rows():
         plan = TablePlan.make(57.0, 99.0, h, 2.0, 16, np.linspace(0.3, 1.6, points), 4,
                               20130923)
         t = time.perf_counter()
-        results = map_threads(lambda run, stop, slips=slips: simulate_point(
-            run[0], slips=slips, transient=500, batches=20, seed=run[1]), plan.runs(), 2,
-            cost=lambda run: run[0].n_nodes)
+        results = ThreadExecutor(2).map(
+            functools.partial(simulate_seeded, slips=slips, transient=500, batches=20),
+            plan.runs(), cost=lambda run: run[0].n_nodes)
         table = plan.assemble(results)
-        errs = [abs(fit_mu_rel(r, w, e, table).value / mu - 1)
+        errs = [abs(fit_mu_rel(r, w, DataNoise(realisation=e), table).value / mu - 1)
                 for (r, w, e), mu in zip(profiles, truths, strict=True)]
         seconds = time.perf_counter() - t
         rows.append({"label": f"{points} pts, {slips // 1000}k", "group":

@@ -1,8 +1,9 @@
 """The `granflow` command line: one click group, shared stage options, exit codes, logging.
 
 Exit codes: 0 done; 2 bad usage, bad input or bad config (one line on stderr); 1 any other
-failure; 130 interrupted. Stage modules are imported inside the commands, so that
-`granflow --help` starts without loading numba or compiling anything.
+failure; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). Stage modules are imported
+inside the commands, so that `granflow --help` starts without loading numba or compiling
+anything.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import functools
 import logging
 import shlex
+import signal
 import sys
 from pathlib import Path
 
@@ -28,6 +30,15 @@ def _setup_logging(quiet: bool, verbose: int) -> None:
     root.handlers[:] = [handler]
     root.setLevel(level)
     root.propagate = False
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a batch queue's time limit): ends the run as Ctrl-C does, with the same
+    clean-up (finished points kept, no half-written result)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
 
 
 def stage_command(help_short: str):
@@ -51,15 +62,21 @@ def stage_command(help_short: str):
 
             ctx = RunContext(command_line=shlex.join(["granflow", *sys.argv[1:]]),
                              show_progress=not quiet)
+            before = signal.signal(signal.SIGTERM, _terminate)
             try:
                 cfg = config.load(config_path, overrides)
                 fn(cfg=cfg, out_dir=Path(out_dir), ctx=ctx, **kwargs)
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)
                 sys.exit(2)
+            except Terminated:
+                click.echo("\ngranflow: terminated (SIGTERM); no result was written", err=True)
+                sys.exit(128 + signal.SIGTERM)
             except KeyboardInterrupt:
                 click.echo("\ngranflow: interrupted; no result was written", err=True)
                 sys.exit(130)
+            finally:
+                signal.signal(signal.SIGTERM, before)
 
         command.__doc__ = fn.__doc__
         return main.command(short_help=help_short)(command)

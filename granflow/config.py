@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,8 @@ from typing import Any
 from granflow.errors import InputError
 
 CONFIG_SCHEMA_VERSION = 1
+# a Dask scheduler address: protocol://host:port or host:port
+SCHEDULER_ADDRESS = re.compile(r"^([a-z][a-z0-9+]*://)?(\[[0-9a-fA-F:]+\]|[\w.\-]+):\d+$")
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "(omega/Omega): Eq. 3 is not trusted beyond it", low=0.0, high=0.5),
         "free_offset": Key("bool", False, "", "fit omega(R_i)/Omega instead of fixing it at 1 "
                            "(use when Omega is not known exactly)"),
+        "route_fraction": Key("float", 0.03, "1", "band-model zones from the routes: a zone "
+                              "is present where at least this share of the bands end next "
+                              "to its wall (or between the walls, for the bulk zone)",
+                              low=0.0, low_open=True, high=1.0),
     },
     "fit": {
         "form": Key("str", "integrated", "", 'Eq. 3 form that selects the zones: "integrated" '
@@ -149,7 +156,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mu_rel": Key("bool", True, "", "fit mu_rel with the band model"),
         "mu_rel_range": Key("float_list", [0.3, 1.6], "1", "[low, high] of the mu_rel table",
                             low=0.0, low_open=True, high=100.0),
-        "mu_rel_points": Key("int", 14, "1", "mu_rel values in the table", low=4, high=200),
+        "mu_rel_points": Key("int", 14, "1", "mu_rel values in the table (the smoothing "
+                              "splines need 5)", low=5, high=200),
         "replicas": Key("int", 4, "1", "independent replicas of the table (their spread is the "
                         "model noise in the interval)", low=1, high=32),
         "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),
@@ -173,6 +181,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_slips": Key("int", 200000, "1", "slips at most per point", low=100),
         "max_seconds": Key("float", 3600.0, "s", "refuse (without --force) a sweep estimated "
                            "to take longer", low=0.0, low_open=True),
+        "zones": Key("str", "routes", "", 'what /zones of phase.h5 holds: "routes" (where the '
+                     'model\'s bands end, zones.route_fraction) or "eq3" (the Eq. 3 '
+                     'selection a measured profile gets); the other is kept beside it',
+                     choices=("routes", "eq3")),
     },
     "run": {
         "threads": Key("int", 0, "1", "worker threads; 0 means one per core", low=0, high=256),
@@ -180,6 +192,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "float", 0.5, "1", "refuse work whose estimated memory exceeds this share of RAM",
             low=0.0, low_open=True, high=1.0,
         ),
+        "scheduler": Key("str", "", "", 'where band-model points run: "" this machine\'s '
+                         'threads, "local" a Dask LocalCluster of run.threads workers, or a '
+                         'Dask scheduler address "tcp://host:8786"'),
+        "connect_timeout": Key("float", 10.0, "s", "how long to wait for the Dask scheduler "
+                               "and its first worker", low=0.0, low_open=True, high=3600.0),
     },
 }
 
@@ -357,6 +374,11 @@ def validate(cfg: dict) -> dict:
         raise InputError("synth.center_offset_px must be [dx, dy]")
     if len(out["synth"]["eq3"]) != 7:
         raise InputError("synth.eq3 must list 7 numbers: a_i, b_i, a_o, b_o, a_w, R_w, xi")
+    scheduler = out["run"]["scheduler"]
+    if scheduler not in ("", "local") and not SCHEDULER_ADDRESS.match(scheduler):
+        raise InputError(f'run.scheduler must be "" (this machine\'s threads), "local" (a '
+                         f'Dask LocalCluster) or a scheduler address such as '
+                         f'"tcp://host:8786", got {scheduler!r}')
     lags = out["piv"]["lags"]
     if not lags or any(lag != int(lag) for lag in lags) or sorted(set(lags)) != lags:
         raise InputError(f"piv.lags must be increasing whole numbers of frames, got {lags}")

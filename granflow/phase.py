@@ -2,13 +2,17 @@
 
 Band-model points over the grid, each slipping until its profile reaches phase.precision,
 are stored one file per point as they finish (phase_points/ in the output directory), so an
-interrupted sweep continues where it stopped; the zones of each point come from the same
-Eq. 3 selection that `granflow fit` applies to measured profiles. Beside them, the
-deterministic picture: every family of the variational minimum at each H.
+interrupted sweep continues where it stopped. The zones of each point are read twice: from
+where its bands end (the model's own answer, zones.route_fraction) and by the same Eq. 3
+selection that `granflow fit` applies to measured profiles; where the two differ is the
+map of where Eq. 3 misreads a profile. Beside them, the deterministic picture: every
+family of the variational minimum at each H.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import logging
 import math
 import time
@@ -22,18 +26,20 @@ import numpy as np
 
 from granflow import config as config_mod
 from granflow import plots
-from granflow.band import Lattice, PointResult, simulate_to_precision
+from granflow.band import Lattice, PointResult, simulate_to_precision, zones_from_routes
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
-from granflow.context import RunContext, check_memory, resolve_threads
+from granflow.context import RunContext, check_memory
 from granflow.errors import InputError
-from granflow.parallel import map_threads, progress_callback
+from granflow.executor import Executor, open_executor
 from granflow.store import (
     Provenance,
     atomic_path,
     linked_nxdata,
+    locked,
     open_result,
     put,
+    remove_dead_temporaries,
     save_figure,
     write_result,
 )
@@ -84,18 +90,39 @@ def _point_name(mu: float, h: float) -> str:
     return f"mu{mu:.10g}_H{h:.10g}.npz"
 
 
+# what a stored point holds, with the shape of each array (n_r: lattice columns)
+POINT_FIELDS = {"r": "n_r", "omega_norm": "n_r", "omega_norm_err": "n_r", "end_fraction": "n_r",
+                "zone_fraction": 3, "dissipation": (), "dissipation_err": (), "slips": (),
+                "seconds": ()}
+
+
+def point_data(res: PointResult, seconds: float) -> dict:
+    """What the store keeps of one finished point."""
+    return {"r": res.lattice.r, "omega_norm": res.omega_norm,
+            "omega_norm_err": res.omega_norm_err, "end_fraction": res.end_distribution,
+            "zone_fraction": res.zone_fraction, "dissipation": res.dissipation,
+            "dissipation_err": res.dissipation_err, "slips": res.slips, "seconds": seconds}
+
+
 class PointStore:
-    """Finished points, one .npz each, written atomically; the sweep's fingerprint beside."""
+    """Finished points, one .npz each, written atomically; the sweep's fingerprint beside.
+
+    Open it with `with store.opened():`, which holds the folder's lock (a second run on the
+    same folder is refused) and removes the temporaries of killed runs. A stored point that
+    cannot be read whole (a truncated or empty file, another layout) is run again.
+    """
 
     def __init__(self, directory: Path, cfg: dict):
         self.dir = directory
         self.fp = fingerprint(cfg)
+        self.n_r = round((cfg["cell"]["r_outer"] - cfg["cell"]["r_inner"])
+                         / cfg["model"]["cell_size"])
         stamp = directory / "sweep.toml"
         if stamp.exists():
             try:
                 stored = tomllib.loads(stamp.read_text())
                 stored.pop("schema_version", None)
-            except (OSError, tomllib.TOMLDecodeError) as exc:
+            except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
                 raise InputError(f"{stamp} is unreadable ({exc}); delete {directory} to "
                                  "start the sweep afresh") from None
             if stored != self.fp:
@@ -105,12 +132,15 @@ class PointStore:
                     f"{directory} holds a sweep made with a different config (it differs in "
                     f"{', '.join(diffs) or 'its layout'}); use another --out or delete it")
 
-    def open(self) -> None:
-        self.dir.mkdir(parents=True, exist_ok=True)
-        stamp = self.dir / "sweep.toml"
-        if not stamp.exists():
-            with atomic_path(stamp) as tmp:
-                tmp.write_text(config_mod.to_toml(self.fp))
+    @contextlib.contextmanager
+    def opened(self):
+        with locked(self.dir):
+            remove_dead_temporaries(self.dir)
+            stamp = self.dir / "sweep.toml"
+            if not stamp.exists():
+                with atomic_path(stamp) as tmp:
+                    tmp.write_text(config_mod.to_toml(self.fp))
+            yield self
 
     def load(self, mu: float, h: float) -> dict | None:
         path = self.dir / _point_name(mu, h)
@@ -118,26 +148,48 @@ class PointStore:
             return None
         try:
             with np.load(path) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            log.warning("phase: stored point %s is unreadable (%s); running it again", path,
-                        exc)
+                point = {k: z[k] for k in z.files}
+            self._check(point)
+        except Exception as exc:  # noqa: BLE001 - any unreadable point is simply run again
+            log.warning("phase: stored point %s is unreadable (%s); running it again",
+                        path.name, str(exc) or type(exc).__name__)
+            path.unlink(missing_ok=True)
             return None
-
-    def save(self, mu: float, h: float, res: PointResult, seconds: float) -> dict:
-        point = {"r": res.lattice.r, "omega_norm": res.omega_norm,
-                 "omega_norm_err": res.omega_norm_err, "end_fraction": res.end_distribution,
-                 "zone_fraction": res.zone_fraction, "dissipation": res.dissipation,
-                 "dissipation_err": res.dissipation_err, "slips": res.slips,
-                 "seconds": seconds}
-        with atomic_path(self.dir / _point_name(mu, h)) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **point)
         return point
 
+    def _check(self, point: dict) -> None:
+        for key, shape in POINT_FIELDS.items():
+            if key not in point:
+                raise ValueError(f"no '{key}'")
+            want = (self.n_r,) if shape == "n_r" else ((shape,) if shape else ())
+            if point[key].shape != want or not np.all(np.isfinite(point[key])):
+                raise ValueError(f"'{key}' has shape {point[key].shape}, expected {want}, or "
+                                 "is not finite")
 
-def estimate(cfg: dict, grid: Grid, threads: int) -> tuple[float, int]:
-    """Estimates of the sweep's wall time (s; every point at the slips the precision needs
-    where the profile is least certain) and of its memory (bytes)."""
+    def save(self, mu: float, h: float, point: dict) -> None:
+        with atomic_path(self.dir / _point_name(mu, h)) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **point)
+
+
+def run_point(point: tuple[float, float], on_progress, *, cfg: dict, cell: Cell,
+              rules: ZoneRules) -> tuple[dict, dict[str, tuple]]:
+    """One grid point to the precision, and its zones: the task an executor runs."""
+    mu, h = point
+    c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
+    lat = Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
+    t0 = time.monotonic()
+    res = simulate_to_precision(lat, precision=p["precision"], block=p["block"],
+                                min_blocks=p["min_blocks"], max_slips=p["max_slips"],
+                                transient=m["transient"], seed=m["seed"],
+                                on_progress=on_progress)
+    data = point_data(res, time.monotonic() - t0)
+    return data, _classify(data, cell, rules)
+
+
+def estimate(cfg: dict, grid: Grid, workers: int, local_workers: int) -> tuple[float, int]:
+    """Estimates of the sweep's wall time on `workers` (s; every point at the slips the
+    precision needs where the profile is least certain) and of the memory it takes on this
+    machine, where `local_workers` of them run (bytes)."""
     c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
     need = min(p["max_slips"], max(p["block"] * p["min_blocks"],
                                    math.ceil((ERROR_PER_SLIP / p["precision"]) ** 2)))
@@ -148,18 +200,23 @@ def estimate(cfg: dict, grid: Grid, threads: int) -> tuple[float, int]:
                     * SECONDS_PER_NODE_STEP + CLASSIFY_SECONDS)
         biggest = max(biggest, lat.n_nodes)
     n_r = round((c["r_outer"] - c["r_inner"]) / m["cell_size"])
-    memory = (threads * biggest * BYTES_PER_NODE
+    memory = (local_workers * biggest * BYTES_PER_NODE
               + len(grid.points()) * (n_r * 8 * 4 + 8 * (p["max_slips"] // p["block"]) * n_r))
-    return seconds / max(threads, 1), memory
+    return seconds / max(workers, 1), memory
 
 
-def _classify(point: dict, cell: Cell, rules: ZoneRules) -> tuple[np.ndarray, np.ndarray]:
+def _classify(point: dict, cell: Cell, rules: ZoneRules) -> dict[str, tuple]:
+    """Both readings of a point's zones, each (present (3,), weight (3,)): "routes", where
+    its bands end (the model's own answer), and "eq3", the selection a measured profile of
+    it would get."""
     sel = select_zones(point["r"], point["omega_norm"], point["omega_norm_err"],
                        cell.r_inner, cell.r_outer, rules)
     best = sel.best
     present = np.array([z in best.zones for z in ZONES]) if best.converged else np.zeros(3, bool)
     weight = np.array([best.weights[z] for z in ZONES]) if best.converged else np.full(3, np.nan)
-    return present, weight
+    fraction = np.asarray(point["zone_fraction"], float)
+    return {"routes": (zones_from_routes(fraction, rules.route_fraction), fraction),
+            "eq3": (present, weight)}
 
 
 def _measured(paths: list[str]) -> list[dict]:
@@ -185,104 +242,126 @@ def _measured(paths: list[str]) -> list[dict]:
 def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
         force: bool = False) -> Path:
     grid = Grid.from_config(cfg)
-    c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
+    p = cfg["phase"]
     cell = Cell.from_config(cfg)
     rules = ZoneRules.from_config(cfg)
     measured = _measured(fit_files)
-    threads = resolve_threads(cfg["run"]["threads"])
-    seconds_est, memory_est = estimate(cfg, grid, threads)
-    if not force:
-        if seconds_est > p["max_seconds"]:
-            raise InputError(
-                f"this sweep of {len(grid.points())} points is estimated to take about "
-                f"{seconds_est / 60:.0f} min on {threads} threads, more than phase.max_seconds "
-                f"= {p['max_seconds']:g} s; coarsen the grid or phase.precision, or pass --force")
-        check_memory(memory_est, cfg["run"]["memory_fraction"],
-                     "coarsen the grid, or pass --force")
     out_dir = Path(out_dir)
     store = PointStore(out_dir / POINTS_DIR, cfg)
-    store.open()
+    with open_executor(cfg["run"]) as executor:
+        seconds_est, memory_est = estimate(cfg, grid, executor.workers, executor.local_workers)
+        if not force:
+            if seconds_est > p["max_seconds"]:
+                raise InputError(
+                    f"this sweep of {len(grid.points())} points is estimated to take about "
+                    f"{seconds_est / 60:.0f} min on {executor.workers} workers, more than "
+                    f"phase.max_seconds = {p['max_seconds']:g} s; coarsen the grid or "
+                    "phase.precision, or pass --force")
+            check_memory(memory_est, cfg["run"]["memory_fraction"],
+                         "coarsen the grid, or pass --force")
+        with store.opened():
+            result, seconds = _sweep(cfg, grid, cell, rules, store, executor, ctx,
+                                     seconds_est)
+        result.measured = measured
+        prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
+                          threads=executor.workers, seeds=[cfg["model"]["seed"]],
+                          executor=executor.kind, scheduler=executor.address)
+    path = out_dir / "phase.h5"
+    with write_result(path, "phase", prov) as f:
+        _write(f, cfg, result, seconds)
+    save_figure(plots.phase_diagram(result), out_dir / "phase.png")
+    save_figure(plots.dissipation(result), out_dir / "dissipation.png")
+    save_figure(plots.zone_disagreement(result), out_dir / "zones_eq3_vs_routes.png")
+    log.info("phase: the Eq. 3 reading differs from the bands' routes at %.1f %% of the "
+             "points", 100 * result.disagreement.any(axis=-1).mean())
+    log.info("wrote %s", path)
+    return path
 
+
+def _sweep(cfg: dict, grid: Grid, cell: Cell, rules: ZoneRules, store: PointStore,
+           executor: Executor, ctx: RunContext, seconds_est: float
+           ) -> tuple[PhaseResult, float]:
+    """Every point of the grid, from the store or run on the executor (and stored as it
+    finishes), beside the variational minimum at every H."""
     todo, points = [], {}
-    for mu, h in grid.points():
-        stored = store.load(mu, h)
+    for point in grid.points():
+        stored = store.load(*point)
         if stored is None:
-            todo.append((mu, h))
+            todo.append(point)
         else:
-            points[(mu, h)] = stored
-    log.info("phase: %d x %d grid, %d points stored, %d to run, about %.0f s on %d threads",
-             len(grid.mu_rel), len(grid.fill_height), len(points), len(todo),
-             seconds_est * len(todo) / max(len(grid.points()), 1), threads)
-
+            points[point] = stored
+    log.info("phase: %d x %d grid, %d points stored, %d to run, about %.0f s on %s "
+             "(%d workers)", len(grid.mu_rel), len(grid.fill_height), len(points), len(todo),
+             seconds_est * len(todo) / max(len(grid.points()), 1), executor.describe(),
+             executor.workers)
     start = time.monotonic()
+    classified = {}
     with ThreadPoolExecutor(max_workers=1) as side:
         # the continuum minimum is plain numpy: it runs beside the compiled band model
         variational = side.submit(lambda: [Variational.at(cell, h) for h in grid.fill_height])
         bar = ctx.progress(len(todo), "phase", "points")
-        classified = {}
 
-        def one(point, stop):
-            mu, h = point
-            lat = Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
-            t0 = time.monotonic()
-            res = simulate_to_precision(lat, precision=p["precision"], block=p["block"],
-                                        min_blocks=p["min_blocks"], max_slips=p["max_slips"],
-                                        transient=m["transient"], seed=m["seed"],
-                                        on_progress=progress_callback(stop))
-            saved = store.save(mu, h, res, time.monotonic() - t0)
-            classified[point] = _classify(saved, cell, rules)
+        def finished(k: int, result) -> None:
+            data, classified[todo[k]] = result
+            store.save(*todo[k], data)
+            points[todo[k]] = data
             bar.advance(1)
-            return saved
 
         try:
-            done = map_threads(one, todo, threads,
-                               cost=lambda pt: pt[1])  # deeper layers are dearer
+            executor.map(functools.partial(run_point, cfg=cfg, cell=cell, rules=rules), todo,
+                         cost=lambda pt: pt[1],  # deeper layers are dearer
+                         on_result=finished)
         except KeyboardInterrupt:
             log.warning("phase: interrupted; the finished points are kept in %s and a rerun "
                         "continues from them", store.dir)
             raise
         bar.close()
-        points.update(zip(todo, done, strict=True))
         for key in points.keys() - classified.keys():
             classified[key] = _classify(points[key], cell, rules)
         families = variational.result()
     seconds = time.monotonic() - start
     log.info("phase: %d points in %.1f s", len(todo), seconds)
-
-    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=threads, seeds=[m["seed"]])
-    path = out_dir / "phase.h5"
-    result = PhaseResult(grid, points, classified, families, measured, cell)
-    with write_result(path, "phase", prov) as f:
-        _write(f, cfg, result, seconds)
-    save_figure(plots.phase_diagram(result), out_dir / "phase.png")
-    save_figure(plots.dissipation(result), out_dir / "dissipation.png")
-    log.info("wrote %s", path)
-    return path
+    return PhaseResult(grid, points, classified, families, [], cell, cfg["phase"]["zones"],
+                       rules.route_fraction), seconds
 
 
 @dataclass
 class PhaseResult:
     grid: Grid
     points: dict[tuple[float, float], dict]
-    classified: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]]
+    classified: dict[tuple[float, float], dict[str, tuple]]  # _classify of each point
     families: list[Variational]  # one per fill height
     measured: list[dict]
     cell: Cell
+    method: str = "routes"  # the classification /zones holds (phase.zones)
+    route_fraction: float = 0.03  # zones.route_fraction the routes were read with
 
     def array(self, key: str) -> np.ndarray:
         return np.array([[self.points[(mu, h)][key] for h in self.grid.fill_height]
                          for mu in self.grid.mu_rel])
 
+    def _classes(self, method: str, which: int) -> np.ndarray:
+        return np.array([[self.classified[(mu, h)][method][which]
+                          for h in self.grid.fill_height] for mu in self.grid.mu_rel])
+
+    def zones_by(self, method: str) -> np.ndarray:
+        return self._classes(method, 0)
+
+    def weight_by(self, method: str) -> np.ndarray:
+        return self._classes(method, 1)
+
     @property
     def zones(self) -> np.ndarray:
-        return np.array([[self.classified[(mu, h)][0] for h in self.grid.fill_height]
-                         for mu in self.grid.mu_rel])
+        return self.zones_by(self.method)
 
     @property
     def zone_weight(self) -> np.ndarray:
-        return np.array([[self.classified[(mu, h)][1] for h in self.grid.fill_height]
-                         for mu in self.grid.mu_rel])
+        return self.weight_by(self.method)
+
+    @property
+    def disagreement(self) -> np.ndarray:
+        """(M, K, 3): where the Eq. 3 reading of a profile differs from its bands' routes."""
+        return self.zones_by("routes") != self.zones_by("eq3")
 
     @cached_property
     def winners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -304,10 +383,24 @@ def _write(f, cfg: dict, res: PhaseResult, seconds: float) -> None:
     order = ",".join(ZONES)
     put(f, "mu_rel", res.grid.mu_rel, "1", long_name="wall/bulk friction ratio mu_rel")
     put(f, "fill_height", res.grid.fill_height, "mm", long_name="filling height H")
-    put(f, "zones", res.zones, "1", order=order,
-        long_name="zones present (Eq. 3 selection, zones.* rules)")
-    put(f, "zone_weight", res.zone_weight, "1", order=order,
-        long_name="drop in omega/Omega carried by each zone of the selected Eq. 3 fit")
+    about = {"routes": ("zones present: at least zones.route_fraction of the bands end next "
+                        "to the wall (or between the walls)",
+                        "share of the bands ending next to each wall and between: the drop "
+                        "in omega/Omega each zone carries"),
+             "eq3": ("zones present: the Eq. 3 selection of the profile (zones.* rules)",
+                     "drop in omega/Omega carried by each zone of the selected Eq. 3 fit")}
+    other = "eq3" if res.method == "routes" else "routes"
+    put(f, "zones", res.zones, "1", order=order, method=res.method,
+        long_name=about[res.method][0])
+    put(f, "zone_weight", res.zone_weight, "1", order=order, method=res.method,
+        long_name=about[res.method][1])
+    put(f, f"zones_{other}", res.zones_by(other), "1", order=order, method=other,
+        long_name=about[other][0])
+    put(f, f"zone_weight_{other}", res.weight_by(other), "1", order=order, method=other,
+        long_name=about[other][1])
+    put(f, "zones_disagree", res.disagreement, "1", order=order,
+        long_name="the Eq. 3 reading of the profile differs from the bands' routes")
+    f.attrs["disagreement_share"] = float(res.disagreement.any(axis=-1).mean())
     first = next(iter(res.points.values()))
     put(f, "r", first["r"], "mm", long_name="lattice column centres")
     put(f, "omega_norm", res.array("omega_norm"), "1", long_name="band-model omega/Omega")
@@ -323,8 +416,10 @@ def _write(f, cfg: dict, res: PhaseResult, seconds: float) -> None:
     f.attrs["seconds"] = seconds
     f.attrs["criterion"] = cfg["zones"]["criterion"]
     f.attrs["min_weight"] = cfg["zones"]["min_weight"]
-    linked_nxdata(f, "zone_map", "zone_weight", ["mu_rel", "fill_height"],
-                  title="zone weights over (mu_rel, H)")
+    f.attrs["route_fraction"] = cfg["zones"]["route_fraction"]
+    # the third dimension (inner, outer, bulk) has no axis: "." keeps the NXdata valid
+    linked_nxdata(f, "zone_map", "zone_weight", ["mu_rel", "fill_height", "."],
+                  title="zone weights over (mu_rel, H), order inner, outer, bulk")
 
     v = f.create_group("variational")
     v.attrs["H_star"] = res.cell.h_star

@@ -115,8 +115,8 @@ def _note(ax, text: str) -> None:
     """A message inside the axes (a law that could not be fitted, and why)."""
     import textwrap
 
-    ax.text(0.03, 0.97, textwrap.fill(text, 45), transform=ax.transAxes, fontsize=7,
-            va="top", color="0.3")
+    wrapped = "\n".join(textwrap.fill(line, 45) for line in text.splitlines())
+    ax.text(0.03, 0.97, wrapped, transform=ax.transAxes, fontsize=7, va="top", color="0.3")
 
 
 _ZONE_COLOURS = {"inner": "tab:blue", "outer": "tab:red", "bulk": "tab:green"}
@@ -193,32 +193,38 @@ def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> 
 
 
 def fit_series(series) -> plt.Figure:
-    """The scaling laws of a series, like the paper's Fig. 2b and Fig. 4."""
+    """The scaling laws of a series, like the paper's Fig. 2b and Fig. 4: each material's
+    points in its own colour, its laws drawn where they are determined."""
     t = series.table
-    laws = {law.name: law for law in series.laws}
-    fig, axes = plt.subplots(2, 3, figsize=(14, 8), constrained_layout=True)
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
     h = t["H_mm"]
-    fine = np.linspace(max(np.nanmin(h) * 0.8, 1e-3), np.nanmax(h) * 1.1, 200)
-
-    same = series.material
-    eta_label = f"η = {t['eta'][same][0]:.3f}" if same.any() else ""
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colours = {name: palette[k % len(palette)] for k, name in enumerate(series.laws)}
 
     def panel(ax, key, law_names, ylabel, title, log=False):
-        ok = np.isfinite(t[key]) & same
-        ax.errorbar(h[ok], t[key][ok], yerr=t[key + "_err"][ok], fmt="o", color="k",
-                    capsize=2)
-        for name, style in zip(law_names, ("-", "--"), strict=False):
-            law = laws[name]
-            if law.ok:
-                y = law.curve(fine)
-                ax.plot(fine, y, style, label=law.formula + ": " + ", ".join(
-                    f"{k} = {v:.3g}" for k, v in law.params.items()))
-            else:
-                _note(ax, f"{law.formula}: {law.message}")
-        ax.set(xlabel="H (mm)", ylabel=ylabel, title=f"{title}, {eta_label}")
-        if log and np.any(ok):
+        notes = []
+        for name, material_laws in series.laws.items():
+            c = colours[name]
+            ok = np.isfinite(t[key]) & (t["material"] == name)
+            ax.errorbar(h[ok], t[key][ok], yerr=t[key + "_err"][ok], fmt="o", color=c,
+                        capsize=2, label=f"{name} (η = {t['eta'][t['material'] == name][0]:.3f})"
+                        if ok.any() else None)
+            by_name = {law.name: law for law in material_laws}
+            for law_name, style in zip(law_names, ("-", "--"), strict=False):
+                law = by_name[law_name]
+                if law.determined:  # drawn over the H it was fitted to, never extrapolated
+                    span = np.linspace(law.x.min(), law.x.max(), 200)
+                    ax.plot(span, law.curve(span), style, color=c, label=law.formula + ": " +
+                            ", ".join(f"{k} = {v:.3g} ± {law.errors[k]:.2g}"
+                                      for k, v in law.params.items()))
+                elif law.n_points >= 2:
+                    notes.append(f"{name}, {law.formula}: {law.message}")
+        if notes:
+            _note(ax, "\n".join(notes))
+        ax.set(xlabel="H (mm)", ylabel=ylabel, title=title)
+        if log and ax.has_data():
             ax.set_yscale("log")
-        _legend(ax, fontsize=7)
+        _legend(ax, fontsize=6, loc="lower right")
 
     panel(axes[0, 0], "xi", ["xi_two_thirds", "xi_power"], "ξ (mm)", "wide-zone width")
     panel(axes[0, 1], "R_w", ["r_w"], "R_w (mm)", "wide-zone centre")
@@ -227,29 +233,38 @@ def fit_series(series) -> plt.Figure:
     ax = axes[0, 2]
     mu, lo, hi = t["mu_rel"], t["mu_rel_low"], t["mu_rel_high"]
     ok = np.isfinite(mu)
-    on = ok & same
-    ax.errorbar(h[on], mu[on], yerr=[mu[on] - lo[on], hi[on] - mu[on]], fmt="o", color="k",
-                capsize=2)
-    s = series.mu_summary
-    if s.get("n", 0):
-        ax.axhline(s["mean"], color="tab:purple",
-                   label=f"mean {s['mean']:.3f}, spread {100 * s['relative_spread']:.1f} %")
-        ax.legend(fontsize=7)
-    ax.set(xlabel="H (mm)", ylabel="μ_rel", title=f"μ_rel against H (Fig. 2b), {eta_label}")
+    for joint in series.joints:
+        c = colours[joint.material]
+        on = ok & (t["material"] == joint.material)
+        ax.errorbar(h[on], mu[on], yerr=[mu[on] - lo[on], hi[on] - mu[on]], fmt="o",
+                    color=c, capsize=2)
+        if np.isfinite(joint.ci_low) and np.isfinite(joint.ci_high):
+            ax.axhspan(joint.ci_low, joint.ci_high, color=c, alpha=0.15)
+        verdict = ("" if not np.isfinite(joint.p_constant) else
+                   f"; constant in H: p = {joint.p_constant:.2g}"
+                   + (" (rejected)" if joint.p_constant < 0.01 else ""))
+        ax.axhline(joint.value, color=c, lw=1,
+                   label=f"{joint.material}: joint {joint.value:.3f} "
+                         f"[{joint.ci_low:.3f}, {joint.ci_high:.3f}]{verdict}")
+    _legend(ax, fontsize=6)
+    ax.set(xlabel="H (mm)", ylabel="μ_rel",
+           title="μ_rel against H (Fig. 2b): per profile, joint per material (68 %)")
     ax = axes[1, 2]
-    law = laws["mu_rel_eta"]
-    eta = t["eta"]
-    ax.errorbar(eta[ok], mu[ok], yerr=[mu[ok] - lo[ok], hi[ok] - mu[ok]], fmt="o", color="k",
-                capsize=2)
-    if law.ok:
-        e = np.linspace(0, max(np.nanmax(eta) * 1.5, 0.5), 200)
-        ax.plot(e, law.curve(e), "-", label=law.formula)
+    law = series.roughness
+    for joint in series.joints:
+        eta = t["eta"][t["material"] == joint.material][0]
+        ax.errorbar([eta], [joint.value], yerr=[[joint.value - joint.ci_low],
+                                                [joint.ci_high - joint.value]], fmt="o",
+                    color=colours[joint.material], capsize=2, label=joint.material)
+    if law.determined:
+        e = np.linspace(law.x.min(), law.x.max(), 200)
+        ax.plot(e, law.curve(e), "-k", label=law.formula)
     else:
         _note(ax, f"{law.formula}: {law.message}")
-    ax.set(xlabel="η", ylabel="μ_rel", title="μ_rel against wall roughness (Fig. 4c)")
+    ax.set(xlabel="η", ylabel="μ_rel (joint per material)",
+           title="μ_rel against wall roughness (Fig. 4c)")
     _legend(ax, fontsize=7)
     return fig
-
 
 
 _FAMILY_COLOURS = {"outer": "#f4cccc", "inner": "#cfe2f3", "bulk": "#d9ead3",
@@ -303,9 +318,42 @@ def phase_diagram(result) -> plt.Figure:
         ax.plot([], [], "D", mfc="none", mec="k", label="measured profiles (fit.h5)")
     ax.set(xlabel="μ_rel", ylabel="H (mm)", xlim=(mu.min() - 2 * dmu, mu.max() + 2 * dmu),
            ylim=(h.min() - 2 * dh, h.max() + 2 * dh),
-           title="shear-zone phase diagram (band model, Eq. 3 zones)")
+           title=f"shear-zone phase diagram (band model, zones from "
+                 f"{'the bands’ routes' if result.method == 'routes' else 'Eq. 3'})")
     ax.legend(handles=ax.get_legend_handles_labels()[0] + handles, fontsize=7,
               loc="upper left", bbox_to_anchor=(1.01, 1))
+    return fig
+
+
+def zone_disagreement(result) -> plt.Figure:
+    """Where the Eq. 3 reading of a band-model profile differs from where its bands run:
+    per zone, the share of bands (colour) and the points Eq. 3 adds (+) or misses (x)."""
+    mu = np.asarray(result.grid.mu_rel)
+    h = np.asarray(result.grid.fill_height)
+    routes, eq3 = result.zones_by("routes"), result.zones_by("eq3")
+    fraction = result.weight_by("routes")
+    mm, hh = np.meshgrid(mu, h, indexing="ij")
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), constrained_layout=True, sharey=True)
+    for k, (ax, z) in enumerate(zip(axes, ("inner", "outer", "bulk"), strict=True)):
+        if mu.size > 1 and h.size > 1:
+            mesh = ax.pcolormesh(mu, h, fraction[..., k].T, cmap="Greys", vmin=0, vmax=1,
+                                 shading="nearest")
+        added = eq3[..., k] & ~routes[..., k]
+        missed = routes[..., k] & ~eq3[..., k]
+        ax.scatter(mm[added], hh[added], marker="+", s=60, c="tab:red",
+                   label=f"Eq. 3 adds it ({added.sum()})")
+        ax.scatter(mm[missed], hh[missed], marker="x", s=40, c="tab:blue",
+                   label=f"Eq. 3 misses it ({missed.sum()})")
+        if mu.size > 1 and h.size > 1:
+            ax.contour(mu, h, fraction[..., k].T, levels=[result.route_fraction],
+                       colors="tab:green", linewidths=1)
+        ax.set(xlabel="μ_rel", title=f"{z} zone: share of bands (grey), threshold (green)")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0].set_ylabel("H (mm)")
+    if mu.size > 1 and h.size > 1:
+        fig.colorbar(mesh, ax=axes, shrink=0.8, label="share of the bands")
+    share = 100 * (routes != eq3).any(axis=-1).mean()
+    fig.suptitle(f"Eq. 3 against the bands' routes: they differ at {share:.1f} % of the points")
     return fig
 
 

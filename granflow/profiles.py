@@ -20,6 +20,11 @@ class Profile:
     omega_norm_err: np.ndarray | None
     source: str
     fill_height: float | None = None  # mm, when the file knows it (a simulate.h5 point)
+    # what the errors are: "measurement" (independent from point to point unless `subsets`
+    # show otherwise) or "realisation" (a band-model average: correlated as its bands are)
+    err_kind: str = "measurement"
+    subsets: np.ndarray | None = None  # (subsets, points) omega/Omega of independent parts
+    realisation_err: np.ndarray | None = None  # noise of the flow a recording follows
 
 
 def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int) -> None:
@@ -74,7 +79,7 @@ def _from_simulate(f, path: Path, mu_rel: float, fill_height: float) -> Profile:
     b = int(np.argmin(abs(f["fill_height"][()] - fill_height)))
     return Profile(f["r"][()], f["omega_norm"][a, b], f["omega_norm_err"][a, b],
                    f"{path} at mu_rel={f['mu_rel'][a]:g}, H={f['fill_height'][b]:g} mm",
-                   fill_height=float(f["fill_height"][b]))
+                   fill_height=float(f["fill_height"][b]), err_kind="realisation")
 
 
 def read_profile(path: str | Path, omega: float, mu_rel: float = 0.8,
@@ -93,6 +98,10 @@ def read_profile(path: str | Path, omega: float, mu_rel: float = 0.8,
             # flagged rings (no texture, ambiguous peak, out of range) carry no measurement
             p = f["profile"]
             ok = p["flag"][()] == 0 if "flag" in p else slice(None)
+            subsets = p["omega_subsets"][()][:, ok] / omega if "omega_subsets" in p else None
+            real = (p["omega_err_realisation"][()][ok] / omega
+                    if "omega_err_realisation" in p else None)
             return Profile(p["r"][()][ok], p["omega"][()][ok] / omega,
-                           p["omega_err"][()][ok] / omega, str(path))
+                           p["omega_err"][()][ok] / omega, str(path), subsets=subsets,
+                           realisation_err=real)
     raise InputError(f"{path} is a '{stage}' result, not a profile (piv.h5, simulate.h5 or CSV)")

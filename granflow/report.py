@@ -71,9 +71,9 @@ def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
             mu = g.get("mu_rel")
             truth = _truth(Path(str(g.attrs["source"])))
             rows.append((str(g.attrs["source"]), float(g.attrs["fill_height"]),
-                         str(e["zones"]), mu.attrs["value"] if mu else np.nan,
-                         mu.attrs["ci_low"] if mu else np.nan,
-                         mu.attrs["ci_high"] if mu else np.nan, truth))
+                         str(e["zones"]), *(mu.attrs.get(key, np.nan) if mu else np.nan
+                                            for key in ("value", "ci_low", "ci_high",
+                                                        "ci95_low", "ci95_high")), truth))
             if same[k]:
                 profiles.append({
                     "r": d["r"][()], "omega": d["omega_norm"][()],
@@ -88,15 +88,51 @@ def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
                        f"{'s' if len(profiles) != 1 else ''} of one material measured by "
                        "granflow piv, each with its Eq. 3 fit and the band model at its fitted "
                        f"μ_rel. Run: <code>{html.escape(command)}</code>"))
-    for name, caption in (("series.png", "Fig. 2b, 4a, 4b, 4c: μ_rel against H with its "
-                           "mean, b_o and b_i against H with their laws, ξ and R_w, and μ_rel "
-                           "against η (the H laws for the material most profiles share)"),
+    for name, caption in (("series.png", "Fig. 2b, 4a, 4b, 4c: μ_rel against H with each "
+                           "material's joint value, its band and the test of constancy in H; "
+                           "b_o and b_i, ξ and R_w against H with their laws, per material, "
+                           "drawn only where the data determine them (else the reason); μ_rel "
+                           "against η"),
                           ("fit.png", "Each fit in detail: data, Eq. 3 and its zones, the band "
                            "model, residuals, χ²(μ_rel) (first six profiles)")):
         if (run / "fit" / name).exists():
             shutil.copy(run / "fit" / name, out / name)
             figs.append(Figure(name, caption + "."))
     return figs, rows
+
+
+def _joint_table(path: Path) -> str:
+    """Each material's joint mu_rel, its test of constancy in H, and the laws' verdicts."""
+    if not path.exists():
+        return ""
+    with open_result(path, "fit") as f:
+        if "mu_rel_joint" not in f:
+            return ""
+        g = f["mu_rel_joint"]
+        groups = [g[k] for k in g] if len(g) else [g]
+        lines = ["<table><tr><th>material</th><th>profiles</th><th>joint μ_rel</th>"
+                 "<th>68 %</th><th>95 %</th><th>constant in H (p)</th></tr>"]
+        for j in groups:
+            a = j.attrs
+            lines.append(f"<tr><td>{html.escape(str(a['material']))}</td>"
+                         f"<td>{len(a['members'])}</td><td>{a['value']:.3f}</td>"
+                         f"<td>[{a['ci_low']:.3f}, {a['ci_high']:.3f}]</td>"
+                         f"<td>[{a['ci95_low']:.3f}, {a['ci95_high']:.3f}]</td>"
+                         f"<td>{a['p_constant']:.3g}</td></tr>")
+        laws = []
+        materials = f["series/materials"].items() if "series/materials" in f else []
+        for name, mg in materials:
+            for law in mg.values():
+                a = law.attrs
+                params = ", ".join(f"{k} = {a[k]:.3g} ± {a[k + '_err']:.2g}"
+                                   for k in a if f"{k}_err" in a)
+                laws.append(f"<li>{html.escape(name)}: {html.escape(str(a['formula']))}: "
+                            f"{html.escape(str(a['message']))}"
+                            f"{' (' + params + ')' if params else ''}</li>")
+    table = "\n".join(lines) + "</table>"
+    if laws:
+        table += "<p>The laws in H:</p><ul>" + "".join(laws) + "</ul>"
+    return table
 
 
 def _radii(f) -> tuple[float, float]:
@@ -167,11 +203,25 @@ def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
     table = ""
     if rows:
         lines = ["<table><tr><th>profile</th><th>H (mm)</th><th>zones</th><th>μ_rel</th>"
-                 "<th>68 % interval</th><th>rendered with</th></tr>"]
-        for src, h, zones, v, lo, hi, truth in rows:
+                 "<th>68 % interval</th><th>95 % interval</th><th>rendered with</th>"
+                 "<th>held by 68 % / 95 %</th></tr>"]
+        held = []
+        for src, h, zones, v, lo, hi, lo95, hi95, truth in rows:
+            mark = ""
+            if truth:
+                t = float(truth)
+                held.append((lo <= t <= hi, lo95 <= t <= hi95))
+                mark = f"{'yes' if held[-1][0] else 'no'} / {'yes' if held[-1][1] else 'no'}"
             lines.append(f"<tr><td>{html.escape(src)}</td><td>{h:g}</td><td>{zones}</td>"
-                         f"<td>{v:.3f}</td><td>[{lo:.3f}, {hi:.3f}]</td><td>{truth}</td></tr>")
+                         f"<td>{v:.3f}</td><td>[{lo:.3f}, {hi:.3f}]</td>"
+                         f"<td>[{lo95:.3f}, {hi95:.3f}]</td><td>{truth}</td><td>{mark}</td></tr>")
         table = "\n".join(lines) + "</table>"
+        if held:
+            table += (f"<p>The rendered μ_rel lies in {sum(a for a, _ in held)} of {len(held)} "
+                      f"68 % intervals and {sum(b for _, b in held)} of {len(held)} 95 % "
+                      "intervals (benchmarks/mu_rel_coverage.py measures the coverage over hundreds "
+                      "of pseudo-experiments).</p>")
+        table += _joint_table(runs / "fit" / "fit.h5")
     sections.append(("Shear zones and μ_rel (granflow fit)", fit_figs, table))
 
     phase_figs = []
@@ -180,13 +230,23 @@ def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
         with open_result(phase_h5, "phase") as f:
             command, grid = _command(f), f["zones"].shape[:2]
             precision = f.attrs["precision"]
+            method = f["zones"].attrs.get("method", "eq3")
+            share = f.attrs.get("disagreement_share", np.nan)
+        reading = ("where the bands end (at least zones.route_fraction of them at a wall or "
+                   "between)" if method == "routes" else "the Eq. 3 selection of granflow fit")
         for name, caption in (
                 ("phase.png", f"Fig. 3: shear-zone phase diagram, {grid[0]} × {grid[1]} "
-                              f"band-model points at profile precision {precision:g}, zones by "
-                              "the Eq. 3 selection of granflow fit, the variational minimum "
-                              "behind them, measured profiles as diamonds"),
+                              f"band-model points at profile precision {precision:g}, zones "
+                              f"from {reading}, the variational minimum behind them, "
+                              "measured profiles as diamonds"),
+                ("zones_eq3_vs_routes.png", "Where Eq. 3 misreads a band-model profile: the "
+                                            "zones its selection finds against where the "
+                                            f"bands run; they differ at {100 * share:.1f} % "
+                                            "of the points"),
                 ("dissipation.png", "Fig. 2c: dissipation of the wide zone and of the "
                                     "outer-wall zone against H; R_c(H); μ_rel*(H)")):
+            if not (runs / "phase" / name).exists():
+                continue
             shutil.copy(runs / "phase" / name, out / name)
             phase_figs.append(Figure(name, f"{caption}. Run: <code>{html.escape(command)}"
                                            "</code>"))

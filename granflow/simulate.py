@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass
@@ -18,12 +19,13 @@ from granflow.band import (
     bulk_centres,
     deterministic_band,
     profile_from_counts,
-    simulate_point,
+    simulate_seeded,
     zone_fractions_from_counts,
+    zones_from_routes,
 )
 from granflow.band.lattice import BYTES_PER_NODE
-from granflow.context import RunContext, check_memory, resolve_threads
-from granflow.parallel import map_threads, progress_callback
+from granflow.context import RunContext, check_memory
+from granflow.executor import open_executor
 from granflow.store import Provenance, linked_nxdata, put, save_figure, write_result
 
 log = logging.getLogger(__name__)
@@ -47,8 +49,8 @@ class Sweep:
 
 
 def estimate_memory(lattices: list[Lattice], threads: int, field: bool) -> int:
-    """Bytes the sweep needs at its peak: the workspaces of the running points plus the
-    stored results (and fields)."""
+    """Bytes the sweep needs on this machine at its peak: the workspaces of the points
+    running on its `threads` plus the stored results (and fields)."""
     biggest = max(lat.n_nodes for lat in lattices)
     n_r = lattices[0].n_r
     work = min(threads, len(lattices)) * biggest * BYTES_PER_NODE
@@ -74,33 +76,33 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
     m = cfg["model"]
     sweep = Sweep.from_config(cfg)
     lattices = sweep.lattices(cfg)
-    threads = resolve_threads(cfg["run"]["threads"])
-    check_memory(estimate_memory(lattices, threads, m["field"]), cfg["run"]["memory_fraction"],
-                 "use a larger model.cell_size or a smaller sweep")
-    n_mu, n_h = len(sweep.mu_rel), len(sweep.fill_height)
-    log.info("simulate: %d x %d points, lattice %d columns, cell %.3g mm, %d neighbours, "
-             "%d threads", n_mu, n_h, lattices[0].n_r, m["cell_size"], m["neighbours"], threads)
-
-    start = time.monotonic()
-    if m["deterministic"]:
-        results = [_deterministic_result(lat) for lat in lattices]
-    else:
-        per_point = (m["slips"] // m["batches"]) * m["batches"]
-        bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
-
-        def one(lat: Lattice, stop) -> PointResult:
-            return simulate_point(lat, slips=m["slips"], transient=m["transient"],
-                                  batches=m["batches"], seed=m["seed"], field=m["field"],
-                                  on_progress=progress_callback(stop, bar.advance))
-
-        results = map_threads(one, lattices, threads, cost=lambda lat: lat.n_nodes)
-        bar.close()
-    seconds = time.monotonic() - start
-    log.info("simulate: %d points in %.1f s", len(results), seconds)
+    with open_executor(cfg["run"]) as executor:
+        check_memory(estimate_memory(lattices, executor.local_workers, m["field"]),
+                     cfg["run"]["memory_fraction"],
+                     "use a larger model.cell_size or a smaller sweep")
+        n_mu, n_h = len(sweep.mu_rel), len(sweep.fill_height)
+        log.info("simulate: %d x %d points, lattice %d columns, cell %.3g mm, %d neighbours, "
+                 "on %s (%d workers)", n_mu, n_h, lattices[0].n_r, m["cell_size"],
+                 m["neighbours"], executor.describe(), executor.workers)
+        start = time.monotonic()
+        if m["deterministic"]:
+            results = [_deterministic_result(lat) for lat in lattices]
+        else:
+            per_point = (m["slips"] // m["batches"]) * m["batches"]
+            bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
+            task = functools.partial(simulate_seeded, slips=m["slips"],
+                                     transient=m["transient"], batches=m["batches"],
+                                     field=m["field"])
+            results = executor.map(task, [(lat, m["seed"]) for lat in lattices],
+                                   cost=lambda run: run[0].n_nodes, advance=bar.advance)
+            bar.close()
+        seconds = time.monotonic() - start
+        log.info("simulate: %d points in %.1f s", len(results), seconds)
+        prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
+                          threads=executor.workers, seeds=[m["seed"]],
+                          executor=executor.kind, scheduler=executor.address)
 
     out_dir = Path(out_dir)
-    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=threads, seeds=[m["seed"]])
     path = out_dir / "simulate.h5"
     with write_result(path, "simulate", prov) as f:
         _write(f, cfg, sweep, results, seconds)
@@ -137,6 +139,11 @@ def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: floa
         long_name="fraction of slips ending next to the inner wall, the outer wall, between")
     put(f, "zone_fraction_err", _grid(results, shape, "zone_fraction_err"), "1",
         order=",".join(ZONE_ORDER))
+    put(f, "zones", zones_from_routes(_grid(results, shape, "zone_fraction"),
+                                      cfg["zones"]["route_fraction"]), "1",
+        order=",".join(ZONE_ORDER), method="routes",
+        long_name="zones present: at least zones.route_fraction of the bands end next to "
+                  "the wall (or between the walls)")
     put(f, "dissipation", _grid(results, shape, "dissipation"), "mu_bulk*mm^4",
         long_name="mean band cost per slip, Eq. 1 without the factor 2 pi rho g Omega")
     put(f, "dissipation_err", _grid(results, shape, "dissipation_err"), "mu_bulk*mm^4")

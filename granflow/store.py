@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import fcntl
 import logging
 import os
 import platform
+import re
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,25 +40,110 @@ class Provenance:
 
     command_line: str
     config_toml: str
-    threads: int
+    threads: int  # worker threads the run's tasks had (on a cluster: all of its workers')
     seeds: list[int] = field(default_factory=list)
+    executor: str = "threads"  # "threads", "local" (a Dask LocalCluster) or "dask"
+    scheduler: str = ""  # the Dask scheduler's address
+
+
+# temporaries are named .STEM.HOST-PID.tmpSUFFIX: a later run can tell a dead run's from a
+# live one's (same host, no such process) and remove them
+_HOST = platform.node().replace(".", "_") or "host"
+_TEMP = re.compile(r"^\.(?P<stem>.+)\.(?P<host>[^.]+)-(?P<pid>\d+)\.tmp(?P<suffix>.*)$")
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_dead_temporaries(directory: Path) -> list[Path]:
+    """Remove the temporaries that runs on this host which are no longer alive left in
+    `directory` (killed with SIGKILL, or a crashed machine); returns what was removed."""
+    removed = []
+    directory = Path(directory)
+    if not directory.is_dir():
+        return removed
+    for path in directory.iterdir():
+        m = _TEMP.match(path.name)
+        if m is None or m["host"] != _HOST or _process_alive(int(m["pid"])):
+            continue
+        with contextlib.suppress(FileNotFoundError):
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+            removed.append(path)
+    if removed:
+        log.info("removed %d temporaries of earlier runs that were killed in %s",
+                 len(removed), directory)
+    return removed
+
+
+def temporary_name(final: Path) -> Path:
+    """The hidden temporary beside `final` that this process writes it to."""
+    return final.with_name(f".{final.stem}.{_HOST}-{os.getpid()}.tmp{final.suffix}")
+
+
+def _fsync(path: Path, directory: bool = False) -> None:
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
 def atomic_path(final: Path) -> Iterator[Path]:
-    """Yield a temporary path beside `final`; rename it to `final` only on success."""
+    """Yield a temporary path beside `final`; rename it to `final` only on success.
+
+    The data reach the disk (fsync) before the rename and the rename before the return, so
+    that a power cut leaves the old file or the new one, never an empty one under the name.
+    """
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
+    remove_dead_temporaries(final.parent)
     # the temporary keeps the real suffix: writers such as OpenCV's pick the format by it
-    tmp = final.with_name(f".{final.stem}.{os.getpid()}.tmp{final.suffix}")
+    tmp = temporary_name(final)
     try:
         yield tmp
         if final.exists():
             log.warning("replacing the earlier %s", final)
+        if tmp.is_file():
+            _fsync(tmp)
         os.replace(tmp, final)
+        _fsync(final.parent, directory=True)
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def locked(directory: Path) -> Iterator[None]:
+    """Hold `directory`'s lock (flock on its .lock file) for the block: a second run on the
+    same folder is refused at once, naming the run that holds it. The lock dies with its
+    process, so a killed run never leaves a stale one."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "another run"
+            raise InputError(f"{directory} is in use by another granflow run ({holder}); wait "
+                             "for it to finish or use another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {platform.node()}".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
@@ -73,6 +161,8 @@ def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
     g.attrs["config_toml"] = prov.config_toml
     g.attrs["threads"] = prov.threads
     g.attrs["seeds"] = np.asarray(prov.seeds, dtype=np.int64)
+    g.attrs["executor"] = prov.executor
+    g.attrs["scheduler_address"] = prov.scheduler
     g.attrs["python"] = platform.python_version()
     g.attrs["numpy"] = np.__version__
     g.attrs["scipy"] = scipy.__version__
@@ -109,9 +199,10 @@ def mark_nxdata(group: h5py.Group, signal: str, axes: list[str], title: str = ""
 
 def linked_nxdata(f: h5py.File, name: str, signal: str, axes: list[str],
                   title: str = "") -> None:
-    """An NXdata group of soft links to root datasets."""
+    """An NXdata group of soft links to root datasets ("." in `axes`: a dimension without
+    an axis, as NeXus has it)."""
     g = f.create_group(name)
-    for ds in {signal, *axes}:
+    for ds in {signal, *axes} - {"."}:
         g[ds] = h5py.SoftLink(f"/{ds}")
     mark_nxdata(g, signal, axes, title)
 

@@ -127,12 +127,14 @@ class ZoneRules:
     min_weight: float = 0.03
     free_offset: bool = False
     error_floor: float = 0.002  # omega/Omega added in quadrature to every error
+    route_fraction: float = 0.03  # share of band-model bands that makes a zone present
 
     @classmethod
     def from_config(cls, cfg: dict) -> ZoneRules:
         z = cfg["zones"]
         return cls(criterion=z["criterion"], min_weight=z["min_weight"],
-                   free_offset=z["free_offset"], error_floor=z["error_floor"])
+                   free_offset=z["free_offset"], error_floor=z["error_floor"],
+                   route_fraction=z["route_fraction"])
 
 
 def strain_rate_data(r, omega, err):

@@ -66,6 +66,8 @@ def test_series_recovers_the_scaling_laws(tmp_path):
         assert beta["beta"] == pytest.approx(2 / 3, abs=3 * beta["beta_err"] + 0.01)
         alpha = f["series/law_r_w"].attrs
         assert alpha["alpha"] == pytest.approx(2.0, abs=3 * alpha["alpha_err"] + 0.01)
+        assert xi["determined"] and beta["determined"] and alpha["determined"]
+        assert not f["series/law_b_o"].attrs["determined"]
         assert "needs at least" in f["series/law_b_o"].attrs["message"]
     table = pd.read_csv(tmp_path / "out" / "series.csv")
     assert list(table["H_mm"]) == [20, 30, 40, 55]
@@ -86,14 +88,24 @@ def band_profiles(tmp_path_factory):
 
 def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
     truths = [0.5, 0.8, 1.1]
-    specs = [f"{band_profiles}@mu_rel={mu}" for mu in truths]
+    # three walls: each profile is its own material, with a joint fit of its own
+    specs = [f"{band_profiles}@mu_rel={mu},material=m{mu}" for mu in truths]
     result = invoke(*specs, "-o", tmp_path, "-q")
     assert result.exit_code == 0, result.output
     with h5py.File(tmp_path / "fit.h5") as f:
         g = f["mu_rel"].attrs
         value, low, high = g["value"], g["ci_low"], g["ci_high"]
         assert g["identifiable"].all()
+        assert np.all(g["ci95_low"] < low) and np.all(g["ci95_high"] > high)
         assert f["profiles/000/mu_rel/table/omega_norm"].shape == (4, 14, 21)
+        joint = f["mu_rel_joint"]
+        assert sorted(joint) == ["m0.5", "m0.8", "m1.1"]
+        for mu, v in zip(truths, value, strict=True):
+            j = joint[f"m{mu}"].attrs
+            assert j["value"] == pytest.approx(v, abs=2e-3) and j["material"] == f"m{mu}"
+            assert np.isnan(j["p_constant"])  # one profile: nothing to test
+            assert j["ci95_low"] < j["ci_low"] < j["value"] < j["ci_high"] < j["ci95_high"]
+        assert joint.attrs["material"] == "m0.5"  # the first material's, on the group
     for mu, v, lo, hi in zip(truths, value, low, high, strict=True):
         assert abs(v / mu - 1) < 0.03, (mu, v)
         assert lo < v < hi

@@ -1,10 +1,13 @@
 """`granflow phase-diagram`: contract outputs, one zone detection with `granflow fit`,
 resuming an interrupted sweep, refusing a foreign one, and bad grids."""
 
+import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -12,7 +15,9 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
+from granflow import store
 from granflow.cli import main
+from granflow.store import locked
 
 # a coarse lattice and a loose precision: seconds, not minutes
 SMALL = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.5, 0.8, 1.1]",
@@ -43,18 +48,28 @@ def test_writes_the_contract(small):
         assert v["R_c"].shape == (3,) and v["mu_rel_star"].shape == (3,)
         assert v.attrs["H_star"] == pytest.approx(79.9, abs=0.1)
         assert np.all(f["omega_norm_err"][()] <= 0.04 + 1e-12)
+        # zones from the routes of the bands, Eq. 3's reading beside, and where they differ
+        assert f["zones"].attrs["method"] == "routes"
+        assert np.array_equal(f["zones"][()], f["zone_fraction"][()] >= 0.03)
+        assert np.array_equal(f["zone_weight"][()], f["zone_fraction"][()])
+        assert f["zones_eq3"].attrs["method"] == "eq3" and f["zones_eq3"].dtype == bool
+        assert np.array_equal(f["zones_disagree"][()], f["zones"][()] != f["zones_eq3"][()])
+        assert f.attrs["disagreement_share"] == pytest.approx(
+            f["zones_disagree"][()].any(axis=-1).mean())
+        nx = f["zone_map"]
+        assert len(nx.attrs["axes"]) == f[nx.attrs["signal"]].ndim
         missing = []
         f.visititems(lambda name, obj: missing.append(name)
                      if isinstance(obj, h5py.Dataset) and "units" not in obj.attrs else None)
         assert missing == []
-    for png in ("phase.png", "dissipation.png"):
+    for png in ("phase.png", "dissipation.png", "zones_eq3_vs_routes.png"):
         assert (small / png).stat().st_size > 0
 
 
-def test_points_are_classified_as_granflow_fit_classifies_the_same_profile(small, tmp_path):
+def test_eq3_zones_of_points_are_what_granflow_fit_finds_in_the_same_profile(small, tmp_path):
     with h5py.File(small / "phase.h5") as f:
         r = f["r"][()]
-        zones = f["zones"][()]
+        zones = f["zones_eq3"][()]
         omega, err = f["omega_norm"][()], f["omega_norm_err"][()]
     drive = 0.15
     for a, b in [(0, 0), (1, 1), (2, 2), (0, 2)]:
@@ -79,7 +94,10 @@ def test_same_result_for_one_and_two_threads(small, tmp_path):
             assert np.array_equal(a[key][()], b[key][()]), key
 
 
-def test_interrupted_sweep_continues_without_redoing_points(small, tmp_path):
+@pytest.mark.parametrize(("sig", "code", "said"), [(signal.SIGINT, 130, "interrupted"),
+                                                    (signal.SIGTERM, 143, "terminated")])
+def test_interrupted_sweep_continues_without_redoing_points(small, tmp_path, sig, code, said):
+    """Ctrl-C, or SIGTERM as a batch queue sends at its time limit."""
     cmd = [sys.executable, "-m", "granflow.cli", "phase-diagram", "-o", str(tmp_path),
            *[s for s in SMALL if s != "-q"], "--set", "run.threads=1"]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
@@ -89,10 +107,10 @@ def test_interrupted_sweep_continues_without_redoing_points(small, tmp_path):
         assert proc.poll() is None, "the sweep ended before it could be interrupted"
         assert time.monotonic() < deadline
         time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err and "continues" in err
+    assert proc.returncode == code, err
+    assert "Traceback" not in err and "continues" in err and said in err
     assert not (tmp_path / "phase.h5").exists()
     kept = {p.name: p.stat().st_mtime_ns for p in points.glob("mu*.npz")}
     assert 2 <= len(kept) < 9
@@ -103,6 +121,53 @@ def test_interrupted_sweep_continues_without_redoing_points(small, tmp_path):
         assert (points / name).stat().st_mtime_ns == mtime, f"{name} was run again"
     with h5py.File(small / "phase.h5") as a, h5py.File(tmp_path / "phase.h5") as b:
         assert np.array_equal(a["omega_norm"][()], b["omega_norm"][()])
+
+
+def test_a_damaged_stored_point_is_run_again_with_a_warning(small, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(small, out)
+    stored = sorted((out / "phase_points").glob("mu*.npz"))
+    stored[0].write_bytes(b"")  # a zero-byte file (disk full, or a copy cut short)
+    stored[1].write_bytes(stored[1].read_bytes()[:300])  # truncated
+    with np.load(stored[2]) as z:  # whole, but of another layout
+        np.savez(stored[2], **{k: z[k] for k in z.files if k != "omega_norm"})
+    (out / "phase.h5").unlink()
+    result = phase("-o", out, *SMALL)
+    assert result.exit_code == 0, result.output
+    assert result.output.count("unreadable") == 3, result.output
+    for path in stored[:3]:
+        assert path.stat().st_size > 1000
+    with h5py.File(small / "phase.h5") as a, h5py.File(out / "phase.h5") as b:
+        for key in ("omega_norm", "slips", "zones"):
+            assert np.array_equal(a[key][()], b[key][()]), key
+
+
+def test_a_second_run_on_the_same_folder_is_refused(small, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(small, out)
+    with locked(out / "phase_points"):  # as a run in progress holds it
+        result = phase("-o", out, *SMALL)
+    assert result.exit_code == 2, result.output
+    assert "in use by another granflow run (pid" in result.output
+    assert phase("-o", out, *SMALL).exit_code == 0  # the lock ends with its holder
+
+
+def test_the_temporaries_of_killed_runs_are_removed(small, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(small, out)
+    finished = subprocess.Popen(["true"])
+    finished.wait()
+    host = store.temporary_name(Path("x")).name.split(".")[2].rsplit("-", 1)[0]
+    killed = out / "phase_points" / f".mu0.5_H20.{host}-{finished.pid}.tmp.npz"
+    killed_h5 = out / f".phase.{host}-{finished.pid}.tmp.h5"
+    alive = out / "phase_points" / f".mu0.5_H20.{host}-{os.getpid()}.tmp.npz"
+    elsewhere = out / "phase_points" / f".mu0.5_H20.otherhost-{finished.pid}.tmp.npz"
+    for path in (killed, killed_h5, alive, elsewhere):
+        path.write_bytes(b"partial")
+    result = phase("-o", out, *SMALL)
+    assert result.exit_code == 0, result.output
+    assert not killed.exists() and not killed_h5.exists()
+    assert alive.exists() and elsewhere.exists()  # a live run's, another host's: kept
 
 
 def test_a_sweep_from_another_config_is_refused(small, tmp_path):

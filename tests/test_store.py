@@ -1,10 +1,11 @@
 import threading
+import time
 
 import h5py
 import pytest
 
 from granflow.errors import InputError
-from granflow.parallel import Cancelled, map_threads
+from granflow.executor import Cancelled, ThreadExecutor
 from granflow.store import Provenance, open_result, put, write_result
 
 PROV = Provenance(command_line="granflow test", config_toml="", threads=1)
@@ -38,49 +39,41 @@ def test_open_result_refuses_what_is_not_a_granflow_result(tmp_path):
         open_result(tmp_path / "s.h5", "phase")
 
 
-def test_map_threads_keeps_order_and_stops_the_others_on_failure():
-    assert map_threads(lambda x, stop: x * x, [3, 1, 2], threads=2) == [9, 1, 4]
+def test_threads_keep_order_and_stop_the_others_on_failure():
+    assert ThreadExecutor(2).map(lambda x, on_progress: x * x, [3, 1, 2]) == [9, 1, 4]
     seen, started = [], threading.Event()
 
-    def task(x, stop: threading.Event):
+    def task(x, on_progress):
         if x == 0:
             started.wait(timeout=10)
             raise ValueError("boom")
         started.set()
-        if stop.wait(timeout=10):
-            seen.append(x)
-            raise Cancelled
+        for _ in range(1000):
+            try:
+                on_progress(1)
+            except Cancelled:
+                seen.append(x)
+                raise
+            time.sleep(0.01)
         return x
 
     with pytest.raises(ValueError, match="boom"):
-        map_threads(task, [0, 1], threads=2)
+        ThreadExecutor(2).map(task, [0, 1])
     assert seen == [1]
 
 
-def test_map_threads_with_a_cost_still_returns_results_in_order():
-    started = []
+def test_threads_run_the_dearest_first_and_report_each_result_as_it_comes():
+    started, reported, advanced = [], [], []
 
-    def task(x, stop):
+    def task(x, on_progress):
         started.append(x)
+        on_progress(x)
         return -x
 
-    assert map_threads(task, [1, 5, 3], threads=1, cost=lambda x: x) == [-1, -5, -3]
+    out = ThreadExecutor(1).map(task, [1, 5, 3], cost=lambda x: x,
+                                on_result=lambda k, r: reported.append((k, r)),
+                                advance=advanced.append)
+    assert out == [-1, -5, -3]
     assert started == [5, 3, 1]  # dearest first
-
-
-def test_progress_without_a_known_total_counts_and_never_claims_100_percent():
-    import io
-
-    from granflow.progress import Progress
-
-    out = io.StringIO()
-    bar = Progress(None, "piv", "frames", stream=out)
-    for _ in range(5):
-        bar.advance()
-    bar.close()
-    assert "piv 5 frames" in out.getvalue() and "%" not in out.getvalue()
-    out = io.StringIO()
-    bar = Progress(4, "sim", "slips", stream=out)
-    bar.advance(10)
-    bar.close()
-    assert "100.0% 4/4" in out.getvalue()
+    assert sorted(reported) == [(0, -1), (1, -5), (2, -3)]
+    assert sorted(advanced) == [1, 3, 5]

@@ -10,13 +10,16 @@ from granflow.band.model import (
     minimum_band,
     profile_from_counts,
     simulate_point,
+    simulate_seeded,
     simulate_to_precision,
     stream_state,
     zone_fractions_from_counts,
+    zones_from_routes,
 )
 
 __all__ = [
     "ZONE_ORDER", "Band", "Lattice", "PointResult", "bulk_centres", "deterministic_band",
-    "minimum_band", "profile_from_counts", "simulate_point", "simulate_to_precision",
-    "stream_state", "zone_fractions_from_counts",
+    "minimum_band", "profile_from_counts", "simulate_point", "simulate_seeded",
+    "simulate_to_precision",
+    "stream_state", "zone_fractions_from_counts", "zones_from_routes",
 ]

@@ -56,6 +56,7 @@ class PointResult:
     bulk_centre_err: float
     slips: int
     field: np.ndarray | None = None  # (n_h, n_r) omega(r, h) / Omega
+    batch_profiles: np.ndarray | None = None  # (batches, n_r): omega/Omega of each batch
 
 
 class _Workspace:
@@ -156,6 +157,14 @@ def zone_fractions_from_counts(end_counts: np.ndarray) -> np.ndarray:
     return np.stack([inner, outer, 1.0 - inner - outer], axis=-1)
 
 
+def zones_from_routes(zone_fraction: np.ndarray, min_fraction: float) -> np.ndarray:
+    """(inner, outer, bulk) present: at least `min_fraction` of the bands end next to the
+    inner wall, next to the outer wall, or between. The fraction of bands ending in a wall
+    column is the drop in omega/Omega that zone carries, so `min_fraction` means what
+    zones.min_weight means for an Eq. 3 fit."""
+    return np.asarray(zone_fraction, float) >= min_fraction
+
+
 def bulk_centres(end_counts: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Mean surface radius of the bands that end off both wall columns (NaN if none)."""
     inside = np.asarray(end_counts, dtype=np.float64)[..., 1:-1]
@@ -209,7 +218,8 @@ def simulate_to_precision(lattice: Lattice, *, precision: float, block: int, min
 def _summarise(lattice: Lattice, counts: np.ndarray, cost_per_slip: np.ndarray, recorded: int,
                field: np.ndarray | None) -> PointResult:
     """Averages and batch-means errors from per-batch end counts and costs."""
-    profile, profile_err = _batch_mean_and_error(profile_from_counts(counts))
+    batch_profiles = profile_from_counts(counts)
+    profile, profile_err = _batch_mean_and_error(batch_profiles)
     zones, zones_err = _batch_mean_and_error(zone_fractions_from_counts(counts))
     diss, diss_err = _batch_mean_and_error(cost_per_slip)
     with np.errstate(invalid="ignore"):
@@ -219,7 +229,7 @@ def _summarise(lattice: Lattice, counts: np.ndarray, cost_per_slip: np.ndarray, 
         end_distribution=counts.sum(axis=0) / recorded, zone_fraction=zones,
         zone_fraction_err=zones_err, dissipation=float(diss), dissipation_err=float(diss_err),
         bulk_centre=float(centre), bulk_centre_err=float(centre_err), slips=recorded,
-        field=field)
+        field=field, batch_profiles=batch_profiles)
 
 
 def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int, seed: int,
@@ -252,3 +262,11 @@ def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int
     recorded = per_batch * batches
     return _summarise(lattice, counts, cost[:, 0] / per_batch, recorded,
                       (field_sum / recorded).reshape(lattice.n_h, n_r) if field else None)
+
+
+def simulate_seeded(run: tuple[Lattice, int], on_progress: Callable[[int], None] | None = None,
+                    **settings) -> PointResult:
+    """simulate_point of one (lattice, seed) pair: the task form an executor runs
+    (granflow.executor), with slips, transient, batches (and field) as settings."""
+    lattice, seed = run
+    return simulate_point(lattice, seed=seed, on_progress=on_progress, **settings)

@@ -8,12 +8,15 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
    mu_rel rather than jumping from value to value);
 2. a surrogate: at every lattice column a smoothing spline through the pooled table in
    mu_rel (penalty chosen by generalised cross-validation), weighted by the table's errors;
-3. the misfit chi^2(mu) between the measured profile (averaged onto the lattice columns) and
-   the surrogate, with the measurement's variance, minimised on a fine grid and refined;
-4. a 68 % interval: the profile likelihood (where chi^2 rises by max(1, chi^2/dof) above
-   its minimum; the Birge factor widens it when the model does not describe the data to
-   within their errors) combined in quadrature with the spread of the values fitted to each
-   replica alone, over sqrt(replicas): the table's own noise.
+3. the misfit chi^2(mu) = r^T C^-1 r of the residual between the measured profile
+   (averaged onto the lattice columns) and the surrogate, with the residual's full
+   covariance C: the measurement's own (independent rings, or the correlation its time
+   subsets show), the realisation noise of the measured profile and of the table (a
+   band-model profile is a cumulative distribution of band ends: neighbouring columns share
+   bands; the correlation is measured from the table's batches), and the error floor;
+4. 68 % and 95 % intervals where chi^2 rises by 1 and 3.84 (times chi^2/dof where the
+   model does not describe the data within their errors). docs/fit.md gives the coverage
+   these intervals were measured to have (benchmarks/mu_rel_coverage.py).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ class ModelTable:
     omega_norm_err: np.ndarray  # (R, M, N)
     slips: int  # per replica and point
     seed: int
+    batches: np.ndarray  # (R, M, B, N): omega/Omega of each batch of each run
 
     def pooled(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean over the replicas and its standard error."""
@@ -47,17 +51,40 @@ class ModelTable:
         return (self.omega_norm.mean(axis=0),
                 np.sqrt((self.omega_norm_err**2).sum(axis=0)) / n)
 
+    def correlation(self, mu: float, at: np.ndarray, nearest: int = 3
+                    ) -> tuple[np.ndarray, int]:
+        """The correlation along r of the band model's realisation noise near `mu`, at the
+        radii `at`, and the degrees of freedom it was estimated with: the batches of the
+        `nearest` table points, each run centred on its own mean.
+
+        Measured, not modelled: a profile is a cumulative distribution of band ends, but
+        successive bands end near each other, so the batches' correlation reaches much
+        further along r than independent band ends would give (docs/fit.md)."""
+        near = np.sort(np.argsort(np.abs(self.mu_rel - mu))[:nearest])
+        b = self.batches[:, near]  # (R, n, B, N)
+        dev = b - b.mean(axis=2, keepdims=True)
+        dev = dev.reshape(-1, dev.shape[-1])
+        dev = np.stack([np.interp(at, self.r, row) for row in dev])
+        dof = dev.shape[0] - self.batches.shape[0] * near.size
+        cov = dev.T @ dev / dof
+        sd = np.sqrt(np.diag(cov))
+        sd[sd == 0] = np.inf  # a column every band passes: no noise, no correlation
+        rho = cov / np.outer(sd, sd)
+        np.fill_diagonal(rho, 1.0)
+        return rho, dof
+
 
 @dataclass
 class MuRelFit:
     value: float
-    ci_low: float
+    ci_low: float  # 68 % interval
     ci_high: float
+    ci95_low: float
+    ci95_high: float
     chi2_min: float
     dof: int
-    birge: float  # sqrt of the factor the likelihood interval was widened by
-    model_sigma: float  # the model noise's share of the error of mu_rel (replica spread)
-    replica_values: np.ndarray
+    birge: float  # sqrt of the factor the intervals were widened by
+    replica_values: np.ndarray  # mu_rel fitted to each replica alone (a check of the table)
     identifiable: bool
     message: str
     mu_grid: np.ndarray  # fine grid the misfit was evaluated on
@@ -95,10 +122,12 @@ class TablePlan:
         """The table from the results of runs(), in the same order."""
         lat = self.lattices[0]
         shape = (self.replicas, len(self.mu_rel), lat.n_r)
+        batches = np.array([p.batch_profiles for p in results])
         return ModelTable(self.fill_height, np.array(self.mu_rel), lat.r, lat.dr,
                           np.array([p.omega_norm for p in results]).reshape(shape),
                           np.array([p.omega_norm_err for p in results]).reshape(shape),
-                          results[0].slips, self.seed)
+                          results[0].slips, self.seed,
+                          batches.reshape(shape[:2] + batches.shape[1:]))
 
 
 class Surrogate:
@@ -107,10 +136,11 @@ class Surrogate:
     def __init__(self, mu_rel, r, omega_norm, omega_norm_err, error_floor: float):
         self.mu_rel, self.r = mu_rel, r
         self.lo, self.hi = float(mu_rel[0]), float(mu_rel[-1])
-        err = np.hypot(omega_norm_err, error_floor)
-        self.splines = [make_smoothing_spline(mu_rel, omega_norm[:, j], w=1.0 / err[:, j] ** 2)
+        # the floor only bounds the weights: a column pinned at 0 or 1 has no error at all
+        weight = 1.0 / np.hypot(omega_norm_err, error_floor) ** 2
+        self.splines = [make_smoothing_spline(mu_rel, omega_norm[:, j], w=weight[:, j])
                         for j in range(r.size)]
-        self.err = err
+        self.err = np.asarray(omega_norm_err, float)
 
     def __call__(self, mu) -> tuple[np.ndarray, np.ndarray]:
         mu = np.atleast_1d(np.asarray(mu, float))
@@ -145,13 +175,63 @@ def onto_columns(r, omega, err, columns, cell_size: float):
     return columns[used], values, errs, np.flatnonzero(used)
 
 
-class _Misfit:
-    """chi^2(mu_rel) of the measured profile against one surrogate; the model's variance
-    enters only with `with_model_variance` (the replicas carry the model noise otherwise)."""
+@dataclass
+class DataNoise:
+    """What is known of a measured profile's errors.
 
-    def __init__(self, surrogate: Surrogate, rc, data, meas_var, cols, with_model_variance):
-        self.s, self.rc, self.data, self.var, self.cols = surrogate, rc, data, meas_var, cols
-        self.with_model = with_model_variance
+    measurement: errors independent from point to point unless its `subsets` show a
+    correlation (PIV rings: the time subsets of frame pairs, shrunk_correlation);
+    realisation: the noise of the finite average the profile is (a band-model profile's
+    batch-means error, or the realisation a synthetic recording was rendered from),
+    correlated along r as the band model's is (ModelTable.correlation)."""
+
+    measurement: np.ndarray | None = None
+    subsets: np.ndarray | None = None  # (S, points): independent parts of the measurement
+    realisation: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, profile) -> DataNoise:
+        """The noise a granflow.profiles.Profile declares."""
+        if profile.err_kind == "realisation":
+            return cls(realisation=profile.omega_norm_err)
+        return cls(measurement=profile.omega_norm_err, subsets=profile.subsets,
+                   realisation=profile.realisation_err)
+
+
+def shrunk_correlation(parts: np.ndarray) -> np.ndarray:
+    """The correlation across points of S independent parts of a measurement, shrunk
+    towards independence with the analytic intensity of Schäfer & Strimmer (2005): a
+    handful of subsets cannot estimate a full correlation matrix, only where it is strong."""
+    x = np.asarray(parts, float)
+    s = x.shape[0]
+    dev = x - x.mean(axis=0)
+    sd = dev.std(axis=0, ddof=1)
+    sd[sd == 0] = np.inf
+    z = dev / sd
+    rho = z.T @ z / (s - 1)
+    off = ~np.eye(rho.shape[0], dtype=bool)
+    # variance of each sample correlation from the products of the standardised parts
+    w = np.einsum("ki,kj->kij", z, z)
+    var = s / (s - 1) ** 3 * ((w - w.mean(axis=0)) ** 2).sum(axis=0)
+    denom = (rho[off] ** 2).sum()
+    lam = 1.0 if denom == 0 else float(np.clip(var[off].sum() / denom, 0.0, 1.0))
+    out = (1 - lam) * rho
+    np.fill_diagonal(out, 1.0)
+    return out
+
+
+class _Misfit:
+    """chi^2(mu_rel) = r^T C^-1 r of the measured profile against one surrogate, with the
+    covariance C of the residual fixed at `mu_cov`: the measurement's (its own
+    correlation), the realisation noise of the profile and of the table (both with the
+    band model's correlation near mu_cov, ModelTable.correlation), and the error floor,
+    independent."""
+
+    def __init__(self, surrogate: Surrogate, table: ModelTable, rc, data, noise: DataNoise,
+                 cols, error_floor: float):
+        self.s, self.table, self.rc, self.data, self.cols = surrogate, table, rc, data, cols
+        self.noise, self.floor = noise, error_floor
+        self.inv, self.dof = None, 0
 
     def model_at(self, mu):
         values, errs = self.s(mu)
@@ -162,10 +242,32 @@ class _Misfit:
             values, errs = values[:, self.cols], errs[:, self.cols]
         return values, errs
 
+    def covariance(self, mu_cov: float) -> np.ndarray:
+        _, model_err = (x[0] for x in self.model_at(mu_cov))
+        rho, self.dof = self.table.correlation(mu_cov, self.rc)
+        cov = np.diag(np.full(self.rc.size, self.floor**2))
+        n = self.noise
+        if n.measurement is not None:
+            rho_m = np.eye(self.rc.size) if n.subsets is None else shrunk_correlation(
+                n.subsets)
+            cov += rho_m * np.outer(n.measurement, n.measurement)
+        realisation = model_err**2
+        if n.realisation is not None:
+            realisation = realisation + n.realisation**2
+        sd = np.sqrt(realisation)
+        return cov + rho * np.outer(sd, sd)
+
+    def fix_covariance(self, mu_cov: float) -> None:
+        cov = self.covariance(mu_cov)
+        # the inverse of a covariance estimated from n samples is too large on average by
+        # (n - 1)/(n - p - 2) (Hartlap, Simon & Schneider 2007); the correlation here is
+        hartlap = max(self.dof - self.rc.size - 1, 1) / max(self.dof, 1)
+        self.inv = hartlap * np.linalg.inv(cov)
+
     def __call__(self, mu):
-        values, errs = self.model_at(mu)
-        var = self.var + (errs**2 if self.with_model else 0.0)
-        return np.sum((self.data - values) ** 2 / var, axis=-1)
+        values, _ = self.model_at(mu)
+        res = self.data - values
+        return np.einsum("ki,ij,kj->k", res, self.inv, res)
 
     def minimum(self, grid):
         curve = self(grid)
@@ -176,27 +278,46 @@ class _Misfit:
         return float(best.x), float(best.fun), curve, k
 
 
-def fit_mu_rel(r, omega, err, table: ModelTable, *, error_floor: float = 0.002,
-               fine: int = 2001) -> MuRelFit:
-    """Fit mu_rel to the profile omega/Omega(r) (errors `err` or None) with the table.
+# chi^2 rise of the 68 % and 95 % intervals of one parameter
+DELTA_CHI2 = {68: 1.0, 95: 3.841}
 
-    The value is the minimum of chi^2 against the pooled table. Its 68 % interval combines
-    the measurement's share (profile likelihood: chi^2 within max(1, chi^2/dof) of the
-    minimum, model variance left out) with the model noise's share (the spread of the values
-    fitted to each replica alone, divided by sqrt(replicas)) in quadrature.
+
+def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: float = 0.002,
+               fine: int = 2001) -> MuRelFit:
+    """Fit mu_rel to the profile omega/Omega(r) with the table.
+
+    chi^2(mu) against the pooled table with the full covariance of the residual (_Misfit),
+    fixed at a first estimate of mu_rel and refitted once with it fixed at the result; the
+    value is its minimum, the 68 % and 95 % intervals where it rises by 1 and 3.84, times
+    max(1, chi^2/dof) where the model does not describe the data within their errors.
     """
+    err = noise.measurement
     rc, data, data_err, cols = onto_columns(r, omega, err, table.r, table.cell_size)
-    meas_var = (0.0 if data_err is None else data_err**2) + error_floor**2
+    on_cols = DataNoise(measurement=data_err)
+    if noise.realisation is not None:
+        on_cols.realisation = _onto(r, noise.realisation, rc, cols)
+    if noise.subsets is not None and err is not None:
+        # each part averaged onto the columns as the profile is (finite parts only)
+        parts = [onto_columns(r, part, err, table.r, table.cell_size)[1]
+                 for part in noise.subsets if np.all(np.isfinite(part))]
+        if len(parts) >= 3 and all(p.shape == data.shape for p in parts):
+            on_cols.subsets = np.array(parts)
     mean, mean_err = table.pooled()
+
+    def fitted(surrogate: Surrogate, mu_cov: float):
+        misfit = _Misfit(surrogate, table, rc, data, on_cols, cols, error_floor)
+        misfit.fix_covariance(mu_cov)
+        return misfit, misfit.minimum(grid)
+
     pooled = Surrogate(table.mu_rel, table.r, mean, mean_err, error_floor)
     grid = np.linspace(pooled.lo, pooled.hi, fine)
-    misfit = _Misfit(pooled, rc, data, meas_var, cols, with_model_variance=False)
-    mu_best, chi2_min, curve, k = misfit.minimum(grid)
+    # the covariance depends on mu_rel: first at the table's middle, then at that estimate
+    _, (mu_first, *_) = fitted(pooled, float(np.median(table.mu_rel)))
+    misfit, (mu_best, chi2_min, curve, k) = fitted(pooled, mu_first)
     dof = max(rc.size - 1, 1)
     factor = max(1.0, chi2_min / dof)
-    threshold = chi2_min + factor
 
-    def crossing(side):
+    def crossing(side, threshold):
         idx = np.arange(k, -1, -1) if side < 0 else np.arange(k, fine)
         above = np.flatnonzero(curve[idx] > threshold)
         if above.size == 0:
@@ -205,13 +326,13 @@ def fit_mu_rel(r, omega, err, table: ModelTable, *, error_floor: float = 0.002,
         lo_, hi_ = sorted((grid[j], mu_best if j == k else grid[j - side]))
         return brentq(lambda m: float(misfit(m)[0]) - threshold, lo_, hi_)
 
-    low, high = crossing(-1), crossing(+1)
-    n_rep = table.omega_norm.shape[0]
+    bounds = {level: (crossing(-1, chi2_min + factor * d), crossing(+1, chi2_min + factor * d))
+              for level, d in DELTA_CHI2.items()}
+    low, high = bounds[68]
     replica_values = np.array([
-        _Misfit(Surrogate(table.mu_rel, table.r, table.omega_norm[q], table.omega_norm_err[q],
-                          error_floor), rc, data, meas_var, cols, True).minimum(grid)[0]
-        for q in range(n_rep)]) if n_rep > 1 else np.array([mu_best])
-    model_sigma = float(replica_values.std(ddof=1) / np.sqrt(n_rep)) if n_rep > 1 else 0.0
+        fitted(Surrogate(table.mu_rel, table.r, table.omega_norm[q], table.omega_norm_err[q],
+                         error_floor), mu_best)[1][0]
+        for q in range(table.omega_norm.shape[0])])
     messages = []
     if low is None:
         messages.append(f"chi^2 stays within the interval's threshold down to the table's "
@@ -219,17 +340,92 @@ def fit_mu_rel(r, omega, err, table: ModelTable, *, error_floor: float = 0.002,
     if high is None:
         messages.append(f"chi^2 stays within the interval's threshold up to the table's "
                         f"upper end mu_rel = {pooled.hi:g}")
-    identifiable = low is not None and high is not None
-    ci_low = ci_high = float("nan")
-    if low is not None:
-        ci_low = mu_best - float(np.hypot(mu_best - low, model_sigma))
-    if high is not None:
-        ci_high = mu_best + float(np.hypot(high - mu_best, model_sigma))
+    nan = float("nan")
+
+    def edge(x):
+        return nan if x is None else float(x)
+
     values, errs = misfit.model_at(mu_best)
+    cov = misfit.covariance(mu_best)
     return MuRelFit(
-        value=mu_best, ci_low=ci_low, ci_high=ci_high, chi2_min=chi2_min, dof=dof,
-        birge=float(np.sqrt(factor)), model_sigma=model_sigma, replica_values=replica_values,
-        identifiable=identifiable,
+        value=mu_best, ci_low=edge(low), ci_high=edge(high), ci95_low=edge(bounds[95][0]),
+        ci95_high=edge(bounds[95][1]), chi2_min=chi2_min, dof=dof,
+        birge=float(np.sqrt(factor)), replica_values=replica_values,
+        identifiable=low is not None and high is not None,
         message="; ".join(messages) if messages else "constrained", mu_grid=grid,
-        chi2_grid=curve, r=rc, data=data, data_err=np.sqrt(meas_var) * np.ones_like(data),
+        chi2_grid=curve, r=rc, data=data, data_err=np.sqrt(np.diag(cov)),
         model=values[0], model_err=errs[0])
+
+
+def _onto(r, values, rc, cols) -> np.ndarray:
+    """A realisation error given at the profile's radii, on the columns it is compared on
+    (it is common to all points of a column, so it is interpolated, not averaged down)."""
+    if cols is None:
+        return np.asarray(values, float)
+    return np.interp(rc, np.asarray(r, float), np.asarray(values, float))
+
+
+@dataclass
+class JointFit:
+    """One mu_rel for the profiles of one material, and whether they agree on it."""
+
+    material: str
+    members: list[int]  # indices of the profiles in the series
+    value: float
+    ci_low: float
+    ci_high: float
+    ci95_low: float
+    ci95_high: float
+    chi2_min: float
+    p_constant: float  # of "every profile has this one mu_rel" (NaN for one profile)
+    pulls: np.ndarray  # per member: (its value - the joint value) / its 68 % half-width
+    message: str
+
+
+def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit]) -> JointFit:
+    """The mu_rel that the profiles of one material share: the sum of their chi^2(mu)
+    curves (each scaled by its own factor max(1, chi^2/dof), as its intervals are),
+    minimised, with intervals where the sum rises by 1 and 3.84. Constancy in H (the
+    paper's claim) is tested by how much the sum at the joint value exceeds the sum of
+    each profile's own minimum: chi^2 with (profiles - 1) degrees of freedom."""
+    from scipy.stats import chi2 as chi2_dist
+
+    grid = fits[0].mu_grid
+    if any(f.mu_grid.shape != grid.shape or not np.allclose(f.mu_grid, grid) for f in fits):
+        raise ValueError("the profiles' mu_rel tables span different ranges")
+    scaled = np.array([f.chi2_grid / f.birge**2 for f in fits])
+    total = scaled.sum(axis=0)
+    k = int(np.argmin(total))
+    value = float(grid[k])
+    if 0 < k < grid.size - 1:  # the parabola through the three lowest grid points
+        y0, y1, y2 = total[k - 1:k + 2]
+        denom = y0 - 2 * y1 + y2
+        if denom > 0:
+            value += 0.5 * (y0 - y2) / denom * (grid[1] - grid[0])
+    chi2_min = float(np.interp(value, grid, total))
+
+    def edge(side, rise):
+        idx = np.arange(k, -1, -1) if side < 0 else np.arange(k, grid.size)
+        above = np.flatnonzero(total[idx] > chi2_min + rise)
+        if above.size == 0:
+            return float("nan")
+        j = idx[above[0]]
+        i = idx[max(above[0] - 1, 0)]  # the last grid point inside
+        if i == j:
+            return float(grid[j])
+        frac = (chi2_min + rise - total[i]) / (total[j] - total[i])
+        return float(grid[i] + frac * (grid[j] - grid[i]))
+
+    own = np.array([s.min() for s in scaled])
+    p = float("nan")
+    if len(fits) > 1:
+        p = float(chi2_dist.sf(chi2_min - own.sum(), len(fits) - 1))
+    pulls = []
+    for f in fits:
+        half = 0.5 * (f.ci_high - f.ci_low)
+        pulls.append((f.value - value) / half if np.isfinite(half) and half > 0 else np.nan)
+    lo, hi = edge(-1, 1.0), edge(+1, 1.0)
+    message = "constrained" if np.isfinite(lo) and np.isfinite(hi) else (
+        "the joint chi^2 stays within its threshold to an end of the table")
+    return JointFit(material, list(members), value, lo, hi, edge(-1, 3.841), edge(+1, 3.841),
+                    chi2_min, p, np.array(pulls), message)

@@ -1,7 +1,11 @@
 """The scaling laws of a series of fits of one material at several H (physics.md section 4).
 
 Each law is a weighted least-squares fit over the profiles that show the zone it needs;
-a law with too few such profiles says so instead of returning numbers.
+a law with too few such profiles says so instead of returning numbers. A law that
+converges is *determined* only when the data fix it: more points than parameters, no
+parameter at a bound of its range, and every parameter's error at most MAX_RELATIVE_ERROR
+of its value. An undetermined law keeps its numbers (in fit.h5, with the reason) but is
+not drawn: a curve on a figure reads as a result.
 """
 
 from __future__ import annotations
@@ -11,6 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import curve_fit
+
+MAX_RELATIVE_ERROR = 0.5
+# a parameter this close to a bound (relative to the bound's size, or absolutely near 0)
+# sits at it: the fit ran into the edge of its range instead of finding a minimum
+AT_BOUND = 1e-4
 
 
 @dataclass
@@ -26,9 +35,11 @@ class Law:
     y_err: np.ndarray | None = None
     fn: Callable | None = None  # fn(x, *params)
     eta: float | None = None  # the material (wall roughness) a law in H was fitted for
+    determined: bool = False  # converged, and the data fix every parameter (module doc)
 
     @property
     def ok(self) -> bool:
+        """The fit converged (its numbers exist, determined or not)."""
         return bool(self.params)
 
     def curve(self, x) -> np.ndarray:
@@ -57,10 +68,28 @@ def _fit(name, formula, fn, names, x, y, y_err, p0, bounds, need=None) -> Law:
     perr = np.sqrt(np.diag(pcov)) if np.all(np.isfinite(pcov)) else np.full(len(names), np.nan)
     law.params = dict(zip(names, map(float, popt), strict=True))
     law.errors = dict(zip(names, map(float, perr), strict=True))
-    loose = [n for n in names if not abs(law.errors[n]) < abs(law.params[n])]
-    law.message = ("converged" if not loose else
-                   f"converged, but {', '.join(loose)} not constrained (error above value)")
+    reasons = _undetermined(law, bounds)
+    law.determined = not reasons
+    law.message = "determined" if not reasons else "not determined: " + "; ".join(reasons)
     return law
+
+
+def _undetermined(law: Law, bounds) -> list[str]:
+    """Why the data do not fix the law's parameters (empty when they do)."""
+    reasons = []
+    if law.n_points <= len(law.params):
+        reasons.append(f"{law.n_points} points for {len(law.params)} parameters")
+    low, high = (np.broadcast_to(np.asarray(b, float), (len(law.params),)) for b in bounds)
+    for (name, value), lo, hi in zip(law.params.items(), low, high, strict=True):
+        for edge in (lo, hi):
+            if np.isfinite(edge) and abs(value - edge) <= AT_BOUND * max(1.0, abs(edge)):
+                reasons.append(f"{name} = {value:.3g} at the bound {edge:g} of its range")
+        err = law.errors[name]
+        if not np.isfinite(err) or err > MAX_RELATIVE_ERROR * abs(value):
+            rel = err / abs(value) if value and np.isfinite(err) else np.inf
+            reasons.append(f"{name} error {100 * rel:.0f} % of its value" if rel < 10
+                           else f"{name} error over 1000 % of its value")
+    return reasons
 
 
 def _largest(y) -> float:

@@ -3,7 +3,10 @@ mu_rel from the band model at the profile's H, and, for a series, the scaling la
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import logging
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,13 +16,21 @@ import numpy as np
 
 from granflow import config as config_mod
 from granflow import plots
-from granflow.band import simulate_point
+from granflow.band import simulate_seeded
 from granflow.cell import roughness_eta
 from granflow.context import RunContext, resolve_threads
 from granflow.errors import InputError
+from granflow.executor import Executor, ThreadExecutor, open_executor
 from granflow.fit import series as laws
-from granflow.fit.mu_rel import ModelTable, MuRelFit, TablePlan, fit_mu_rel
-from granflow.parallel import map_threads, progress_callback
+from granflow.fit.mu_rel import (
+    DataNoise,
+    JointFit,
+    ModelTable,
+    MuRelFit,
+    TablePlan,
+    fit_mu_rel,
+    joint_mu_rel,
+)
 from granflow.profiles import Profile, check_profile, read_profile
 from granflow.store import Provenance, mark_nxdata, put, save_figure, write_result
 from granflow.zones import (
@@ -37,8 +48,13 @@ from granflow.zones import (
 
 log = logging.getLogger(__name__)
 
-# per-file settings: H, the drive, the bead sizes (for eta), and which simulate.h5 point
-SPEC_KEYS = ("H", "omega", "d_wall", "d_bulk", "mu_rel")
+# below this p-value a material's profiles are reported as not sharing one mu_rel
+P_INCONSISTENT = 0.01
+
+# per-file settings: H, the drive, the bead sizes (for eta), which simulate.h5 point, and
+# the material (a name; by default the pair of bead sizes)
+SPEC_KEYS = ("H", "omega", "d_wall", "d_bulk", "mu_rel", "material")
+MATERIAL_NAME = re.compile(r"^[\w.+\-=]+$")
 
 
 @dataclass
@@ -50,6 +66,11 @@ class Item:
     omega: float
     d_wall: float
     d_bulk: float
+    material: str = ""
+
+    def __post_init__(self):
+        if not self.material:
+            self.material = f"d_bulk={self.d_bulk:g}_d_wall={self.d_wall:g}"
 
 
 @dataclass
@@ -61,9 +82,9 @@ class Result:
     table: ModelTable | None
 
 
-def parse_spec(spec: str) -> tuple[str, dict[str, float]]:
-    """'FILE' or 'FILE@H=60,omega=0.15,d_wall=3': per-file values over the config
-    (mu_rel picks the point of a simulate.h5)."""
+def parse_spec(spec: str) -> tuple[str, dict[str, float | str]]:
+    """'FILE' or 'FILE@H=60,omega=0.15,d_wall=3,material=steel': per-file values over the
+    config (mu_rel picks the point of a simulate.h5)."""
     if "@" not in spec:
         return spec, {}
     path, _, tail = spec.rpartition("@")
@@ -74,6 +95,12 @@ def parse_spec(spec: str) -> tuple[str, dict[str, float]]:
         if not eq or key not in SPEC_KEYS:
             raise InputError(f"'{spec}': per-file settings are KEY=VALUE with KEY one of "
                              f"{', '.join(SPEC_KEYS)}, got '{part}'")
+        if key == "material":
+            if not MATERIAL_NAME.match(raw.strip()):
+                raise InputError(f"'{spec}': material must be a name of letters, digits "
+                                 f"and . + - = _, got '{raw}'")
+            values[key] = raw.strip()
+            continue
         try:
             value = float(raw)
         except ValueError:
@@ -99,13 +126,13 @@ def load_items(specs: list[str], cfg: dict, n_params: int) -> list[Item]:
         if round(h / cfg["model"]["cell_size"]) < 2:
             raise InputError(f"{spec}: H = {h:g} mm is less than two lattice cells")
         items.append(Item(profile, h, omega, over.get("d_wall", c["d_wall"]),
-                          over.get("d_bulk", c["d_bulk"])))
+                          over.get("d_bulk", c["d_bulk"]), over.get("material", "")))
     return items
 
 
-def _tables(items: list[Item], cfg: dict, threads: int, ctx: RunContext
+def _tables(items: list[Item], cfg: dict, executor: Executor, ctx: RunContext
             ) -> dict[float, ModelTable]:
-    """One mu_rel table per distinct H; all their runs share the worker threads."""
+    """One mu_rel table per distinct H; all their runs share the executor's workers."""
     f, m, c = cfg["fit"], cfg["model"], cfg["cell"]
     mus = np.linspace(*f["mu_rel_range"], f["mu_rel_points"])
     plans = [TablePlan.make(c["r_inner"], c["r_outer"], h, m["cell_size"], m["neighbours"],
@@ -114,14 +141,9 @@ def _tables(items: list[Item], cfg: dict, threads: int, ctx: RunContext
     runs = [run for plan in plans for run in plan.runs()]
     per_point = (f["slips"] // m["batches"]) * m["batches"]
     bar = ctx.progress(per_point * len(runs), "mu_rel table", "slips")
-
-    def one(run, stop):
-        lat, seed = run
-        return simulate_point(lat, slips=f["slips"], transient=m["transient"],
-                              batches=m["batches"], seed=seed,
-                              on_progress=progress_callback(stop, bar.advance))
-
-    results = map_threads(one, runs, threads, cost=lambda run: run[0].n_nodes)
+    task = functools.partial(simulate_seeded, slips=f["slips"], transient=m["transient"],
+                             batches=m["batches"])
+    results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=bar.advance)
     bar.close()
     tables, start = {}, 0
     for plan in plans:
@@ -153,7 +175,7 @@ def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) 
                         ", ".join(best.at_bound))
     mu = None
     if table is not None:
-        mu = fit_mu_rel(p.r, p.omega_norm, p.omega_norm_err, table,
+        mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p), table,
                         error_floor=rules.error_floor)
         if mu.identifiable:
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
@@ -173,9 +195,12 @@ def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
     rules = ZoneRules.from_config(cfg)
     n_params = 7 + int(rules.free_offset)
     items = load_items(specs, cfg, n_params)
-    threads = resolve_threads(cfg["run"]["threads"])
     start = time.monotonic()
-    tables = _tables(items, cfg, threads, ctx) if cfg["fit"]["mu_rel"] else {}
+    # only the mu_rel tables run band-model points: no cluster is opened without them
+    with (open_executor(cfg["run"]) if cfg["fit"]["mu_rel"]
+          else contextlib.nullcontext(ThreadExecutor(resolve_threads(cfg["run"]["threads"])))
+          ) as executor:
+        tables = _tables(items, cfg, executor, ctx) if cfg["fit"]["mu_rel"] else {}
     results = [_fit_one(it, cfg, rules, tables.get(it.fill_height)) for it in items]
     seconds = time.monotonic() - start
     log.info("fit: %d profile(s) in %.1f s", len(results), seconds)
@@ -183,7 +208,8 @@ def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
 
     out_dir = Path(out_dir)
     prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=threads, seeds=[cfg["model"]["seed"]])
+                      threads=executor.workers, seeds=[cfg["model"]["seed"]],
+                      executor=executor.kind, scheduler=executor.address)
     path = out_dir / "fit.h5"
     with write_result(path, "fit", prov) as f:
         _write(f, cfg, results, series, seconds)
@@ -202,9 +228,11 @@ def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
 @dataclass
 class Series:
     table: dict[str, np.ndarray]  # one entry per profile
-    laws: list[laws.Law]
-    mu_summary: dict[str, float]
-    material: np.ndarray  # the profiles the laws in H were fitted to (one wall roughness)
+    laws: dict[str, list[laws.Law]]  # the laws in H of each material, the largest first
+    roughness: laws.Law  # mu_rel against the wall roughness, over the materials
+    mu_summary: dict[str, float]  # of the largest material
+    material: np.ndarray  # the profiles of the largest material
+    joints: list[JointFit]  # one mu_rel per material, in the order of `laws`
 
 
 def _param(fit: Eq3Fit, name: str) -> tuple[float, float]:
@@ -240,42 +268,57 @@ def _series(results: list[Result], cfg: dict) -> Series:
         cols["mu_rel_low"].append(mu.ci_low if good else np.nan)
         cols["mu_rel_high"].append(mu.ci_high if good else np.nan)
         cols["mu_rel_err"].append(0.5 * (mu.ci_high - mu.ci_low) if good else np.nan)
+    cols["material"] = [res.item.material for res in results]
     t = {k: np.array(v) for k, v in cols.items()}
     r_outer = cfg["cell"]["r_outer"]
-    # the laws in H hold for one material: the wall roughness most of the profiles share
-    etas, counts = np.unique(t["eta"], return_counts=True)
-    material = t["eta"] == etas[np.argmax(counts)]
-    h = t["H_mm"][material]
+    # the laws in H hold for one material each; the one with the most profiles comes first
+    names, counts = np.unique(t["material"], return_counts=True)
+    names = [str(n) for n in names[np.argsort(-counts, kind="stable")]]
+    in_h = {}
+    for name in names:
+        member = t["material"] == name
+        h = t["H_mm"][member]
 
-    def col(key):
-        return t[key][material], t[key + "_err"][material]
+        def col(key, member=member):
+            return t[key][member], t[key + "_err"][member]
 
-    fitted = [
-        laws.width_law(h, *col("xi"), free=False),
-        laws.width_law(h, *col("xi"), free=True),
-        laws.centre_law(h, *col("R_w"), r_outer),
-        laws.outer_decay_law(h, *col("b_o")),
-        laws.inner_decay_law(h, *col("b_i")),
-    ]
-    for law in fitted:
-        law.eta = float(etas[np.argmax(counts)])
-    # mu_rel of each material: its weighted mean over H, with the larger of its error and
-    # the spread of its values (mu_rel should not depend on H; where it does, that shows)
-    means, errors = [], []
-    for e in etas:
-        s = laws.mu_rel_summary(t["mu_rel"][t["eta"] == e], t["mu_rel_err"][t["eta"] == e])
-        means.append(s.get("weighted_mean", np.nan))
-        spread = s.get("std", np.nan) / np.sqrt(s["n"]) if s.get("n", 0) > 1 else 0.0
-        errors.append(np.nanmax([s.get("weighted_mean_err", np.nan), spread]))
-    fitted.append(laws.roughness_law(etas, np.array(means), np.array(errors)))
-    for law in fitted:
-        if law.ok:
-            log.info("fit: series law %s: %s", law.formula, ", ".join(
-                f"{k} = {v:.4g} ± {law.errors[k]:.2g}" for k, v in law.params.items()))
-        else:
-            log.info("fit: series law %s: %s", law.formula, law.message)
-    summary = laws.mu_rel_summary(t["mu_rel"][material], t["mu_rel_err"][material])
-    return Series(t, fitted, summary, material)
+        in_h[name] = [laws.width_law(h, *col("xi"), free=False),
+                      laws.width_law(h, *col("xi"), free=True),
+                      laws.centre_law(h, *col("R_w"), r_outer),
+                      laws.outer_decay_law(h, *col("b_o")),
+                      laws.inner_decay_law(h, *col("b_i"))]
+        for law in in_h[name]:
+            law.eta = float(t["eta"][member][0])
+    joints = [_joint(name, results) for name in names] if cfg["fit"]["mu_rel"] else []
+    # mu_rel against the wall roughness: each material's joint value
+    eta = [float(t["eta"][t["material"] == j.material][0]) for j in joints]
+    roughness = laws.roughness_law(np.array(eta), np.array([j.value for j in joints]),
+                                   np.array([0.5 * (j.ci_high - j.ci_low) for j in joints]))
+    for name, law in [(n, law) for n in names for law in in_h[n]] + [("all", roughness)]:
+        values = ", ".join(f"{k} = {v:.4g} ± {law.errors[k]:.2g}"
+                           for k, v in law.params.items())
+        log.info("fit: series law %s (%s): %s%s", law.formula, name, law.message,
+                 f" ({values})" if values else "")
+    first = t["material"] == names[0]
+    summary = laws.mu_rel_summary(t["mu_rel"][first], t["mu_rel_err"][first])
+    return Series(t, in_h, roughness, summary, first, joints)
+
+
+def _joint(material: str, results: list[Result]) -> JointFit:
+    """The joint mu_rel of one material's profiles, logged with its test of constancy."""
+    members = [k for k, res in enumerate(results) if res.item.material == material]
+    joint = joint_mu_rel(material, members, [results[k].mu_rel for k in members])
+    hs = [results[k].item.fill_height for k in members]
+    log.info("fit: material %s: joint mu_rel = %.4f [%.4f, %.4f] (68 %%) from %d profiles at "
+             "H = %s mm; constant in H: p = %.3g", material, joint.value, joint.ci_low,
+             joint.ci_high, len(members), ", ".join(f"{x:g}" for x in hs), joint.p_constant)
+    if len(members) > 2 and joint.p_constant < P_INCONSISTENT:
+        worst = int(np.nanargmax(np.abs(joint.pulls)))
+        log.warning("fit: material %s: its profiles do not share one mu_rel (p = %.2g); %s "
+                    "sits %.1f of its errors from the joint value: another material, or "
+                    "another cell?", material, joint.p_constant,
+                    results[members[worst]].item.profile.source, joint.pulls[worst])
+    return joint
 
 
 def _write_series_csv(path: Path, series: Series) -> None:
@@ -317,12 +360,13 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
     g = f.create_group("mu_rel")
     g.attrs["fill_height"] = pack([r.item.fill_height for r in results])
     if cfg["fit"]["mu_rel"]:
-        for key in ("value", "ci_low", "ci_high", "identifiable", "message", "chi2_min",
-                    "dof", "birge", "model_sigma"):
+        for key in ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "identifiable",
+                    "message", "chi2_min", "dof", "birge"):
             g.attrs[key] = pack([getattr(r.mu_rel, key) for r in results])
-        g.attrs["interval"] = ("68 %: profile likelihood of the measurement (chi^2 + "
-                               "max(1, chi^2/dof)) combined in quadrature with the spread "
-                               "of the replica fits / sqrt(replicas)")
+        g.attrs["interval"] = ("68 % and 95 %: chi^2 with the residual's full covariance "
+                               "(measurement, realisation noise of profile and table with "
+                               "the band model's correlation along r, error floor) rising "
+                               "by 1 and 3.84, times max(1, chi^2/dof)")
         f_cfg = cfg["fit"]
         g.attrs["table_points"] = f_cfg["mu_rel_points"]
         g.attrs["replicas"] = f_cfg["replicas"]
@@ -332,6 +376,8 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
             g.attrs[key] = pack([float("nan")] * len(results))
         g.attrs["message"] = "not fitted (fit.mu_rel = false)"
     f.attrs["seconds"] = seconds
+    if series is not None and series.joints:
+        _write_joints(f.create_group("mu_rel_joint"), series.joints, results)
 
     for k, res in enumerate(results):
         _write_profile(f.create_group(f"profiles/{k:03d}"), cfg, res)
@@ -398,6 +444,28 @@ def _write_profile(g, cfg: dict, res: Result) -> None:
         tg.attrs["seed"] = t.seed
 
 
+def _write_joints(g, joints: list[JointFit], results: list[Result]) -> None:
+    """/mu_rel_joint: the first (largest) material's joint fit on the group itself; with
+    several materials, one subgroup each as well."""
+
+    def fill(group, j: JointFit) -> None:
+        for key in ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "p_constant",
+                    "chi2_min", "material", "message"):
+            group.attrs[key] = getattr(j, key)
+        group.attrs["members"] = np.array(j.members, dtype=np.int64)
+        group.attrs["member_sources"] = np.array(
+            [results[k].item.profile.source for k in j.members], dtype=h5py.string_dtype())
+        group.attrs["member_fill_height"] = [results[k].item.fill_height for k in j.members]
+        group.attrs["member_pulls"] = j.pulls
+        group.attrs["test"] = ("p_constant: chi^2 of the joint value above the sum of each "
+                               "profile's own minimum, with (profiles - 1) degrees of freedom")
+
+    fill(g, joints[0])
+    if len(joints) > 1:
+        for j in joints:
+            fill(g.create_group(j.material.replace("/", "_")), j)
+
+
 def _write_series(g, series: Series) -> None:
     for key, values in series.table.items():
         if values.dtype.kind in "US":
@@ -406,18 +474,28 @@ def _write_series(g, series: Series) -> None:
             unit = "mm" if key.endswith("_mm") or key.startswith(("R_w", "xi")) else (
                 "1/mm" if key[:2] in ("a_", "b_") and key[:3] != "a_w" else "1")
             put(g, key, values, unit)
-    for law in series.laws:
-        lg = g.create_group(f"law_{law.name}")
+    def write_law(parent, law: laws.Law) -> None:
+        lg = parent.create_group(f"law_{law.name}")
         lg.attrs["formula"] = law.formula
         lg.attrs["message"] = law.message
+        lg.attrs["determined"] = law.determined
         lg.attrs["n_points"] = law.n_points
         if law.eta is not None:
             lg.attrs["eta"] = law.eta
         for k, v in law.params.items():
             lg.attrs[k] = v
             lg.attrs[k + "_err"] = law.errors[k]
-    put(g, "in_H_laws", series.material, "1", long_name="profile used by the laws in H "
-        "(the most common wall roughness)")
+
+    materials = list(series.laws)
+    for law in [*series.laws[materials[0]], series.roughness]:  # the largest material's
+        write_law(g, law)
+    for name in materials:
+        mg = g.create_group(f"materials/{name.replace('/', '_')}")
+        for law in series.laws[name]:
+            write_law(mg, law)
+    put(g, "in_H_laws", series.material, "1", long_name="profile of the material whose laws "
+        "in H stand in /series/law_* (the one with the most profiles; every material's are "
+        "in /series/materials)")
     s = g.create_group("mu_rel_summary")
     for k, v in series.mu_summary.items():
         s.attrs[k] = v

@@ -44,6 +44,14 @@ def _contrast_levels(contrast: float) -> tuple[float, float]:
     return (BEAD_LEVEL - contrast * (BEAD_LEVEL - BACKGROUND["annulus"]), 0.65 * contrast)
 
 
+def source_profile(cfg: dict):
+    """The Profile a scene follows when [synth].profile names a file, else None."""
+    s, c = cfg["synth"], cfg["cell"]
+    if s["profile"] in ("erf", "eq3"):
+        return None
+    return read_profile(s["profile"], c["omega"], cfg["model"]["mu_rel"], c["fill_height"])
+
+
 def omega_norm_function(cfg: dict):
     """omega/Omega as a function of r (mm), from [synth].profile."""
     s, c = cfg["synth"], cfg["cell"]
@@ -53,7 +61,7 @@ def omega_norm_function(cfg: dict):
     if s["profile"] == "eq3":
         eq = Eq3.from_list(s["eq3"])
         return lambda r: eq.omega(r, ri, ro)
-    prof = read_profile(s["profile"], c["omega"], cfg["model"]["mu_rel"], c["fill_height"])
+    prof = source_profile(cfg)
     order = np.argsort(prof.r)
     r_tab, w_tab = prof.r[order], prof.omega_norm[order]
     if not np.all(np.isfinite(w_tab)):
@@ -317,6 +325,16 @@ def run(cfg: dict, out_dir: Path, ctx) -> Path:
         put(g, "weight", scene.truth_weight, "mm", long_name="grain weight density")
         put(g, "omega_continuum", scene.truth_omega_continuum, "rad/s",
             long_name="the prescribed omega(r) at r itself")
+        source = source_profile(cfg)
+        if source is not None and source.omega_norm_err is not None:
+            # the flow drawn is one finite realisation (a band-model profile of so many
+            # slips): its noise is in the recording but no time subset of it can show it
+            order = np.argsort(source.r)
+            put(g, "omega_err_realisation", np.interp(
+                scene.truth_r, source.r[order], source.omega_norm_err[order])
+                * cfg["cell"]["omega"],
+                "rad/s", long_name="standard error of the realisation the recording follows "
+                                   f"({source.source})")
         if video is not None:
             video.release()
     if png_dir is not None:

@@ -178,6 +178,7 @@ class RingEstimate:
     ratio: np.ndarray
     strength: np.ndarray
     flag: np.ndarray
+    subset_shift: np.ndarray | None = None  # (subsets, rings) at the chosen lag, NaN if none
 
 
 def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.ndarray,
@@ -197,6 +198,8 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
     n = s.n_rings
     out = RingEstimate(np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, int),
                        np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, int))
+    if subset_cross is not None:
+        out.subset_shift = np.full((subset_cross.shape[0], n), np.nan)
     usable = [li for li, lag in enumerate(acc.lags) if pairs[li] > 0
               and (acc.frames == 0 or lag <= max(1, acc.frames // 3))]
     for k in range(n):
@@ -226,13 +229,16 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
                     out.ratio[k] = peak.ratio
                 break
             err = math.nan
+            shifts = None
             if subset_cross is not None:
-                shifts = [refine_peak(2 * subset_cross[j, li, k, band], modes, s.n_theta,
-                                      peak.shift)
-                          for j in range(subset_cross.shape[0]) if subset_pairs[j, li] > 0]
-                if len(shifts) >= 2:
-                    err = np.std(shifts, ddof=1) / math.sqrt(len(shifts)) / lag
-            candidates.append((err, lag, peak))
+                shifts = np.array([refine_peak(2 * subset_cross[j, li, k, band], modes,
+                                               s.n_theta, peak.shift)
+                                   if subset_pairs[j, li] > 0 else np.nan
+                                   for j in range(subset_cross.shape[0])])
+                if np.count_nonzero(np.isfinite(shifts)) >= 2:
+                    err = (np.nanstd(shifts, ddof=1)
+                           / math.sqrt(np.count_nonzero(np.isfinite(shifts))) / lag)
+            candidates.append((err, lag, peak, shifts))
         if not candidates:
             continue
         # the longest lag whose error is within twice the smallest: statistically as good,
@@ -241,8 +247,10 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
         best = len(candidates) - 1
         if np.isfinite(errors).any():
             best = int(np.flatnonzero(errors <= 2 * np.nanmin(errors))[-1])
-        err, lag, peak = candidates[best]
+        err, lag, peak, shifts = candidates[best]
         out.shift[k] = peak.shift / lag
+        if shifts is not None:
+            out.subset_shift[:, k] = shifts / lag
         out.shift_err[k] = err
         out.lag[k] = lag
         out.ratio[k] = peak.ratio

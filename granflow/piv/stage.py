@@ -93,6 +93,7 @@ class Measurement:
     omega_err_stat: np.ndarray
     omega_err_radius: np.ndarray
     series: tuple[np.ndarray, np.ndarray] | None  # (t in s, omega per window and ring)
+    to_omega: float = 1.0  # rad/s per sample per frame
 
     @property
     def omega_err(self) -> np.ndarray:
@@ -167,7 +168,8 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
         log.warning("piv: the recording is shorter than one series window (%d frames)",
                     p["series_window"])
     return Measurement(info, cal, fps, sampler, acc.frames, est, contrast, sign, omega,
-                       est.shift_err * to_omega, radius_error(sampler, omega), series)
+                       est.shift_err * to_omega, radius_error(sampler, omega), series,
+                       to_omega)
 
 
 def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
@@ -177,6 +179,7 @@ def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
     sampler, est = m.sampler, m.rings
     prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
                       threads=threads)
+    truth, realisation = _synthetic_truth(input_spec, sampler)
     path = out_dir / "piv.h5"
     with write_result(path, "piv", prov) as f:
         g = f.create_group("profile")
@@ -198,6 +201,16 @@ def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
         put(g, "peak_ratio", est.ratio, "1")
         put(g, "correlation", est.strength, "1", long_name="normalised correlation peak")
         put(g, "contrast", m.contrast, "1", long_name="texture rms / mean intensity")
+        if est.subset_shift is not None:
+            put(g, "omega_subsets", m.sign * est.subset_shift * m.to_omega, "rad/s",
+                long_name="omega of each independent subset of frame pairs (subset, ring), "
+                          "at the ring's lag: their spread is omega_err_stat, their "
+                          "correlation across rings the measurement's")
+        if realisation is not None:
+            put(g, "omega_err_realisation", realisation, "rad/s",
+                long_name="standard error of the finite realisation a synthetic recording "
+                          "follows (frames.h5 /truth): noise in the flow drawn, which no "
+                          "time subset shows")
         g["omega_errors"] = h5py.SoftLink("/profile/omega_err")  # the NeXus name
         mark_nxdata(g, "omega", ["r"], title="surface profile")
         cg = f.create_group("calibration")
@@ -222,7 +235,6 @@ def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
 
         pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega, "omega_err": m.omega_err,
                       "flag": est.flag}).to_csv(tmp, index=False, float_format="%.8g")
-    truth = _synthetic_truth(input_spec, sampler)
     save_figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
                                   m.omega_err / omega_drive, est.flag, est.lag,
                                   m.info.description,
@@ -262,18 +274,24 @@ def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
         cv2.setNumThreads(cv_threads)
 
 
-def _synthetic_truth(input_spec: str, sampler: PolarSampler) -> np.ndarray | None:
-    """The rings' true omega when the input is a `granflow synth` file, else None."""
+def _synthetic_truth(input_spec: str, sampler: PolarSampler
+                     ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The rings' true omega when the input is a `granflow synth` file (else None), and
+    the standard error of the finite realisation it was rendered from, where it has one."""
     from granflow.frames.truth import ring_truth
 
     path = Path(str(input_spec).split(":", 1)[0])
     if path.suffix.lower() not in (".h5", ".hdf5"):
-        return None
+        return None, None
     with h5py.File(path, "r") as f:
         if "truth" not in f:
-            return None
+            return None, None
         t = f["truth"]
-        return ring_truth(t["r"][()], t["omega"][()], t["weight"][()], sampler.ring_edges)
+        truth = ring_truth(t["r"][()], t["omega"][()], t["weight"][()], sampler.ring_edges)
+        realisation = None
+        if "omega_err_realisation" in t:
+            realisation = np.interp(sampler.ring_r, t["r"][()], t["omega_err_realisation"][()])
+        return truth, realisation
 
 
 def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:

@@ -1,0 +1,96 @@
+"""mu_rel intervals hold the truth as often as they claim (coverage on fixed seeds), one
+mu_rel per material, and the pieces of the likelihood (granflow.fit.mu_rel).
+
+A coarse lattice (4 mm cells) keeps the runs to seconds; the likelihood is the same as on
+the default lattice (benchmarks/coverage.py measures that one)."""
+
+import functools
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+
+from granflow.band import Lattice, simulate_seeded
+from granflow.executor import ThreadExecutor
+from granflow.fit.mu_rel import DataNoise, TablePlan, fit_mu_rel, joint_mu_rel, shrunk_correlation
+
+CELL, SLIPS = 4.0, 4000
+
+
+def runs(items, slips):
+    task = functools.partial(simulate_seeded, slips=slips, transient=200, batches=20)
+    return ThreadExecutor(2).map(task, items, cost=lambda run: run[0].n_nodes)
+
+
+@functools.cache
+def table(h: float):
+    plan = TablePlan.make(57.0, 99.0, h, CELL, 16, np.linspace(0.3, 1.6, 14), 4, 20130923)
+    return plan.assemble(runs(plan.runs(), SLIPS))
+
+
+def pseudo(mus, h, slips, first_seed):
+    """Band-model profiles at the given mu_rel, each on a stream the table never uses."""
+    items = [(Lattice(57.0, 99.0, h, CELL, float(mu), 16), first_seed + k)
+             for k, mu in enumerate(mus)]
+    return runs(items, slips)
+
+
+def fit(p, h):
+    return fit_mu_rel(p.lattice.r, p.omega_norm, DataNoise(realisation=p.omega_norm_err),
+                      table(h))
+
+
+@pytest.mark.slow
+def test_intervals_hold_the_truth_as_often_as_they_claim():
+    rng = np.random.default_rng(5)
+    n = 48
+    hits68 = hits95 = 0
+    for h in (40.0, 80.0):
+        mus = rng.uniform(0.45, 1.05, n // 2)
+        for mu, p in zip(mus, pseudo(mus, h, 2 * SLIPS, 7000 + int(h)), strict=True):
+            f = fit(p, h)
+            hits68 += f.ci_low <= mu <= f.ci_high
+            hits95 += f.ci95_low <= mu <= f.ci95_high
+    # the coverage of n independent intervals is binomial: accept what a correct 68 % (95 %)
+    # interval gives in 99.7 % of such studies
+    assert binom.ppf(0.0015, n, 0.68) <= hits68 <= binom.ppf(0.9985, n, 0.68), hits68
+    assert hits95 >= binom.ppf(0.0015, n, 0.95), hits95
+
+
+def test_one_material_at_several_heights_shares_one_mu_rel_and_another_is_caught():
+    hs = (40.0, 60.0, 80.0)
+    same = [fit(pseudo([0.7], h, 4 * SLIPS, 9100 + int(h))[0], h) for h in hs]
+    joint = joint_mu_rel("a", [0, 1, 2], same)
+    assert joint.ci_low <= 0.7 <= joint.ci_high or abs(joint.value - 0.7) < 0.03
+    assert joint.p_constant > 0.01
+    # the joint interval is narrower than any member's
+    assert joint.ci_high - joint.ci_low < min(f.ci_high - f.ci_low for f in same)
+    other = fit(pseudo([1.3], 60.0, 4 * SLIPS, 9300)[0], 60.0)
+    mixed = joint_mu_rel("a", [0, 1, 2, 3], [*same, other])
+    assert mixed.p_constant < 0.01
+    assert int(np.nanargmax(np.abs(mixed.pulls))) == 3
+
+
+def test_the_table_measures_the_band_models_correlation_along_r():
+    t = table(60.0)
+    rho, dof = t.correlation(0.8, t.r)
+    assert dof == 3 * 4 * 19  # three table points, four runs of 20 batches each
+    assert np.allclose(np.diag(rho), 1.0) and np.allclose(rho, rho.T)
+    # neighbouring columns share most of their bands: strongly correlated, and more so than
+    # far columns
+    inner = np.diag(rho, 1)[2:-2]
+    assert inner.mean() > 0.6
+    assert inner.mean() > np.abs(np.diag(rho, 5)).mean()
+
+
+def test_shrunk_correlation_keeps_what_the_subsets_show_and_drops_what_they_cannot():
+    rng = np.random.default_rng(3)
+    independent = rng.standard_normal((8, 20))
+    rho = shrunk_correlation(independent)
+    assert np.abs(rho[~np.eye(20, dtype=bool)]).max() < 0.2
+    common = rng.standard_normal((8, 1)) + 0.2 * rng.standard_normal((8, 20))  # rho 0.96
+    rho = shrunk_correlation(common)
+    off = ~np.eye(20, dtype=bool)
+    sample = np.corrcoef(common.T)[off]
+    # shrunk towards 0, never past it, and a strong correlation stays strong
+    assert np.all(rho[off] <= sample + 1e-12) and rho[off].mean() > 0.5

@@ -1,0 +1,44 @@
+"""Series laws are drawn only when the data determine them (granflow.fit.series)."""
+
+import numpy as np
+import pytest
+
+from granflow.fit import series as laws
+
+H = np.array([20.0, 35.0, 50.0, 65.0, 80.0, 100.0])
+
+
+def noisy(y, rel, seed):
+    rng = np.random.default_rng(seed)
+    err = rel * y
+    return y + err * rng.standard_normal(y.size), err
+
+
+def test_a_power_law_in_the_data_is_determined_and_recovered():
+    xi, err = noisy(1.2 * H ** (2 / 3), 0.03, 1)
+    law = laws.width_law(H, xi, err, free=True)
+    assert law.determined, law.message
+    assert law.params["beta"] == pytest.approx(2 / 3, abs=3 * law.errors["beta"])
+
+
+def test_an_exponent_pinned_at_its_bound_is_not_determined():
+    xi = 9.0 * (1 - 0.004 * H / H.max())  # a width that falls slightly with H: beta < 0
+    err = np.full(H.size, 0.05)
+    law = laws.width_law(H, xi, err, free=True)
+    assert law.ok and not law.determined
+    assert "beta" in law.message and "bound 0" in law.message
+
+
+def test_as_many_points_as_parameters_is_not_determined():
+    xi, err = noisy(1.2 * H[:2] ** (2 / 3), 0.03, 3)
+    law = laws.width_law(H[:2], xi, err, free=True)
+    assert not law.determined
+    assert "needs at least 3" in law.message or "2 points for 2 parameters" in law.message
+
+
+def test_a_saturated_tanh_whose_onset_the_data_never_see_is_not_determined():
+    h = np.array([70.0, 85.0, 100.0, 115.0, 130.0])
+    b_i, err = noisy(np.full(h.size, 0.3), 0.03, 4)  # every H past the onset: H_o, w free
+    law = laws.inner_decay_law(h, b_i, err)
+    assert law.ok and not law.determined
+    assert "not determined" in law.message
