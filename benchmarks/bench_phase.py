@@ -29,15 +29,18 @@ from granflow.context import RunContext  # noqa: E402
 OUT = Path(__file__).parent / "results"
 
 
+KEYS = ("zones", "zones_eq3", "zone_weight", "omega_norm", "slips", "point_seconds")
+
+
 def run(overrides: list[str]) -> tuple[float, dict]:
+    """Wall time of one phase diagram from an empty folder, and its datasets KEYS."""
     cfg = config.load(None, tuple(overrides))
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         phase.run(cfg, Path(tmp), RunContext(show_progress=False), [])
         seconds = time.perf_counter() - start
         with h5py.File(Path(tmp) / "phase.h5") as f:
-            data = {"zones": f["zones"][()], "zones_eq3": f["zones_eq3"][()],
-                    "slips": int(f["slips"][()].sum())}
+            data = {k: f[k][()] for k in KEYS}
     return seconds, data
 
 
@@ -47,9 +50,10 @@ def main() -> None:
     result = {}
     for nb in (16, 8):
         seconds, data = run([f"model.neighbours={nb}"])
-        result[f"default_grid_{nb}"] = {"seconds": seconds, "slips": data["slips"]}
+        slips = int(data["slips"].sum())
+        result[f"default_grid_{nb}"] = {"seconds": seconds, "slips": slips}
         print(f"17 x 25 grid, precision 0.01, {nb} neighbours: {seconds:.1f} s, "
-              f"{data['slips']} slips", flush=True)
+              f"{slips} slips", flush=True)
     precisions = [0.04, 0.02, 0.01, 0.005]
     sub = ["phase.mu_rel_points=9", "phase.fill_height_points=13"]
     runs = {}
@@ -63,7 +67,8 @@ def main() -> None:
         return float(np.mean(np.all(d[key] == finest[key], axis=-1)))
 
     result["subgrid"] = {
-        str(p): {"seconds": s, "slips": d["slips"], "same_zones_as_finest": same(d, "zones"),
+        str(p): {"seconds": s, "slips": int(d["slips"].sum()),
+                 "same_zones_as_finest": same(d, "zones"),
                  "same_eq3_zones_as_finest": same(d, "zones_eq3")}
         for p, (s, d) in runs.items()}
     for p in precisions:

@@ -16,10 +16,8 @@ from __future__ import annotations
 import json
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-import h5py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -27,25 +25,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "tests"))
+import bench_phase  # noqa: E402
 from cluster import Cluster  # noqa: E402  (the tests' launcher of a real cluster)
 
-from granflow import config, phase  # noqa: E402
-from granflow.context import RunContext  # noqa: E402
-
 OUT = Path(__file__).parent / "results"
-KEYS = ("omega_norm", "slips", "zones", "zone_weight")
+KEYS = ("omega_norm", "slips", "zones", "zone_weight")  # compared for identity
 
 
 def run_phase(overrides: list[str]) -> tuple[float, dict]:
-    cfg = config.load(None, tuple(overrides))
-    with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
-        phase.run(cfg, Path(tmp), RunContext(show_progress=False), [])
-        seconds = time.perf_counter() - start
-        with h5py.File(Path(tmp) / "phase.h5") as f:
-            data = {k: f[k][()] for k in KEYS}
-            data["point_seconds"] = float(f["point_seconds"][()].sum())
-    return seconds, data
+    seconds, data = bench_phase.run(overrides)
+    return seconds, {**data, "point_seconds": float(data["point_seconds"].sum())}
 
 
 def executors(folder: Path) -> dict:

@@ -1,12 +1,12 @@
 """How often the mu_rel intervals of `granflow fit` hold the truth (run by `make bench`).
 
 Pseudo-experiments with known mu_rel over mu_rel 0.4-1.1 and H 30-110 mm, in three input
-classes, each fitted with a table of the default settings at its H (four tables on
+classes, each fitted with a table of the default settings at its H (two tables on
 independent streams per H: the table's own noise is part of what an interval covers):
 
 - band-model profiles of 20 000 and of 100 000 slips (a simulate.h5 point; the fit knows
   their errors are a realisation's);
-- rendered recordings: a band-model profile of 200 000 slips drawn by `granflow synth` and
+- rendered recordings: a band-model profile of 100 000 slips drawn by `granflow synth` and
   measured by `granflow piv` (60 frames at 0.25 mm/px), fitted from its piv.h5.
 
 Reported per class: the share of 68 % and 95 % intervals holding the truth (with the
@@ -61,8 +61,8 @@ def make_table(h, slips, seed):
 
 
 def rendered(mu, h, seed, tmp: Path):
-    """A band-model profile of 200 000 slips, drawn by synth and measured by piv."""
-    truth = band_runs([(Lattice(57.0, 99.0, h, 2.0, float(mu), 16), seed)], 200_000)[0]
+    """A band-model profile of 100 000 slips, drawn by synth and measured by piv."""
+    truth = band_runs([(Lattice(57.0, 99.0, h, 2.0, float(mu), 16), seed)], 100_000)[0]
     csv = tmp / f"truth_{seed}.csv"
     # a realisation as a table: synth draws it, and records its error as the flow's own
     np.savetxt(csv, np.column_stack([truth.lattice.r, 0.15 * truth.omega_norm,
@@ -102,7 +102,7 @@ def simulate(heights, tables_per_h, per_table, rendered_per_table, cheap):
                     prof = rendered(mu, h, 70_000 + 100 * int(h) + 10 * q + k, Path(tmp))
                     cases.append({"class": "rendered", "mu_rel": float(mu), "H": h,
                                   "tables": tables, "r": prof.r, "omega": prof.omega_norm,
-                                  "noise": DataNoise.of(prof)})
+                                  "noise": DataNoise.of(prof, 2.0)})
             print(f"H = {h:g} mm simulated, {len(cases)} pseudo-experiments", flush=True)
     return cases, {k: float(np.mean(v)) for k, v in costs.items()}
 
@@ -188,7 +188,7 @@ def main() -> None:
     quick = "--quick" in sys.argv
     OUT.mkdir(exist_ok=True)
     heights = [50.0, 90.0] if quick else [30.0, 50.0, 70.0, 90.0, 110.0]
-    tables_per_h, per_table, rendered_per_table = (1, 6, 2) if quick else (4, 3, 2)
+    tables_per_h, per_table, rendered_per_table = (1, 6, 2) if quick else (2, 5, 3)
     start = time.perf_counter()
     cases, costs = simulate(heights, tables_per_h, per_table, rendered_per_table,
                             cheap=[] if quick else [5_000, 10_000])

@@ -13,6 +13,7 @@ import logging
 import shlex
 import signal
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -62,7 +63,9 @@ def stage_command(help_short: str):
 
             ctx = RunContext(command_line=shlex.join(["granflow", *sys.argv[1:]]),
                              show_progress=not quiet)
-            before = signal.signal(signal.SIGTERM, _terminate)
+            # signals reach the main thread only (a CLI called from a thread keeps its own)
+            main_thread = threading.current_thread() is threading.main_thread()
+            before = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
             try:
                 cfg = config.load(config_path, overrides)
                 fn(cfg=cfg, out_dir=Path(out_dir), ctx=ctx, **kwargs)
@@ -76,7 +79,8 @@ def stage_command(help_short: str):
                 click.echo("\ngranflow: interrupted; no result was written", err=True)
                 sys.exit(130)
             finally:
-                signal.signal(signal.SIGTERM, before)
+                if main_thread:
+                    signal.signal(signal.SIGTERM, before)
 
         command.__doc__ = fn.__doc__
         return main.command(short_help=help_short)(command)

@@ -161,6 +161,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "replicas": Key("int", 4, "1", "independent replicas of the table (their spread is the "
                         "model noise in the interval)", low=1, high=32),
         "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),
+        "grain_sampling": Key("float", 0.08, "1", "a measured (PIV) profile's error from "
+                              "where its grains sit: this times d_bulk times |d omega/dr| "
+                              "(0.077 measured on rendered scenes; 0 leaves it out)",
+                              low=0.0, high=1.0),
     },
     "phase": {
         "mu_rel_range": Key("float_list", [0.4, 1.2], "1", "[low, high] of mu_rel when "

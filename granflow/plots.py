@@ -347,13 +347,14 @@ def zone_disagreement(result) -> plt.Figure:
         if mu.size > 1 and h.size > 1:
             ax.contour(mu, h, fraction[..., k].T, levels=[result.route_fraction],
                        colors="tab:green", linewidths=1)
-        ax.set(xlabel="μ_rel", title=f"{z} zone: share of bands (grey), threshold (green)")
+        ax.set(xlabel="μ_rel", title=f"{z} zone")
         ax.legend(fontsize=7, loc="upper right")
     axes[0].set_ylabel("H (mm)")
     if mu.size > 1 and h.size > 1:
         fig.colorbar(mesh, ax=axes, shrink=0.8, label="share of the bands")
     share = 100 * (routes != eq3).any(axis=-1).mean()
-    fig.suptitle(f"Eq. 3 against the bands' routes: they differ at {share:.1f} % of the points")
+    fig.suptitle(f"Eq. 3 against the bands' routes: they differ at {share:.1f} % of the points "
+                 "(grey: share of the bands taking the zone; green: zones.route_fraction)")
     return fig
 
 

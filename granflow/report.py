@@ -219,8 +219,8 @@ def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
         if held:
             table += (f"<p>The rendered μ_rel lies in {sum(a for a, _ in held)} of {len(held)} "
                       f"68 % intervals and {sum(b for _, b in held)} of {len(held)} 95 % "
-                      "intervals (benchmarks/mu_rel_coverage.py measures the coverage over hundreds "
-                      "of pseudo-experiments).</p>")
+                      "intervals (benchmarks/mu_rel_coverage.py measures the coverage over "
+                      "hundreds of pseudo-experiments).</p>")
         table += _joint_table(runs / "fit" / "fit.h5")
     sections.append(("Shear zones and μ_rel (granflow fit)", fit_figs, table))
 

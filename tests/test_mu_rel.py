@@ -2,7 +2,7 @@
 mu_rel per material, and the pieces of the likelihood (granflow.fit.mu_rel).
 
 A coarse lattice (4 mm cells) keeps the runs to seconds; the likelihood is the same as on
-the default lattice (benchmarks/coverage.py measures that one)."""
+the default lattice (benchmarks/mu_rel_coverage.py measures that one)."""
 
 import functools
 

@@ -42,3 +42,19 @@ def test_a_saturated_tanh_whose_onset_the_data_never_see_is_not_determined():
     law = laws.inner_decay_law(h, b_i, err)
     assert law.ok and not law.determined
     assert "not determined" in law.message
+
+
+def test_a_law_that_misses_its_points_is_not_determined():
+    xi, err = noisy(0.01 * H**2, 0.01, 5)  # xi grows as H^2: no c makes c H^(2/3) fit
+    law = laws.width_law(H, xi, err, free=False)
+    assert law.ok and not law.determined
+    assert "does not describe the points" in law.message
+
+
+def test_the_centre_law_leaves_out_zones_that_reach_the_inner_cylinder():
+    h = np.array([20.0, 30.0, 40.0, 50.0, 80.0, 100.0])
+    r_w = 99.0 * (1 - (h / 99.0) ** 2)
+    r_w[-2:] = [58.0, 57.5]  # the band has reached the cylinder at R_i = 57
+    law = laws.centre_law(h, r_w, np.full(h.size, 0.5), np.full(h.size, 6.0), 57.0, 99.0)
+    assert law.n_points == 4 and "2 profiles left out" in law.message
+    assert law.params["alpha"] == pytest.approx(2.0, abs=0.01)

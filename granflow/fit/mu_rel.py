@@ -188,14 +188,16 @@ class DataNoise:
     measurement: np.ndarray | None = None
     subsets: np.ndarray | None = None  # (S, points): independent parts of the measurement
     realisation: np.ndarray | None = None
+    grain_size: float | None = None  # mm: a profile measured on the grains (grain_sampling)
 
     @classmethod
-    def of(cls, profile) -> DataNoise:
-        """The noise a granflow.profiles.Profile declares."""
+    def of(cls, profile, grain_size: float) -> DataNoise:
+        """The noise a granflow.profiles.Profile declares; a measured one (PIV) is of grains
+        of `grain_size` (d_bulk)."""
         if profile.err_kind == "realisation":
             return cls(realisation=profile.omega_norm_err)
         return cls(measurement=profile.omega_norm_err, subsets=profile.subsets,
-                   realisation=profile.realisation_err)
+                   realisation=profile.realisation_err, grain_size=grain_size)
 
 
 def shrunk_correlation(parts: np.ndarray) -> np.ndarray:
@@ -228,9 +230,9 @@ class _Misfit:
     independent."""
 
     def __init__(self, surrogate: Surrogate, table: ModelTable, rc, data, noise: DataNoise,
-                 cols, error_floor: float):
+                 cols, error_floor: float, grain_sampling: float):
         self.s, self.table, self.rc, self.data, self.cols = surrogate, table, rc, data, cols
-        self.noise, self.floor = noise, error_floor
+        self.noise, self.floor, self.grain_sampling = noise, error_floor, grain_sampling
         self.inv, self.dof = None, 0
 
     def model_at(self, mu):
@@ -243,10 +245,17 @@ class _Misfit:
         return values, errs
 
     def covariance(self, mu_cov: float) -> np.ndarray:
-        _, model_err = (x[0] for x in self.model_at(mu_cov))
+        model, model_err = (x[0] for x in self.model_at(mu_cov))
         rho, self.dof = self.table.correlation(mu_cov, self.rc)
-        cov = np.diag(np.full(self.rc.size, self.floor**2))
         n = self.noise
+        independent = np.full(self.rc.size, self.floor**2)
+        if n.grain_size is not None and self.rc.size > 1:
+            # grains sit at discrete radii (layers, near the walls above all): the grains a
+            # PIV ring averages move as the flow does a fraction of a grain away, which in
+            # shear is grain_sampling * d * |d omega/dr| (measured on rendered scenes)
+            slope = np.abs(np.gradient(model, self.rc))
+            independent = independent + (self.grain_sampling * n.grain_size * slope) ** 2
+        cov = np.diag(independent)
         if n.measurement is not None:
             rho_m = np.eye(self.rc.size) if n.subsets is None else shrunk_correlation(
                 n.subsets)
@@ -283,7 +292,7 @@ DELTA_CHI2 = {68: 1.0, 95: 3.841}
 
 
 def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: float = 0.002,
-               fine: int = 2001) -> MuRelFit:
+               grain_sampling: float = 0.08, fine: int = 2001) -> MuRelFit:
     """Fit mu_rel to the profile omega/Omega(r) with the table.
 
     chi^2(mu) against the pooled table with the full covariance of the residual (_Misfit),
@@ -293,7 +302,7 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: fl
     """
     err = noise.measurement
     rc, data, data_err, cols = onto_columns(r, omega, err, table.r, table.cell_size)
-    on_cols = DataNoise(measurement=data_err)
+    on_cols = DataNoise(measurement=data_err, grain_size=noise.grain_size)
     if noise.realisation is not None:
         on_cols.realisation = _onto(r, noise.realisation, rc, cols)
     if noise.subsets is not None and err is not None:
@@ -305,7 +314,8 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: fl
     mean, mean_err = table.pooled()
 
     def fitted(surrogate: Surrogate, mu_cov: float):
-        misfit = _Misfit(surrogate, table, rc, data, on_cols, cols, error_floor)
+        misfit = _Misfit(surrogate, table, rc, data, on_cols, cols, error_floor,
+                         grain_sampling)
         misfit.fix_covariance(mu_cov)
         return misfit, misfit.minimum(grid)
 

@@ -4,8 +4,9 @@ Each law is a weighted least-squares fit over the profiles that show the zone it
 a law with too few such profiles says so instead of returning numbers. A law that
 converges is *determined* only when the data fix it: more points than parameters, no
 parameter at a bound of its range, and every parameter's error at most MAX_RELATIVE_ERROR
-of its value. An undetermined law keeps its numbers (in fit.h5, with the reason) but is
-not drawn: a curve on a figure reads as a result.
+of its value, and its chi^2 (with the points' errors) at a p-value above MIN_P_FIT. An
+undetermined law keeps its numbers (in fit.h5, with the reason) but is not drawn: a curve
+on a figure reads as a result.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from scipy.optimize import curve_fit
 
 MAX_RELATIVE_ERROR = 0.5
+MIN_P_FIT = 1e-3  # below this p-value of its chi^2 a law does not describe its points
 # a parameter this close to a bound (relative to the bound's size, or absolutely near 0)
 # sits at it: the fit ran into the edge of its range instead of finding a minimum
 AT_BOUND = 1e-4
@@ -75,10 +77,19 @@ def _fit(name, formula, fn, names, x, y, y_err, p0, bounds, need=None) -> Law:
 
 
 def _undetermined(law: Law, bounds) -> list[str]:
-    """Why the data do not fix the law's parameters (empty when they do)."""
+    """Why the data do not fix the law's parameters, or the law does not describe them
+    (empty when they do and it does)."""
+    from scipy.stats import chi2
+
     reasons = []
-    if law.n_points <= len(law.params):
+    dof = law.n_points - len(law.params)
+    if dof <= 0:
         reasons.append(f"{law.n_points} points for {len(law.params)} parameters")
+    elif law.y_err is not None:
+        misfit = float(np.sum(((law.y - law.curve(law.x)) / law.y_err) ** 2))
+        if chi2.sf(misfit, dof) < MIN_P_FIT:
+            reasons.append(f"the law does not describe the points (chi^2/dof = "
+                           f"{misfit / dof:.3g})")
     low, high = (np.broadcast_to(np.asarray(b, float), (len(law.params),)) for b in bounds)
     for (name, value), lo, hi in zip(law.params.items(), low, high, strict=True):
         for edge in (lo, hi):
@@ -108,11 +119,20 @@ def width_law(h, xi, xi_err, free: bool) -> Law:
                 h, xi, xi_err, [1.0], ([0], [np.inf]))
 
 
-def centre_law(h, r_w, r_w_err, r_outer: float) -> Law:
-    """R_w = R_o (1 - (H/R_o)^alpha)."""
-    return _fit("r_w", "R_w = R_o (1 - (H/R_o)^alpha)",
-                lambda x, a: r_outer * (1 - (x / r_outer) ** a), ["alpha"],
-                h, r_w, r_w_err, [2.0], ([0.1], [10.0]))
+def centre_law(h, r_w, r_w_err, xi, r_inner: float, r_outer: float) -> Law:
+    """R_w = R_o (1 - (H/R_o)^alpha), over the profiles whose wide zone runs free of the
+    inner cylinder (R_w - R_i > xi): past that the band reaches the cylinder and R_w stays
+    near R_i, which the law (R_w -> 0 as H -> R_o) does not describe."""
+    free = np.asarray(r_w, float) - r_inner > np.asarray(xi, float)
+    law = _fit("r_w", "R_w = R_o (1 - (H/R_o)^alpha)",
+               lambda x, a: r_outer * (1 - (x / r_outer) ** a), ["alpha"],
+               np.asarray(h, float)[free], np.asarray(r_w, float)[free],
+               np.asarray(r_w_err, float)[free], [2.0], ([0.1], [10.0]))
+    touching = int(np.count_nonzero(~free & np.isfinite(np.asarray(r_w, float))))
+    if touching:
+        law.message += (f" ({touching} profile{'s' if touching > 1 else ''} left out: the "
+                        "wide zone reaches the inner cylinder)")
+    return law
 
 
 def outer_decay_law(h, b_o, b_o_err) -> Law:

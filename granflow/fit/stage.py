@@ -175,8 +175,9 @@ def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) 
                         ", ".join(best.at_bound))
     mu = None
     if table is not None:
-        mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p), table,
-                        error_floor=rules.error_floor)
+        mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, item.d_bulk), table,
+                        error_floor=rules.error_floor,
+                        grain_sampling=cfg["fit"]["grain_sampling"])
         if mu.identifiable:
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
                      mu.value, mu.ci_low, mu.ci_high, item.fill_height)
@@ -284,7 +285,8 @@ def _series(results: list[Result], cfg: dict) -> Series:
 
         in_h[name] = [laws.width_law(h, *col("xi"), free=False),
                       laws.width_law(h, *col("xi"), free=True),
-                      laws.centre_law(h, *col("R_w"), r_outer),
+                      laws.centre_law(h, *col("R_w"), t["xi"][member],
+                                      cfg["cell"]["r_inner"], r_outer),
                       laws.outer_decay_law(h, *col("b_o")),
                       laws.inner_decay_law(h, *col("b_i"))]
         for law in in_h[name]:
