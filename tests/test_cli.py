@@ -7,6 +7,7 @@ import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from processes import interruptible
 
 from granflow.cli import main
 
@@ -120,7 +121,7 @@ def test_ctrl_c_leaves_no_result_and_exits_130(tmp_path):
 
     cmd = [sys.executable, "-m", "granflow.cli", "simulate", "-o", str(tmp_path),
            "--set", "model.slips=2000000", "--set", "sweep.fill_height=[40,80]"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    proc = interruptible(cmd, stderr=subprocess.PIPE, text=True)
     # wait until the run has started (its first log line), then interrupt
     line = ""
     while "threads" not in line:

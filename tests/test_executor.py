@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from cluster import Cluster
+from processes import interruptible
 
 from granflow.cli import main
 
@@ -105,7 +106,7 @@ def test_simulate_on_a_local_cluster_is_the_threads_result(tmp_path):
 def _phase_process(out, scheduler):
     cmd = [sys.executable, "-m", "granflow.cli", "phase-diagram", "-o", str(out), *SLOWER,
            "--set", f'run.scheduler="{scheduler}"']
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return interruptible(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def _wait_for_points(proc, points, n):

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from processes import interruptible
 
 from granflow import store
 from granflow.cli import main
@@ -100,7 +101,7 @@ def test_interrupted_sweep_continues_without_redoing_points(small, tmp_path, sig
     """Ctrl-C, or SIGTERM as a batch queue sends at its time limit."""
     cmd = [sys.executable, "-m", "granflow.cli", "phase-diagram", "-o", str(tmp_path),
            *[s for s in SMALL if s != "-q"], "--set", "run.threads=1"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    proc = interruptible(cmd, stderr=subprocess.PIPE, text=True)
     points = tmp_path / "phase_points"
     deadline = time.monotonic() + 120
     while len(list(points.glob("mu*.npz"))) < 2:
