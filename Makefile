@@ -64,6 +64,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/fit_stability.py
 	$(BIN)/python benchmarks/bench_phase.py
 	$(BIN)/python benchmarks/bench_scaling.py
+	$(BIN)/python benchmarks/mu_rel_coverage.py
 	$(BIN)/python benchmarks/pareto.py
 
 clean:

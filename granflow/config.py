@@ -158,8 +158,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             low=0.0, low_open=True, high=100.0),
         "mu_rel_points": Key("int", 14, "1", "mu_rel values in the table (the smoothing "
                               "splines need 5)", low=5, high=200),
-        "replicas": Key("int", 4, "1", "independent replicas of the table (their spread is the "
-                        "model noise in the interval)", low=1, high=32),
+        "replicas": Key("int", 4, "1", "independent replicas of the table (pooled; their "
+                        "batches give the band model's correlation along r)", low=1, high=32),
         "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),
         "grain_sampling": Key("float", 0.08, "1", "a measured (PIV) profile's error from "
                               "where its grains sit: this times d_bulk times |d omega/dr| "

@@ -297,6 +297,11 @@ BENCH_FIGURES = (
                               "continuum minimum."),
     ("phase_time_vs_precision.png", "Phase diagram: wall time against profile precision and "
                                     "the share of points whose zones are settled."),
+    ("coverage.png", "μ_rel intervals: how often the 68 % interval holds the truth, and its "
+                     "width, against μ_rel, H and the table's cost, over pseudo-experiments "
+                     "of three input classes."),
+    ("scaling.png", "Executors: the default phase grid on threads, a LocalCluster and an "
+                    "external Dask cluster; the projection of a 33 × 49 grid at ℓ = 1 mm."),
 )
 
 
