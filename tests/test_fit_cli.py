@@ -97,6 +97,7 @@ def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
         value, low, high = g["value"], g["ci_low"], g["ci_high"]
         assert g["identifiable"].all()
         assert np.all(g["ci95_low"] < low) and np.all(g["ci95_high"] > high)
+        assert f["profiles/000/mu_rel"].attrs["ci95_low"] == g["ci95_low"][0]
         assert f["profiles/000/mu_rel/table/omega_norm"].shape == (4, 14, 21)
         joint = f["mu_rel_joint"]
         assert sorted(joint) == ["m0.5", "m0.8", "m1.1"]

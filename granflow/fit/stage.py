@@ -427,7 +427,8 @@ def _write_profile(g, cfg: dict, res: Result) -> None:
     if res.mu_rel is not None:
         m, t = res.mu_rel, res.table
         mg = g.create_group("mu_rel")
-        for key in ("value", "ci_low", "ci_high", "identifiable", "message"):
+        for key in ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "identifiable",
+                    "message"):
             mg.attrs[key] = getattr(m, key)
         put(mg, "mu_grid", m.mu_grid, "1")
         put(mg, "chi2", m.chi2_grid, "1", long_name="misfit against the pooled table")
