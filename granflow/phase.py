@@ -167,7 +167,9 @@ class PointStore:
                                  "is not finite")
 
     def save(self, mu: float, h: float, point: dict) -> None:
-        with atomic_path(self.dir / _point_name(mu, h)) as tmp, open(tmp, "wb") as fh:
+        # the folder was cleaned once when the store was opened
+        with atomic_path(self.dir / _point_name(mu, h), clean=False) as tmp, \
+                open(tmp, "wb") as fh:
             np.savez(fh, **point)
 
 

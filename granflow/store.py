@@ -99,15 +99,18 @@ def _fsync(path: Path, directory: bool = False) -> None:
 
 
 @contextlib.contextmanager
-def atomic_path(final: Path) -> Iterator[Path]:
+def atomic_path(final: Path, clean: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside `final`; rename it to `final` only on success.
 
     The data reach the disk (fsync) before the rename and the rename before the return, so
     that a power cut leaves the old file or the new one, never an empty one under the name.
+    With `clean`, dead runs' temporaries in the folder go first (a writer of many files in
+    one folder cleans it once instead).
     """
     final = Path(final)
     final.parent.mkdir(parents=True, exist_ok=True)
-    remove_dead_temporaries(final.parent)
+    if clean:
+        remove_dead_temporaries(final.parent)
     # the temporary keeps the real suffix: writers such as OpenCV's pick the format by it
     tmp = temporary_name(final)
     try:
