@@ -328,11 +328,9 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: fl
     factor = max(1.0, chi2_min / dof)
 
     def crossing(side, threshold):
-        idx = np.arange(k, -1, -1) if side < 0 else np.arange(k, fine)
-        above = np.flatnonzero(curve[idx] > threshold)
-        if above.size == 0:
+        j = _first_above(curve, k, threshold, side)
+        if j is None:
             return None
-        j = idx[above[0]]
         lo_, hi_ = sorted((grid[j], mu_best if j == k else grid[j - side]))
         return brentq(lambda m: float(misfit(m)[0]) - threshold, lo_, hi_)
 
@@ -365,6 +363,14 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: fl
         message="; ".join(messages) if messages else "constrained", mu_grid=grid,
         chi2_grid=curve, r=rc, data=data, data_err=np.sqrt(np.diag(cov)),
         model=values[0], model_err=errs[0])
+
+
+def _first_above(curve: np.ndarray, k: int, threshold: float, side: int) -> int | None:
+    """The first grid index from the minimum k towards `side` (-1 down, +1 up) where
+    `curve` exceeds `threshold`, or None if it stays below to the grid's end."""
+    idx = np.arange(k, -1, -1) if side < 0 else np.arange(k, curve.size)
+    above = np.flatnonzero(curve[idx] > threshold)
+    return None if above.size == 0 else int(idx[above[0]])
 
 
 def _onto(r, values, rc, cols) -> np.ndarray:
@@ -415,14 +421,12 @@ def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit]) -> Joi
     chi2_min = float(np.interp(value, grid, total))
 
     def edge(side, rise):
-        idx = np.arange(k, -1, -1) if side < 0 else np.arange(k, grid.size)
-        above = np.flatnonzero(total[idx] > chi2_min + rise)
-        if above.size == 0:
+        j = _first_above(total, k, chi2_min + rise, side)
+        if j is None:
             return float("nan")
-        j = idx[above[0]]
-        i = idx[max(above[0] - 1, 0)]  # the last grid point inside
-        if i == j:
+        if j == k:
             return float(grid[j])
+        i = j - side  # the last grid point inside
         frac = (chi2_min + rise - total[i]) / (total[j] - total[i])
         return float(grid[i] + frac * (grid[j] - grid[i]))
 
