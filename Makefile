@@ -61,6 +61,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_band.py
 	$(BIN)/python benchmarks/bench_piv.py
 	$(BIN)/python benchmarks/piv_stability.py
+	$(BIN)/python benchmarks/piv_recordings.py
 	$(BIN)/python benchmarks/fit_stability.py
 	$(BIN)/python benchmarks/bench_phase.py
 	$(BIN)/python benchmarks/bench_scaling.py

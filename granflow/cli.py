@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import shlex
 import signal
 import sys
@@ -25,6 +26,9 @@ log = logging.getLogger("granflow")
 
 def _setup_logging(quiet: bool, verbose: int) -> None:
     level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
+    if not verbose:  # FFmpeg's and OpenCV's own chatter would break the one-line errors
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+        os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("granflow: %(message)s"))
     root = logging.getLogger("granflow")
@@ -68,6 +72,9 @@ def stage_command(help_short: str):
             before = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
             try:
                 cfg = config.load(config_path, overrides)
+                from granflow.store import check_output_dir
+
+                check_output_dir(Path(out_dir))
                 fn(cfg=cfg, out_dir=Path(out_dir), ctx=ctx, **kwargs)
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)

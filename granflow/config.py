@@ -25,7 +25,7 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z][a-z0-9+]*://)?(\[[0-9a-fA-F:]+\]|[\w.\-
 
 @dataclass(frozen=True)
 class Key:
-    kind: str  # "float", "int", "bool", "str", "float_list", "center"
+    kind: str  # "float", "int", "bool", "str", "float_list", "pairs", "center", "scale"
     default: Any
     unit: str
     help: str
@@ -50,7 +50,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "camera": {
         "fps": _pos(60.0, "1/s", "frames per second"),
-        "mm_per_px": _pos(0.07, "mm/px", "image scale"),
+        "mm_per_px": Key("scale", 0.07, "mm/px", 'image scale, or "auto" (from the walls and '
+                         'the cell\'s radii); a given or recorded scale is checked against '
+                         'the walls', low=1e-4, high=10.0),
         "center_px": Key("center", "auto", "px", 'rotation axis [x, y] in pixels, or "auto"'),
     },
     "model": {
@@ -134,6 +136,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "refine_center": Key("bool", True, "", "refine a given axis from the walls (by at "
                              "most 5 px); false uses it as it is"),
         "max_frames": Key("int", 0, "1", "use at most this many frames; 0 = all", low=0),
+        "mask": Key("str", "", "", "image of the frame's size (PNG, TIFF), nonzero where the "
+                    "view of the grains is blocked (a support arm, a cable, a ruler); "
+                    '"" = none'),
+        "mask_sectors": Key("pairs", [], "deg", "[[from, to], ...] angular sectors hidden at "
+                            "every radius, counter-clockwise as displayed from +x (3 o'clock)",
+                            low=-360.0, high=720.0),
+        "min_visible": Key("float", 0.1, "1", "a ring is measured over its visible arc when "
+                           "at least this share of its circle is in view (frame, masks)",
+                           low=0.0, low_open=True, high=1.0),
     },
     "zones": {
         "criterion": Key("str", "bic", "", "model selection over the 7 subsets of Eq. 3 zones: "
@@ -271,6 +282,19 @@ def _coerce(name: str, value: Any, spec: Key) -> Any:
             raise InputError(f"{name} must be a list of numbers, got {value!r}")
         return [_check_number(f"{name}[{i}]", v, spec, integer=False)
                 for i, v in enumerate(value)]
+    if spec.kind == "pairs":
+        if not isinstance(value, list) or any(not isinstance(v, list) or len(v) != 2
+                                              for v in value):
+            raise InputError(f"{name} must be a list of [from, to] pairs, got {value!r}")
+        return [[_check_number(f"{name}[{i}][{j}]", v, spec, integer=False)
+                 for j, v in enumerate(pair)] for i, pair in enumerate(value)]
+    if spec.kind == "scale":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f'{name} must be "auto" or a number of mm per pixel, got '
+                             f'{value!r}')
+        return _check_number(name, value, spec, integer=False)
     if spec.kind == "center":
         if value == "auto":
             return value

@@ -40,8 +40,7 @@ from granflow.store import (
     open_result,
     put,
     remove_dead_temporaries,
-    save_figure,
-    write_result,
+    result_set,
 )
 from granflow.variational import FAMILIES, Variational, cheapest
 from granflow.zones import ZONES, ZoneRules, select_zones
@@ -269,11 +268,13 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
                           threads=executor.workers, seeds=[cfg["model"]["seed"]],
                           executor=executor.kind, scheduler=executor.address)
     path = out_dir / "phase.h5"
-    with write_result(path, "phase", prov) as f:
-        _write(f, cfg, result, seconds)
-    save_figure(plots.phase_diagram(result), out_dir / "phase.png")
-    save_figure(plots.dissipation(result), out_dir / "dissipation.png")
-    save_figure(plots.zone_disagreement(result), out_dir / "zones_eq3_vs_routes.png")
+    with result_set(out_dir, ("phase.h5", "phase.png", "dissipation.png",
+                              "zones_eq3_vs_routes.png")) as rs:
+        with rs.h5("phase.h5", "phase", prov) as f:
+            _write(f, cfg, result, seconds)
+        rs.figure(plots.phase_diagram(result), "phase.png")
+        rs.figure(plots.dissipation(result), "dissipation.png")
+        rs.figure(plots.zone_disagreement(result), "zones_eq3_vs_routes.png")
     log.info("phase: the Eq. 3 reading differs from the bands' routes at %.1f %% of the "
              "points", 100 * result.disagreement.any(axis=-1).mean())
     log.info("wrote %s", path)

@@ -27,7 +27,25 @@ class Profile:
     realisation_err: np.ndarray | None = None  # noise of the flow a recording follows
 
 
-def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int) -> None:
+# how far omega may exceed the drive beyond 3 of its standard errors before a profile is
+# taken for misread: the grains are carried by the drive, never faster
+DRIVE_TOLERANCE = 0.02
+
+
+def check_drive(r: np.ndarray, omega_norm: np.ndarray, err: np.ndarray | None, where: str,
+                causes: str) -> None:
+    """Refuse a profile whose omega exceeds the drive Omega beyond its errors, naming the
+    likely `causes`."""
+    sigma = np.zeros_like(omega_norm) if err is None else np.nan_to_num(err, nan=0.0)
+    excess = omega_norm - 1 - DRIVE_TOLERANCE - 3 * sigma
+    if np.nanmax(excess, initial=-np.inf) > 0:
+        k = int(np.nanargmax(excess))
+        raise InputError(f"{where}: omega reaches {omega_norm[k]:.3f} Omega at r = {r[k]:.1f} "
+                         f"mm, faster than the drive beyond its errors; {causes}")
+
+
+def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int,
+                  omega: float | None = None) -> None:
     """One clear error for a profile that cannot be fitted."""
     name = p.source
     if p.r.ndim != 1 or p.omega_norm.shape != p.r.shape:
@@ -48,6 +66,10 @@ def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int) -
                          f"[{r_inner:g}, {r_outer:g}] mm (cell.r_inner, cell.r_outer)")
     if p.omega_norm_err is not None and np.any(p.omega_norm_err < 0):
         raise InputError(f"{name}: negative values in omega_err")
+    if omega is not None:
+        check_drive(p.r, p.omega_norm, p.omega_norm_err, name,
+                    f"is cell.omega = {omega:g} rad/s this profile's drive, and is its omega "
+                    "in rad/s (a table of omega/Omega read as rad/s looks like this)?")
 
 
 def _from_csv(path: Path, omega: float) -> Profile:

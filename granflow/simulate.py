@@ -26,7 +26,7 @@ from granflow.band import (
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.context import RunContext, check_memory
 from granflow.executor import open_executor
-from granflow.store import Provenance, linked_nxdata, put, save_figure, write_result
+from granflow.store import Provenance, linked_nxdata, put, result_set
 
 log = logging.getLogger(__name__)
 
@@ -104,13 +104,14 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
 
     out_dir = Path(out_dir)
     path = out_dir / "simulate.h5"
-    with write_result(path, "simulate", prov) as f:
-        _write(f, cfg, sweep, results, seconds)
-    save_figure(plots.simulate_profiles(sweep.mu_rel, sweep.fill_height, results),
-                out_dir / "simulate.png")
-    if m["field"] and not m["deterministic"]:
-        save_figure(plots.simulate_fields(sweep.mu_rel, sweep.fill_height, results),
-                    out_dir / "simulate_field.png")
+    with result_set(out_dir, ("simulate.h5", "simulate.png", "simulate_field.png")) as rs:
+        with rs.h5("simulate.h5", "simulate", prov) as f:
+            _write(f, cfg, sweep, results, seconds)
+        rs.figure(plots.simulate_profiles(sweep.mu_rel, sweep.fill_height, results),
+                  "simulate.png")
+        if m["field"] and not m["deterministic"]:
+            rs.figure(plots.simulate_fields(sweep.mu_rel, sweep.fill_height, results),
+                      "simulate_field.png")
     log.info("wrote %s", path)
     return path
 

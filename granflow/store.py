@@ -15,6 +15,7 @@ import os
 import platform
 import re
 import shutil
+import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,6 +127,27 @@ def atomic_path(final: Path, clean: bool = True) -> Iterator[Path]:
             tmp.unlink()
 
 
+def check_output_dir(out_dir: Path) -> None:
+    """Refuse, before any work, an output folder that cannot be made or written into (a
+    path through a file, a read-only place); creates nothing."""
+    out_dir = Path(out_dir)
+    probe = out_dir
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        what = "is a file" if probe == out_dir else f"lies under the file {probe}"
+        raise InputError(f"cannot write results into {out_dir}: it {what}")
+    try:
+        fd, name = tempfile.mkstemp(prefix=".granflow-probe-", dir=probe)
+    except OSError as exc:
+        raise InputError(f"cannot write results into {out_dir}: {probe} is not writable "
+                         f"({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(name)
+
+
 @contextlib.contextmanager
 def locked(directory: Path) -> Iterator[None]:
     """Hold `directory`'s lock (flock on its .lock file) for the block: a second run on the
@@ -179,6 +201,76 @@ def write_result(path: Path, stage: str, prov: Provenance) -> Iterator[h5py.File
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         _write_provenance(f, stage, prov)
         yield f
+
+
+class ResultSet:
+    """The files of one result (HDF5, CSV, figures), each written to a temporary beside its
+    final name and all renamed into place together once every one is complete: an
+    interrupted or failed run leaves the earlier set whole (or none), never new data beside
+    an old figure. Members of the set this run does not write (`members`) are removed at
+    the commit, so that no figure of an earlier run is left beside the new data."""
+
+    def __init__(self, out_dir: Path, members: tuple[str, ...] = ()):
+        self.dir = Path(out_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        remove_dead_temporaries(self.dir)
+        self.members = members
+        self.pending: dict[str, Path] = {}
+
+    def path(self, name: str) -> Path:
+        """The temporary to write member `name` to."""
+        tmp = temporary_name(self.dir / name)
+        self.pending[name] = tmp
+        return tmp
+
+    @contextlib.contextmanager
+    def h5(self, name: str, stage: str, prov: Provenance) -> Iterator[h5py.File]:
+        with h5py.File(self.path(name), "w") as f:
+            _write_provenance(f, stage, prov)
+            yield f
+
+    def csv(self, name: str, table) -> None:
+        table.to_csv(self.path(name), index=False, float_format="%.8g")
+
+    def figure(self, fig, name: str) -> None:
+        import matplotlib.pyplot as plt
+
+        fig.savefig(self.path(name), format="png", dpi=120)
+        plt.close(fig)
+
+    def commit(self) -> None:
+        for tmp in self.pending.values():
+            _fsync(tmp)
+        replaced = [n for n in self.pending if (self.dir / n).exists()]
+        if replaced:
+            log.warning("replacing the earlier %s in %s", ", ".join(replaced), self.dir)
+        for name, tmp in self.pending.items():
+            os.replace(tmp, self.dir / name)
+        for name in set(self.members) - set(self.pending):
+            stale = self.dir / name
+            if stale.exists():
+                log.info("removing %s of the earlier result", stale)
+                stale.unlink()
+        _fsync(self.dir, directory=True)
+        self.pending = {}
+
+    def discard(self) -> None:
+        for tmp in self.pending.values():
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+        self.pending = {}
+
+
+@contextlib.contextmanager
+def result_set(out_dir: Path, members: tuple[str, ...] = ()) -> Iterator[ResultSet]:
+    """A ResultSet committed when the block ends, discarded if it raises (Ctrl-C too)."""
+    rs = ResultSet(out_dir, members)
+    try:
+        yield rs
+    except BaseException:
+        rs.discard()
+        raise
+    rs.commit()
 
 
 def put(group: h5py.Group, name: str, data, units: str, **attrs) -> h5py.Dataset:

@@ -43,6 +43,21 @@ def test_chain_end_to_end(tmp_path):
         assert f"src='{png}'" in page, png
         assert (runs / "report" / png).stat().st_size > 0
     assert "rendered with" in page and "<td>0.6</td>" in page
+    # every file a viewer opens shows its data: valid NXdata, as silx reads it
+    from silx.io import nxdata
+
+    def nxdata_groups(f):
+        found = []
+        f.visititems(lambda name, obj: found.append(obj) if isinstance(obj, h5py.Group)
+                     and obj.attrs.get("NX_class") == "NXdata" else None)
+        return found
+
+    for path in sorted(runs.rglob("*.h5")):
+        with h5py.File(path) as f:
+            groups = nxdata_groups(f)
+            assert groups and nxdata.get_default(f) is not None, path
+            for g in groups:
+                assert nxdata.is_valid_nxdata(g), f"{path}:{g.name}"
 
 
 def test_report_of_a_missing_directory_is_refused(tmp_path):

@@ -6,6 +6,7 @@ import pytest
 from scenes import QUIET, render
 
 from granflow import config
+from granflow.errors import InputError
 from granflow.frames.truth import ring_truth
 from granflow.piv import stage
 
@@ -86,8 +87,8 @@ def test_auto_finds_an_off_centre_axis(tmp_path):
 
 def test_what_cannot_be_measured_is_flagged(tmp_path):
     flat = render(tmp_path / "flat", "synth.contrast=0", "synth.frames=20")
-    m = measure(flat, tmp_path / "a")
-    assert np.all(m["flag"] & 1) and np.all(np.isnan(m["omega"]))
+    with pytest.raises(InputError, match="no ring could be measured"):  # never a NaN profile
+        measure(flat, tmp_path / "a")
     # 2 frames/s: the inner rings move ~20 px between frames, beyond the search range
     fast = render(tmp_path / "fast", "camera.fps=2", "synth.frames=20")
     m = measure(fast, tmp_path / "b", "piv.max_shift=8")

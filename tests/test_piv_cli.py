@@ -33,12 +33,13 @@ def test_synth_writes_frames_video_and_pngs(small):
 
 @pytest.mark.parametrize("source", ["frames.h5", "frames.mkv", "frames_png"])
 def test_piv_reads_every_form_of_the_same_recording(small, tmp_path, source):
-    # the video and PNGs carry no metadata: give scale and axis
+    # the PNGs carry no metadata, the video only its frame rate: give scale, axis, rate
     with h5py.File(small / "frames.h5") as f:
         cx, cy = f.attrs["center_px"]
     result = CliRunner().invoke(main, ["piv", str(small / source), "-o", str(tmp_path), "-q",
                                        "--set", "camera.mm_per_px=0.5", "--set",
-                                       f"camera.center_px=[{cx},{cy}]"])
+                                       f"camera.center_px=[{cx},{cy}]", "--set",
+                                       "camera.fps=60"])
     assert result.exit_code == 0, result.output
     table = pd.read_csv(tmp_path / "profile.csv")
     assert list(table.columns[:3]) == ["r_mm", "omega", "omega_err"]
@@ -68,14 +69,16 @@ def test_piv_refuses_bad_recordings(small, tmp_path, rng):
     with h5py.File(small / "frames.h5") as f, h5py.File(two, "w") as g:
         g["frames"] = f["frames"][:2]
         g["frames"].attrs["mm_per_px"] = 0.5
+        g["frames"].attrs["fps"] = 60.0
     assert "at least 3" in _bad(tmp_path, two)
     frames = small / "frames.h5"
     assert "outside" in _bad(tmp_path, frames, "--set", "camera.center_px=[5000,10]")
-    assert "leaves the" in _bad(tmp_path, frames, "--set", "camera.mm_per_px=0.1")
+    assert "disagrees with the walls" in _bad(tmp_path, frames, "--set", "camera.mm_per_px=0.1")
     noise = tmp_path / "noise.h5"
     with h5py.File(noise, "w") as g:
         g["frames"] = (rng.random((5, 420, 420)) * 255).astype(np.uint8)
-    assert "auto found no cell" in _bad(tmp_path, noise, "--set", "camera.mm_per_px=0.5")
+    assert "found no cell" in _bad(tmp_path, noise, "--set", "camera.mm_per_px=0.5",
+                                   "--set", "camera.fps=60")
 
 
 def test_mixed_frame_sizes_are_refused_midway(small, tmp_path):
@@ -88,7 +91,7 @@ def test_mixed_frame_sizes_are_refused_midway(small, tmp_path):
             cv2.imwrite(str(folder / f"{k}.png"), f["frames"][k] if k < 4 else f["frames"][k][:-8])
         cx, cy = f.attrs["center_px"]
     msg = _bad(tmp_path, folder, "--set", "camera.mm_per_px=0.5", "--set",
-               f"camera.center_px=[{cx},{cy}]")
+               f"camera.center_px=[{cx},{cy}]", "--set", "camera.fps=60")
     assert "frame 4" in msg
 
 

@@ -32,7 +32,7 @@ from granflow.fit.mu_rel import (
     joint_mu_rel,
 )
 from granflow.profiles import Profile, check_profile, read_profile
-from granflow.store import Provenance, mark_nxdata, put, save_figure, write_result
+from granflow.store import Provenance, mark_nxdata, put, result_set
 from granflow.zones import (
     CONTRACT_NAMES,
     FORMS,
@@ -122,7 +122,7 @@ def load_items(specs: list[str], cfg: dict, n_params: int) -> list[Item]:
                                fill_height=h)
         if "H" not in over and profile.fill_height is not None:
             h = profile.fill_height
-        check_profile(profile, c["r_inner"], c["r_outer"], n_params)
+        check_profile(profile, c["r_inner"], c["r_outer"], n_params, omega)
         if round(h / cfg["model"]["cell_size"]) < 2:
             raise InputError(f"{spec}: H = {h:g} mm is less than two lattice cells")
         items.append(Item(profile, h, omega, over.get("d_wall", c["d_wall"]),
@@ -212,13 +212,16 @@ def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
                       threads=executor.workers, seeds=[cfg["model"]["seed"]],
                       executor=executor.kind, scheduler=executor.address)
     path = out_dir / "fit.h5"
-    with write_result(path, "fit", prov) as f:
-        _write(f, cfg, results, series, seconds)
-    save_figure(plots.fit_profiles(results, cfg["cell"]["r_inner"], cfg["cell"]["r_outer"]),
-                out_dir / "fit.png")
-    if series is not None:
-        _write_series_csv(out_dir / "series.csv", series)
-        save_figure(plots.fit_series(series), out_dir / "series.png")
+    with result_set(out_dir, ("fit.h5", "fit.png", "series.csv", "series.png")) as rs:
+        with rs.h5("fit.h5", "fit", prov) as f:
+            _write(f, cfg, results, series, seconds)
+        rs.figure(plots.fit_profiles(results, cfg["cell"]["r_inner"], cfg["cell"]["r_outer"]),
+                  "fit.png")
+        if series is not None:
+            import pandas as pd
+
+            rs.csv("series.csv", pd.DataFrame(series.table))
+            rs.figure(plots.fit_series(series), "series.png")
     log.info("wrote %s", path)
     return path
 
@@ -321,15 +324,6 @@ def _joint(material: str, results: list[Result]) -> JointFit:
                     "another cell?", material, joint.p_constant,
                     results[members[worst]].item.profile.source, joint.pulls[worst])
     return joint
-
-
-def _write_series_csv(path: Path, series: Series) -> None:
-    import pandas as pd
-
-    from granflow.store import atomic_path
-
-    with atomic_path(path) as tmp:
-        pd.DataFrame(series.table).to_csv(tmp, index=False, float_format="%.8g")
 
 
 # ------------------------------------------------------------------------------ writing

@@ -1,17 +1,23 @@
 """Streaming readers for recordings: video files (any codec OpenCV reads), a folder or glob of
-images (PNG, TIFF, BMP, JPEG; 8 or 16 bit; colour turned to grey), multi-page TIFF, and an
-HDF5 dataset (`file.h5`, or `file.h5:/path/to/dataset`).
+images (PNG, TIFF, BMP, JPEG; 8 or 16 bit; colour turned to grey), multi-page and ImageJ/OME
+TIFF (tifffile), an HDF5 dataset (`file.h5`, or `file.h5:/path/to/dataset`), and from Python
+any sequence of frames (a list, a numpy array, a pims reader).
 
 Frames are yielded one at a time as grey images in their own type (uint8, uint16 or
 float32; converted once, later, where arithmetic needs it), so memory stays flat however
-long the recording is. Every problem is an InputError naming the file.
+long the recording is. Numbered files are taken in numeric order (img2 before img10). What a
+recording says of its own calibration (frame rate, pixel size, axis) is read into FrameInfo
+and checked; every problem is an InputError naming the file.
 """
 
 from __future__ import annotations
 
 import glob as globmod
 import logging
-from collections.abc import Iterator
+import math
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +29,25 @@ log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = {".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg"}
 HDF5_SUFFIXES = {".h5", ".hdf5", ".hdf", ".nxs"}
+
+
+def natural_key(path: Path) -> list:
+    """Sort key that orders numbered names as numbers: img2 < img10 (text order puts
+    img10 first, and a recording read out of order is silently wrong)."""
+    return [int(part) if part.isdigit() else part.lower()
+            for part in re.split(r"(\d+)", path.name)]
+
+
+def _positive(value, what: str, where: str) -> float:
+    """A calibration value a file records: a finite positive number, or an InputError."""
+    try:
+        number = float(value.item() if hasattr(value, "item") else value)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: its {what} attribute is not a number ({value!r})") from None
+    if not math.isfinite(number) or number <= 0:
+        raise InputError(f"{where}: its {what} attribute must be a positive number, got "
+                         f"{number!r}")
+    return number
 
 
 @dataclass
@@ -126,25 +151,122 @@ class ImageSequence(FrameSource):
             yield _grey(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), str(path))
 
 
-class MultiPageTiff(FrameSource):
-    def __init__(self, path: Path, count: int):
-        import cv2
+# length units TIFF metadata uses, in mm
+_LENGTH_MM = {"nm": 1e-6, "um": 1e-3, "\u00b5m": 1e-3, "\u03bcm": 1e-3, "micron": 1e-3,
+              "microns": 1e-3, "mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4}
+_TIME_S = {"s": 1.0, "sec": 1.0, "second": 1.0, "seconds": 1.0, "ms": 1e-3, "msec": 1e-3,
+           "us": 1e-6, "\u00b5s": 1e-6, "min": 60.0}
+
+
+class TiffStack(FrameSource):
+    """A TIFF through tifffile: read page by page (streamed), with the frame interval and
+    pixel size of ImageJ and OME metadata. Plain TIFF resolution tags are not trusted (most
+    writers put 72 dpi there whatever the optics)."""
+
+    def __init__(self, path: Path):
+        import tifffile
 
         self.path = path
-        ok, pages = cv2.imreadmulti(str(path), start=0, count=1, flags=cv2.IMREAD_UNCHANGED)
-        if not ok or not pages:
-            raise InputError(f"cannot read TIFF {path}")
-        self.info = FrameInfo(_grey(pages[0], str(path)).shape, count, description=str(path))
+        try:
+            with tifffile.TiffFile(path) as tif:
+                series = tif.series[0]
+                axes, shape = series.axes, series.shape
+                fps, mm = self._calibration(tif)
+        except (OSError, ValueError, IndexError, tifffile.TiffFileError) as exc:
+            raise InputError(f"cannot read TIFF {path}: {exc}") from None
+        plane = [n for a, n in zip(axes, shape, strict=True) if a in "YX"]
+        if len(plane) != 2:
+            raise InputError(f"{path}: a TIFF of axes {axes} has no Y, X image plane")
+        count = math.prod(n for a, n in zip(axes, shape, strict=True) if a not in "YXS")
+        self.info = FrameInfo((plane[0], plane[1]), count, fps, mm, description=str(path))
+
+    def _calibration(self, tif) -> tuple[float | None, float | None]:
+        where = str(self.path)
+        if tif.is_imagej:
+            meta = tif.imagej_metadata or {}
+            fps = None
+            if meta.get("finterval"):
+                unit = _TIME_S.get(str(meta.get("tunit", "sec")).lower(), 1.0)
+                fps = 1.0 / (_positive(meta["finterval"], "ImageJ finterval", where) * unit)
+            mm = None
+            tag = tif.pages[0].tags.get("XResolution")
+            unit = _LENGTH_MM.get(str(meta.get("unit", "")).lower())
+            if tag is not None and unit is not None:
+                num, den = tag.value
+                if num > 0 and den > 0:
+                    mm = unit * den / num
+            return fps, mm
+        if tif.is_ome:
+            try:
+                root = ET.fromstring(tif.ome_metadata)
+            except ET.ParseError as exc:
+                raise InputError(f"{where}: its OME-XML cannot be parsed ({exc})") from None
+            pixels = next((e for e in root.iter() if e.tag.endswith("}Pixels")
+                           or e.tag == "Pixels"), None)
+            if pixels is None:
+                return None, None
+            fps = mm = None
+            if pixels.get("TimeIncrement"):
+                unit = _TIME_S.get(pixels.get("TimeIncrementUnit", "s"), 1.0)
+                fps = 1.0 / (_positive(pixels.get("TimeIncrement"), "OME TimeIncrement",
+                                       where) * unit)
+            if pixels.get("PhysicalSizeX"):
+                unit = _LENGTH_MM.get(pixels.get("PhysicalSizeXUnit", "\u00b5m"))
+                if unit is None:
+                    raise InputError(f"{where}: OME PhysicalSizeXUnit "
+                                     f"{pixels.get('PhysicalSizeXUnit')!r} is not a length "
+                                     "granflow knows")
+                mm = _positive(pixels.get("PhysicalSizeX"), "OME PhysicalSizeX", where) * unit
+            return fps, mm
+        return None, None
 
     def _frames(self):
-        import cv2
+        import tifffile
 
+        with tifffile.TiffFile(self.path) as tif:
+            series = tif.series[0]
+            if len(series.pages) == self.info.count:  # one page per frame: streamed
+                for k, page in enumerate(series.pages):
+                    yield _grey(_as_bgr(page.asarray()), f"{self.path} page {k}")
+                return
+            # pages not stored one per frame (ImageJ hyperstacks over 4 GB, planar colour):
+            # a memory map where possible, else the whole series
+            try:
+                data = series.asarray(out="memmap")
+            except ValueError:
+                data = series.asarray()
+            plane = sum(a in "YXS" for a in series.axes)
+            data = data.reshape((self.info.count,) + data.shape[-plane:])
+            for k in range(self.info.count):
+                yield _grey(_as_bgr(np.asarray(data[k])), f"{self.path} frame {k}")
+
+
+def _as_bgr(img: np.ndarray) -> np.ndarray:
+    """tifffile gives colour as RGB(A) samples last; _grey expects OpenCV's BGR order."""
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        return img[:, :, [2, 1, 0] + ([3] if img.shape[2] == 4 else [])]
+    return img
+
+
+class ArrayFrames(FrameSource):
+    """Any sequence of 2-D frames from Python: a list, a (T, Y, X) array, a pims reader."""
+
+    def __init__(self, frames: Sequence, description: str = "frames given in Python",
+                 fps: float | None = None, mm_per_px: float | None = None):
+        try:
+            count = len(frames)
+        except TypeError:
+            raise InputError("frames must be a sequence with a length (a list, an array, a "
+                             "pims reader)") from None
+        if count == 0:
+            raise InputError(f"{description}: no frames")
+        self.frames = frames
+        first = _grey(np.asarray(frames[0]), f"{description} frame 0")
+        self.info = FrameInfo(first.shape, count, fps, mm_per_px, description=description)
+
+    def _frames(self):
         for k in range(self.info.count):
-            ok, pages = cv2.imreadmulti(str(self.path), start=k, count=1,
-                                        flags=cv2.IMREAD_UNCHANGED)
-            if not ok or not pages:
-                raise InputError(f"cannot read page {k} of {self.path}")
-            yield _grey(pages[0], f"{self.path} page {k}")
+            yield _grey(np.asarray(self.frames[k]), f"{self.info.description} frame {k}")
 
 
 class HDF5Frames(FrameSource):
@@ -162,14 +284,23 @@ class HDF5Frames(FrameSource):
                     raise InputError(f"{path}:{name} must be (frames, rows, columns), "
                                      f"has shape {ds.shape}")
                 attrs = {**f.attrs, **ds.attrs}
+                where = f"{path}:{name}"
                 centre = attrs.get("center_px")
+                if centre is not None:
+                    try:
+                        centre = tuple(float(v) for v in np.asarray(centre, float).ravel())
+                    except (TypeError, ValueError):
+                        centre = ()
+                    if len(centre) != 2 or not all(map(math.isfinite, centre)):
+                        raise InputError(f"{where}: its center_px attribute must be [x, y] "
+                                         f"in pixels, got {attrs['center_px']!r}")
                 self.name = name
                 self.info = FrameInfo(
                     (int(ds.shape[1]), int(ds.shape[2])), int(ds.shape[0]),
-                    float(attrs["fps"]) if "fps" in attrs else None,
-                    float(attrs["mm_per_px"]) if "mm_per_px" in attrs else None,
-                    tuple(float(v) for v in centre) if centre is not None else None,
-                    description=f"{path}:{name}")
+                    _positive(attrs["fps"], "fps", where) if "fps" in attrs else None,
+                    _positive(attrs["mm_per_px"], "mm_per_px", where)
+                    if "mm_per_px" in attrs else None,
+                    centre, description=where)
         except OSError as exc:
             raise InputError(f"cannot read HDF5 file {path}: {exc}") from None
 
@@ -196,22 +327,27 @@ class HDF5Frames(FrameSource):
                 yield _grey(ds[k], f"{self.path}:{self.name} frame {k}")
 
 
-def open_frames(spec: str | Path) -> FrameSource:
+def open_frames(spec) -> FrameSource:
     """The frame source named by `spec`: a video, an image folder or glob, a (multi-page)
-    TIFF, or an HDF5 file (optionally FILE:/DATASET)."""
-    import cv2
-
+    TIFF, or an HDF5 file (optionally FILE:/DATASET); or, from Python, a FrameSource or any
+    sequence of frames. A path that exists is taken as it is, even with [ or * in its name."""
+    if isinstance(spec, FrameSource):
+        return spec
+    if not isinstance(spec, str | Path):
+        return ArrayFrames(spec)
     text = str(spec)
-    if any(ch in text for ch in "*?["):
-        files = sorted(Path(p) for p in globmod.glob(text)
-                       if Path(p).suffix.lower() in IMAGE_SUFFIXES)
-        return ImageSequence(files, f"images matching {text}")
     dataset = None
-    if ":" in text and Path(text.split(":", 1)[0]).suffix.lower() in HDF5_SUFFIXES:
+    if (not Path(text).exists() and ":" in text
+            and Path(text.split(":", 1)[0]).suffix.lower() in HDF5_SUFFIXES):
         text, dataset = text.split(":", 1)
     path = Path(text)
+    if not path.exists() and any(ch in text for ch in "*?["):
+        files = sorted((Path(p) for p in globmod.glob(text)
+                        if Path(p).suffix.lower() in IMAGE_SUFFIXES), key=natural_key)
+        return ImageSequence(files, f"images matching {text}")
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        files = sorted((p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                       key=natural_key)
         return ImageSequence(files, f"folder {path}")
     if not path.is_file():
         raise InputError(f"no such recording: {path}")
@@ -219,9 +355,7 @@ def open_frames(spec: str | Path) -> FrameSource:
     if suffix in HDF5_SUFFIXES:
         return HDF5Frames(path, dataset)
     if suffix in (".tif", ".tiff"):
-        count = cv2.imcount(str(path))
-        if count > 1:
-            return MultiPageTiff(path, count)
+        return TiffStack(path)
     if suffix in IMAGE_SUFFIXES:
         return ImageSequence([path], str(path))
     return VideoSource(path)

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import erfc
 
+from granflow.context import check_memory
 from granflow.errors import InputError
 from granflow.frames import _render
 from granflow.profiles import read_profile
@@ -37,6 +38,7 @@ log = logging.getLogger(__name__)
 
 BACKGROUND = {"annulus": 0.08, "inner_top": 0.55, "rim": 0.30, "wall": 0.04}
 BEAD_LEVEL = 0.8  # mean bead brightness; synth.contrast scales every departure from it
+MAX_SIZE_PX = 20000  # as synth.size_px
 
 
 def _contrast_levels(contrast: float) -> tuple[float, float]:
@@ -164,9 +166,18 @@ def _truth(cfg, r, radius, value, omega, omega_norm):
 def build_scene(cfg: dict) -> Scene:
     c, s, cam = cfg["cell"], cfg["synth"], cfg["camera"]
     mm = cam["mm_per_px"]
+    if mm == "auto":
+        raise InputError('synth draws at a scale it is given: camera.mm_per_px = "auto" is '
+                         "for measuring recordings")
     offset = s["center_offset_px"]
     rim = 6.0  # mm of the outer rim shown
     size = s["size_px"] or int(math.ceil(2 * (c["r_outer"] + rim) / mm + 2 * max(map(abs, offset))))
+    if size > MAX_SIZE_PX:
+        raise InputError(f"at camera.mm_per_px = {mm:g} the cell is {size} px across, more than "
+                         f"the {MAX_SIZE_PX} px synth draws; use a larger scale")
+    # a frame's working arrays: background, illumination, radius, coordinates, the image
+    check_memory(12 * 4 * size * size, cfg["run"]["memory_fraction"],
+                 "use a larger camera.mm_per_px or a smaller synth.size_px")
     centre = ((size - 1) / 2 + offset[0], (size - 1) / 2 + offset[1])
     if (c["r_outer"] / mm > min(centre[0], centre[1], size - 1 - centre[0], size - 1 - centre[1])):
         raise InputError(f"the cell (R_o = {c['r_outer'] / mm:.0f} px) does not fit into a "
@@ -268,7 +279,7 @@ def run(cfg: dict, out_dir: Path, ctx) -> Path:
     import cv2
 
     from granflow import config as config_mod
-    from granflow.store import Provenance, atomic_path, put, write_result
+    from granflow.store import Provenance, atomic_path, linked_nxdata, put, write_result
 
     s = cfg["synth"]
     scene = build_scene(cfg)
@@ -316,6 +327,8 @@ def run(cfg: dict, out_dir: Path, ctx) -> Path:
                 cv2.imwrite(str(png_dir / f"frame_{k:05d}.png"), img)
             bar.advance()
         bar.close()
+        # viewers open the recording as an image stack (frame, y, x)
+        linked_nxdata(f, "movie", "frames", [".", ".", "."], title="rendered frames")
         g = f.create_group("truth")
         g.attrs["definition"] = ("omega averaged over the grains covering r, weighted by "
                                  "each grain's gradient energy along the circle r; average "

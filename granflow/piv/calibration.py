@@ -1,11 +1,26 @@
-"""Finding the cell's axis in a recording ("auto"), from its walls.
+"""Finding the cell's axis and scale in a recording, from its walls.
 
 The mean of the first frames washes the moving beads into a smooth annulus while the walls
 stay sharp circles. OpenCV's Hough transform finds a first circle near the expected outer
 radius; then, along 720 rays from that centre, the strongest radial edge within +-12 % of
 each wall's expected radius is located to sub-pixel precision, and a circle is fitted to
-those edge points with outliers trimmed. Both walls share the centre; their fits are
-averaged with weights (points kept / residual^2).
+those edge points with outliers trimmed. Rays that leave the frame are dropped, so a wall
+cut by the frame's edge is fitted over its visible arc. Both walls share the centre; their
+fits are averaged with weights (points kept / residual^2).
+
+The walls' radii in pixels against the cell's radii in mm measure the scale. A wall is a
+band (a rim, a glued layer) with two edges, and the strongest edge need not be the one the
+grains touch; so each wall's radius is read from the mean frame averaged around the axis:
+where, coming from the annulus, the level crosses half way from the annulus's to the wall
+band's. Grains touching a wall cover little of it at first (a disc of diameter d touching
+it covers half its chord at 0.07 d from it; shading adds to that), so the crossing lies
+about 0.1 d inside the annulus (0.11-0.13 d measured on rendered scenes at 0.1-0.5 mm/px):
+that offset is taken off, and the scale is given an error of 0.05 d per wall. A wall whose
+crossing is not found keeps its strongest edge, with an error of half a bead.
+
+Where the expected radii find no walls, the search is repeated over scales up to 4x either
+way, and only a pair of walls whose ratio is the cell's is taken for the cell. Walls that
+are ellipses (a tilted camera, frames stretched by their writer) are measured as such.
 """
 
 from __future__ import annotations
@@ -22,12 +37,44 @@ from granflow.errors import InputError
 log = logging.getLogger(__name__)
 
 
+# where the grains' half-level crossing sits from a wall, and how well it is known, in bead
+# diameters; a strongest edge that is not the grains' is known to half a bead
+GRAIN_EDGE_OFFSET_D = 0.1
+GRAIN_EDGE_SYSTEMATIC_D = 0.05
+STRONGEST_EDGE_SYSTEMATIC_D = 0.5
+
+
 @dataclass
 class AxisFit:
     center_px: tuple[float, float]
     r_inner_px: float
     r_outer_px: float
     residual_px: float  # rms distance of the kept edge points from their circle
+    r_inner_err_px: float = math.nan  # standard errors of the radii
+    r_outer_err_px: float = math.nan
+    grain_edges: tuple[bool, bool] = (False, False)  # each radius is the grains' crossing
+    axis_ratio: float = math.nan  # the walls as ellipses: minor / major axis
+    major_angle_deg: float = math.nan  # direction of the major axis, image x towards y
+
+    def scale(self, r_inner: float, r_outer: float, d_bulk: float) -> tuple[float, float]:
+        """mm per px and its standard error, from the walls found and the cell's radii."""
+        values, errors = [], []
+        for r_mm, r_px, err_px, grains, side in (
+                (r_inner, self.r_inner_px, self.r_inner_err_px, self.grain_edges[0], 1),
+                (r_outer, self.r_outer_px, self.r_outer_err_px, self.grain_edges[1], -1)):
+            if math.isfinite(r_px):
+                if grains:
+                    r_mm += side * GRAIN_EDGE_OFFSET_D * d_bulk
+                systematic = (GRAIN_EDGE_SYSTEMATIC_D if grains
+                              else STRONGEST_EDGE_SYSTEMATIC_D) * d_bulk / r_mm
+                values.append(r_mm / r_px)
+                errors.append(r_mm / r_px * math.hypot(err_px / r_px, systematic))
+        w = 1 / np.square(errors)
+        value = float(np.sum(w * np.array(values)) / w.sum())
+        err = float(1 / math.sqrt(w.sum()))
+        if len(values) == 2:  # walls that disagree widen the error to their spread
+            err = max(err, abs(values[0] - values[1]) / 2)
+        return value, err
 
 
 def mean_frame(frames: Iterable[np.ndarray], n: int) -> np.ndarray:
@@ -86,23 +133,35 @@ def _robust_circle(x, y):
         keep = np.abs(resid) < 3 * scale
     cx, cy, r = _fit_circle(x[keep], y[keep])
     resid = np.hypot(x[keep] - cx, y[keep] - cy) - r
-    return cx, cy, r, float(np.sqrt(np.mean(resid**2))), int(keep.sum())
+    rms = float(np.sqrt(np.mean(resid**2)))
+    # the radius of a circle through n points of scatter rms is known to about rms/sqrt(n)
+    # (doubled over a short arc, where centre and radius trade off)
+    span = np.ptp(np.unwrap(np.sort(np.arctan2(y[keep] - cy, x[keep] - cx))))
+    return cx, cy, r, rms, int(keep.sum()), rms / math.sqrt(keep.sum()) * (
+        1.0 if span > 1.5 * math.pi else 2.0)
 
 
 def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
     import cv2
 
     ny, nx = mean.shape
-    lo, hi = float(np.percentile(mean, 1)), float(np.percentile(mean, 99))
-    img8 = np.clip((mean - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
+    # on a copy reduced so that the wall is about 150 px in radius: a start needs no more
+    # than a few pixels, and the transform's cost grows with the radius
+    shrink = max(1, int(r_outer_px / 150))
+    small = cv2.resize(mean, (max(1, nx // shrink), max(1, ny // shrink)),
+                       interpolation=cv2.INTER_AREA) if shrink > 1 else mean
+    lo, hi = float(np.percentile(small, 1)), float(np.percentile(small, 99))
+    img8 = np.clip((small - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
     img8 = cv2.GaussianBlur(img8, (0, 0), 2.0)
-    circles = cv2.HoughCircles(img8, cv2.HOUGH_GRADIENT, dp=2, minDist=max(nx, ny),
-                               param1=60, param2=20, minRadius=int(0.9 * r_outer_px),
-                               maxRadius=int(1.1 * r_outer_px) + 1)
+    r_small = r_outer_px / shrink
+    circles = cv2.HoughCircles(img8, cv2.HOUGH_GRADIENT, dp=2, minDist=max(img8.shape),
+                               param1=60, param2=20, minRadius=int(0.9 * r_small),
+                               maxRadius=int(1.1 * r_small) + 1)
     if circles is not None:
-        return float(circles[0, 0, 0]), float(circles[0, 0, 1])
-    log.info("auto axis: no Hough circle near R_o = %.0f px; starting from the frame centre",
-             r_outer_px)
+        return ((float(circles[0, 0, 0]) + 0.5) * shrink - 0.5,
+                (float(circles[0, 0, 1]) + 0.5) * shrink - 0.5)
+    log.debug("auto axis: no Hough circle near R_o = %.0f px; starting from the frame centre",
+              r_outer_px)
     return (nx - 1) / 2, (ny - 1) / 2
 
 
@@ -131,6 +190,182 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         weights = np.array([f[4] / max(f[3], 0.05) ** 2 for f in kept])
         cx = float(np.average([f[0] for f in kept], weights=weights))
         cy = float(np.average([f[1] for f in kept], weights=weights))
-    return AxisFit((cx, cy), fits["inner"][2] if "inner" in fits else math.nan,
-                   fits["outer"][2] if "outer" in fits else math.nan,
-                   float(np.mean([f[3] for f in fits.values()])))
+    nan = (math.nan,) * 6
+    inner, outer = fits.get("inner", nan), fits.get("outer", nan)
+    (r_in, in_ok, in_pts), (r_out, out_ok, out_pts) = _grain_edges(
+        smooth, (cx, cy), inner[2], outer[2], r_inner_px, r_outer_px)
+    ratio, angle = _ellipse([in_pts, out_pts])
+    return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
+                   inner[5], outer[5], (in_ok, out_ok), ratio, angle)
+
+
+def _ellipse(walls: list[np.ndarray]) -> tuple[float, float]:
+    """(minor / major axis, direction of the major axis in degrees, image x towards y) of
+    the walls' grain-edge points: each wall fitted as an ellipse (Fitzgibbon's direct fit)
+    if it is seen all round (an ellipse from an arc trades its axes against its centre),
+    their ellipticities averaged as vectors at twice the axis angle, weighted by precision
+    (points x (radius / scatter)^2). A tilted camera, or frames stretched by their writer,
+    turns the walls' circles into ellipses."""
+    import cv2
+
+    total, weight = np.zeros(2), 0.0
+    for pts in walls:
+        if pts.shape[0] < 30:
+            continue
+        centre = pts.mean(axis=0)
+        angles = np.sort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
+        if np.max(np.diff(np.append(angles, angles[0] + 2 * np.pi))) > 0.1 * np.pi:
+            continue
+        (ex, ey), (w, h), angle = cv2.fitEllipseDirect(pts.astype(np.float32))
+        if not (w > 0 and h > 0):
+            continue
+        # OpenCV's angle is that of the first axis (width); point it along the major one
+        major = math.radians(angle if w >= h else angle + 90.0)
+        e = 1 - min(w, h) / max(w, h)
+        scatter = np.std(np.hypot(pts[:, 0] - ex, pts[:, 1] - ey) - 0.25 * (w + h))
+        precision = pts.shape[0] * (0.5 * max(w, h) / max(scatter, 0.05)) ** 2
+        total += precision * e * np.array([math.cos(2 * major), math.sin(2 * major)])
+        weight += precision
+    if weight == 0:
+        return math.nan, math.nan
+    mean = total / weight
+    return 1 - float(np.hypot(*mean)), math.degrees(0.5 * math.atan2(mean[1], mean[0])) % 180
+
+
+def _crossing(level: np.ndarray, radii: np.ndarray, r_fit: float, ref: float,
+              inward: bool) -> float:
+    """Where `level` (over `radii`), coming from the annulus (level `ref`), crosses half
+    way to the wall band: the level farthest from ref within 5 % of `r_fit`; NaN if not."""
+    near = np.abs(radii - r_fit) < 0.05 * r_fit
+    if not np.isfinite(level[near]).any() or not math.isfinite(ref):
+        return math.nan
+    k_wall = np.flatnonzero(near)[np.nanargmax(np.abs(level[near] - ref))]
+    half = 0.5 * (ref + level[k_wall])
+    above = (level - half) * np.sign(ref - half) > 0  # on the annulus's side of half
+    # walk from the wall band towards the annulus to the first sample past half way
+    path = range(k_wall, radii.size) if inward else range(k_wall, -1, -1)
+    k_cross = next((k for k in path if np.isfinite(level[k]) and above[k]), None)
+    if k_cross is None or k_cross == k_wall:
+        return math.nan
+    k_prev = k_cross - 1 if inward else k_cross + 1
+    f0, f1 = level[k_prev] - half, level[k_cross] - half
+    if not (math.isfinite(f0) and math.isfinite(f1)):
+        return math.nan
+    frac = f0 / (f0 - f1) if f0 != f1 else 0.5
+    return float(radii[k_prev] + frac * (radii[k_cross] - radii[k_prev]))
+
+
+def _grain_edges(img: np.ndarray, centre: tuple[float, float], r_in: float, r_out: float,
+                 expect_in: float, expect_out: float):
+    """Each wall where the grains meet it: the half-level crossing between the annulus and
+    the wall band, approached from the annulus. Returns per wall (radius, found, points):
+    the radius on the mean frame averaged around the axis (over what is in view; the
+    fitted edge `r_in`/`r_out` stays where no crossing is found, NaN where no wall was),
+    and the crossings of 2-degree sectors as (x, y) points, each sector against its own
+    annulus level (illumination varies across a frame), for the walls' shape."""
+    import cv2
+
+    cx, cy = centre
+    a_in = r_in if math.isfinite(r_in) else expect_in
+    a_out = r_out if math.isfinite(r_out) else expect_out
+    radii = np.arange(0.85 * a_in, 1.15 * a_out, 0.1)
+    n_rays, n_sectors = 1440, 180
+    theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    mx = (cx + radii[None, :] * np.cos(theta)[:, None]).astype(np.float32)
+    my = (cy - radii[None, :] * np.sin(theta)[:, None]).astype(np.float32)
+    samples = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=np.nan)
+
+    def mean_over(block: np.ndarray, need: int) -> np.ndarray:
+        seen = np.isfinite(block).sum(axis=0)
+        level = np.full(radii.size, np.nan)
+        np.divide(np.nansum(block, axis=0), seen, out=level, where=seen >= need)
+        return level
+
+    gap = a_out - a_in
+    level = mean_over(samples, 36)
+    sectors = [mean_over(block, block.shape[0])
+               for block in samples.reshape(n_sectors, n_rays // n_sectors, radii.size)]
+    angles = (np.arange(n_sectors) + 0.5) * 2 * np.pi / n_sectors - np.pi / n_rays
+    out = []
+    for r_fit, inward in ((r_in, True), (r_out, False)):
+        if not math.isfinite(r_fit):
+            out.append((math.nan, False, np.empty((0, 2))))
+            continue
+        # the annulus's level beside this wall (a tenth to a third of the gap from it)
+        offset = radii - a_in if inward else a_out - radii
+        beside = (offset > 0.1 * gap) & (offset < 0.3 * gap)
+        ref = float(np.nanmedian(level[beside])) if np.isfinite(level[beside]).any() \
+            else math.nan
+        r = _crossing(level, radii, r_fit, ref, inward)
+        pts = []
+        for phi, sector in zip(angles, sectors, strict=True):
+            if not np.isfinite(sector[beside]).all():
+                continue
+            rs = _crossing(sector, radii, r_fit, float(np.median(sector[beside])), inward)
+            if math.isfinite(rs):
+                pts.append((cx + rs * math.cos(phi), cy - rs * math.sin(phi)))
+        out.append((r if math.isfinite(r) else r_fit, math.isfinite(r),
+                    np.array(pts).reshape(-1, 2)))
+    return out[0], out[1]
+
+
+def stretch_matrix(axis_ratio: float, major_angle_deg: float) -> np.ndarray:
+    """The 2 x 2 map from the cell's plane (px along the major axis) to the image: a
+    circle becomes the walls' ellipse. Affine: exact for frames stretched by their writer,
+    and for a tilted camera to the extent that its view is not wide-angle."""
+    phi = math.radians(major_angle_deg)
+    rot = np.array([[math.cos(phi), -math.sin(phi)], [math.sin(phi), math.cos(phi)]])
+    return rot @ np.diag([1.0, axis_ratio]) @ rot.T
+
+
+def rectify(mean: np.ndarray, centre: tuple[float, float], stretch: np.ndarray) -> np.ndarray:
+    """The mean frame seen square-on: image = centre + stretch @ (plane - centre)."""
+    import cv2
+
+    c = np.asarray(centre, float)
+    m = np.hstack([stretch, (c - stretch @ c)[:, None]]).astype(np.float64)
+    return cv2.warpAffine(mean, m, (mean.shape[1], mean.shape[0]),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
+
+
+def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: float,
+               start: tuple[float, float] | None = None) -> AxisFit:
+    """Axis and walls, searched first at the scale `mm_per_px`. Unless that finds both
+    walls in the cell's ratio of radii, the search goes on over scales up to 4x either way
+    of it and of the scale at which the outer wall would fill 90 % of the frame, where only
+    such a pair is taken for the cell; failing that, one wall at `mm_per_px`."""
+    ratio = r_inner / r_outer
+    reach = math.hypot(*mean.shape)
+
+    def attempt(scale: float, centre=start) -> AxisFit | None:
+        if r_inner / scale > reach or r_outer / scale < 8:  # the cell cannot be in view
+            return None
+        try:
+            return find_axis(mean, r_inner / scale, r_outer / scale, centre)
+        except InputError:
+            return None
+
+    def paired(fit: AxisFit | None) -> bool:
+        return (fit is not None and math.isfinite(fit.r_inner_px)
+                and math.isfinite(fit.r_outer_px)
+                and abs(fit.r_inner_px / fit.r_outer_px / ratio - 1) < 0.02)
+
+    first = attempt(mm_per_px)
+    if paired(first):
+        return first
+    centre = first.center_px if first is not None else start  # one wall found: the axis
+    framing = r_outer / (0.45 * min(mean.shape))
+    guesses = [mm_per_px] + ([framing] if abs(math.log(framing / mm_per_px)) > 1.0 else [])
+    for guess in guesses:
+        for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6, 7, -7, 8, -8, 9, -9, 10, -10):
+            fit = attempt(guess * 1.15**k, centre) if (guess, k) != (mm_per_px, 0) else None
+            if paired(fit):
+                return fit
+    if first is not None:
+        return first
+    raise InputError("found no cell: no circular wall near the expected radii "
+                     f"({r_inner / mm_per_px:.0f} and {r_outer / mm_per_px:.0f} px at "
+                     f"{mm_per_px:g} mm/px, nor at scales up to 4x either way); set "
+                     "camera.center_px, or check camera.mm_per_px and the cell's radii")

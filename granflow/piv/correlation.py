@@ -27,8 +27,10 @@ from granflow.piv.polar import PolarSampler
 FLAG_NO_TEXTURE = 1
 FLAG_OUT_OF_RANGE = 2
 FLAG_BAD_PEAK = 4
+FLAG_HIDDEN = 8
 FLAG_NAMES = {FLAG_NO_TEXTURE: "no texture", FLAG_OUT_OF_RANGE: "beyond search range",
-              FLAG_BAD_PEAK: "peak failed validation"}
+              FLAG_BAD_PEAK: "peak failed validation",
+              FLAG_HIDDEN: "too little of the ring in view (piv.min_visible)"}
 
 
 def refine_peak(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s0: float,
@@ -160,6 +162,8 @@ class CorrelationAccumulator:
         rows = np.diff(s.ring_start) * max(self.frames, 1)
         band_power = np.array([2 * self.power[k, s.mode_lo[k]:s.mode_hi[k] + 1].sum()
                                for k in range(s.n_rings)])
+        with np.errstate(invalid="ignore", divide="ignore"):  # a window's power: its share
+            band_power = np.where(s.visible > 0, band_power / s.visible, 0.0)
         rms = np.sqrt(band_power / rows) / n
         mean = self.mean / rows / n
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -203,6 +207,9 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
     usable = [li for li, lag in enumerate(acc.lags) if pairs[li] > 0
               and (acc.frames == 0 or lag <= max(1, acc.frames // 3))]
     for k in range(n):
+        if s.visible[k] < s.min_visible:
+            out.flag[k] = FLAG_HIDDEN
+            continue
         if contrast[k] < min_contrast:
             out.flag[k] = FLAG_NO_TEXTURE
             continue

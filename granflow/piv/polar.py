@@ -8,6 +8,13 @@ displacements towards zero (0.0008 Omega in rigid rotation; 0.0001 with it).
 Rows are 1 working pixel apart in r; theta is sampled at n_theta points
 (counter-clockwise as displayed, at least one sample per working pixel at R_o), so a
 rotation by d theta is a shift of d theta * n_theta / (2 pi) samples along each row.
+
+Where part of a ring cannot be seen (beyond the frame's edge, or hidden by a mask: a support
+arm, a cable, a ruler), the ring is measured over its visible arc: each row's samples are
+weighted by a window that is 1 on the visible arc and falls to 0 over two beads at its ends
+(a hard edge would be a static pattern, pulling the correlation towards zero shift), after
+the row's mean over the visible arc is taken out. Rings with less than `min_visible` of the
+circle in view are not measured. A fully visible cell takes the plain path, unchanged.
 """
 
 from __future__ import annotations
@@ -27,28 +34,33 @@ class Calibration:
 
     center_px: tuple[float, float]
     mm_per_px: float
-    method: str  # "config", "file" or "auto"
+    method: str  # the axis: "config", "file" or "auto", "+walls" when refined from them
+    scale_method: str = "given"  # "given", "walls" (auto, or replacing the default), "default"
+    mm_per_px_walls: float = float("nan")  # what the walls measure, and its standard error
+    mm_per_px_walls_err: float = float("nan")
+    # 2 x 2 map from the cell's plane to the image where the walls are ellipses (a tilted
+    # camera), None where they are circles; mm_per_px is then along the major axis
+    stretch: tuple[tuple[float, float], tuple[float, float]] | None = None
 
 
-def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float],
-               r_outer_px: float) -> None:
-    """The axis must lie in the frame and the outer wall inside it."""
+def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float]) -> None:
+    """The axis must lie in the frame."""
     ny, nx = frame_shape
     cx, cy = centre
     if not (0 <= cx < nx and 0 <= cy < ny):
         raise InputError(f"the axis ({cx:.1f}, {cy:.1f}) px is outside the {nx} x {ny} px "
                          "frame")
-    if (cx - r_outer_px < -0.5 or cy - r_outer_px < -0.5 or cx + r_outer_px > nx - 0.5
-            or cy + r_outer_px > ny - 0.5):
-        raise InputError(f"the outer wall (R_o = {r_outer_px:.0f} px around ({cx:.1f}, "
-                         f"{cy:.1f})) leaves the {nx} x {ny} px frame; check "
-                         "camera.center_px, camera.mm_per_px and cell.r_outer")
 
 
 class PolarSampler:
     def __init__(self, frame_shape: tuple[int, int], cal: Calibration, r_inner: float,
                  r_outer: float, ring_width: float, margin: float, d_bulk: float,
-                 samples_per_grain: float, prefilter: float = 1.0):
+                 samples_per_grain: float, prefilter: float = 1.0, *,
+                 hidden: np.ndarray | None = None,
+                 hidden_sectors: list[tuple[float, float]] = (), min_visible: float = 0.1):
+        """`hidden`: a bool image of the frame's shape, True where the view is blocked;
+        `hidden_sectors`: (from, to) angles in degrees, counter-clockwise as displayed from
+        the +x axis, blocked at every radius."""
         import cv2
 
         ny, nx = frame_shape
@@ -64,7 +76,12 @@ class PolarSampler:
         r_lo, r_hi = r_inner + margin, r_outer - margin
         if r_hi - r_lo < ring_width:
             raise InputError(f"piv.margin = {margin:g} mm leaves no ring between the walls")
-        check_axis(frame_shape, cal.center_px, r_outer / cal.mm_per_px)
+        check_axis(frame_shape, cal.center_px)
+        if r_lo / cal.mm_per_px > math.hypot(nx, ny):
+            raise InputError(f"at {cal.mm_per_px:g} mm/px the rings start "
+                             f"{r_lo / cal.mm_per_px:.0f} px from the axis, beyond the "
+                             f"{nx} x {ny} px frame; check "
+                             "camera.mm_per_px and the cell's radii")
         n_rings = max(1, round((r_hi - r_lo) / ring_width))
         self.ring_edges = np.linspace(r_lo, r_hi, n_rings + 1)
         self.ring_r = 0.5 * (self.ring_edges[:-1] + self.ring_edges[1:])
@@ -94,9 +111,21 @@ class PolarSampler:
             self.n_theta = sfft.next_fast_len(self.n_theta + 1, real=True)
         theta = 2 * math.pi * np.arange(self.n_theta) / self.n_theta
         r_px = self.row_r[:, None] / mm_w
-        map_x = (cx + r_px * np.cos(theta)[None, :]).astype(np.float32)
-        map_y = (cy - r_px * np.sin(theta)[None, :]).astype(np.float32)
+        dx, dy = r_px * np.cos(theta)[None, :], -r_px * np.sin(theta)[None, :]
+        if cal.stretch is not None:
+            (a, b), (c, d) = cal.stretch
+            dx, dy = a * dx + b * dy, c * dx + d * dy
+        map_x = (cx + dx).astype(np.float32)
+        map_y = (cy + dy).astype(np.float32)
         self.map1, self.map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        self.weight = self._visibility(map_x, map_y, hidden, hidden_sectors, theta, d_bulk)
+        ring_of_kept = np.repeat(np.arange(n_rings), np.diff(self.ring_start))
+        if self.weight is None:
+            self.visible = np.ones(n_rings)
+        else:  # the share of each ring's circle in view (mean window power)
+            self.visible = np.bincount(ring_of_kept, (self.weight**2).mean(axis=1),
+                                       minlength=n_rings) / np.diff(self.ring_start)
+        self.min_visible = min_visible
         # band of angular modes kept per ring: wavelengths from a third of a bead (the
         # prefilter leaves little below) to 4 beads (above: illumination, not texture)
         circumference = 2 * math.pi * self.ring_r
@@ -106,6 +135,48 @@ class PolarSampler:
         self.mode_hi = np.minimum(self.n_modes - 1,
                                   np.floor(circumference / (d_bulk / 3))).astype(int)
         self.grain_samples = d_bulk / circumference * self.n_theta  # a bead, in samples
+
+    def _visibility(self, map_x, map_y, hidden, hidden_sectors, theta, d_bulk):
+        """Each sample's window weight (n_rows, n_theta) float32, or None if all is seen."""
+        import cv2
+
+        ny, nx = self.work_shape
+        # the prefilter reaches about 3 sigma into what lies beyond the frame's edge (OpenCV
+        # reflects the border), and bilinear sampling one pixel more
+        edge = 3 * self.prefilter + 1
+        valid = ((map_x >= edge) & (map_x <= nx - 1 - edge)
+                 & (map_y >= edge) & (map_y <= ny - 1 - edge))
+        if hidden is not None:
+            small = cv2.resize(hidden.astype(np.float32), (nx, ny), interpolation=cv2.INTER_AREA)
+            # a bead's reach around anything hidden is hidden too
+            reach = max(1, int(math.ceil(0.5 * d_bulk / self.mm_per_px_work + edge)))
+            blocked = cv2.dilate((small > 0).astype(np.uint8),
+                                 np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
+            valid &= ~cv2.remap(blocked.astype(np.uint8), map_x, map_y, cv2.INTER_NEAREST,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
+        degrees = np.degrees(theta)
+        for lo, hi in hidden_sectors:
+            inside = (degrees - lo) % 360 <= (hi - lo) % 360
+            valid[:, inside] = False
+        if valid.all():
+            return None
+        taper = max(2.0, 2 * d_bulk / self.mm_per_px_work)  # two beads, in samples
+        weight = np.zeros(valid.shape, np.float32)
+        n = valid.shape[1]
+        for i in range(valid.shape[0]):
+            bad = np.flatnonzero(~valid[i])
+            if bad.size == 0:
+                weight[i] = 1.0
+                continue
+            if bad.size == n:
+                continue
+            # circular distance (samples) from each sample to the nearest hidden one
+            marks = np.concatenate([bad - n, bad, bad + n])
+            pos = np.arange(n)
+            j = np.searchsorted(marks, pos)
+            dist = np.minimum(np.abs(pos - marks[j - 1]), np.abs(marks[j] - pos)) - 0.5
+            weight[i] = np.sin(0.5 * np.pi * np.clip(dist / taper, 0, 1)) ** 2
+        return weight
 
     @property
     def n_rings(self) -> int:
@@ -130,6 +201,16 @@ class PolarSampler:
         return cv2.remap(frame, self.map1, self.map2, cv2.INTER_LINEAR)
 
     def spectrum(self, frame: np.ndarray, workers: int) -> np.ndarray:
-        """The angular spectrum of every row, modes 0..n_modes-1, complex64."""
-        spec = sfft.rfft(self.unwrap(frame), axis=1, workers=workers)
+        """The angular spectrum of every row, modes 0..n_modes-1, complex64. With a
+        window, of the row's departures from its visible mean, windowed; mode 0 then
+        carries that mean (times n_theta), as without one."""
+        rows = self.unwrap(frame)
+        if self.weight is None:
+            spec = sfft.rfft(rows, axis=1, workers=workers)
+        else:
+            total = self.weight.sum(axis=1)
+            mean = np.divide((rows * self.weight).sum(axis=1), total,
+                             out=np.zeros(rows.shape[0], np.float32), where=total > 0)
+            spec = sfft.rfft((rows - mean[:, None]) * self.weight, axis=1, workers=workers)
+            spec[:, 0] = mean * self.n_theta
         return np.ascontiguousarray(spec[:, : self.n_modes], dtype=np.complex64)

@@ -18,7 +18,7 @@ from granflow import plots
 from granflow.context import RunContext, check_memory, resolve_threads
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo, open_frames
-from granflow.piv.calibration import find_axis, mean_frame
+from granflow.piv.calibration import find_walls, mean_frame, rectify, stretch_matrix
 from granflow.piv.correlation import (
     FLAG_NAMES,
     CorrelationAccumulator,
@@ -26,9 +26,19 @@ from granflow.piv.correlation import (
     estimate_rings,
 )
 from granflow.piv.polar import Calibration, PolarSampler, check_axis
-from granflow.store import Provenance, atomic_path, mark_nxdata, put, save_figure, write_result
+from granflow.profiles import check_drive
+from granflow.store import Provenance, mark_nxdata, put, result_set
 
 log = logging.getLogger(__name__)
+
+# walls more elliptic than this (1 - minor/major; a camera tilted by 2.6 degrees; round
+# walls measure below 5e-4, the inner wall alone at most) are rectified if that makes
+# them round. An affine map leaves the
+# perspective of a tilt (0.0023 Omega rms at 6 degrees, 0.014 at 12 for a camera 5 cell
+# diameters away): beyond MAX_TILT_DEG the recording is refused
+ELLIPSE_MIN = 0.001
+MAX_TILT_DEG = 10.0
+PIV_FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
 
 
 def _setting(cfg, key: str, from_file):
@@ -39,42 +49,173 @@ def _setting(cfg, key: str, from_file):
     return from_file
 
 
-def calibrate(cfg, source, info: FrameInfo, mm_per_px: float) -> Calibration:
-    """The axis: given (config, or the recording's metadata) and refined from the walls
-    unless piv.refine_center is false, or found from the walls ("auto")."""
+def frame_rate(cfg, info: FrameInfo) -> float:
+    """camera.fps if given, else the recording's own; refused where neither says (a rate
+    assumed is a profile silently scaled by its error)."""
+    given = "camera.fps" in getattr(cfg, "explicit", ())
+    if given:
+        fps = cfg["camera"]["fps"]
+        if info.fps is not None and abs(fps / info.fps - 1) > 0.005:
+            log.warning("piv: camera.fps = %g overrides the %g fps %s records (right for a "
+                        "high-speed camera whose file plays at another rate)", fps, info.fps,
+                        info.description)
+        return fps
+    if info.fps is None:
+        raise InputError(f"{info.description} records no frame rate; set camera.fps (frames "
+                         "per second of the recording): omega is proportional to it")
+    return info.fps
+
+
+def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
+    """piv.mask: True where the view is blocked, or None without one."""
+    import cv2
+
+    if not path:
+        return None
+    if not Path(path).is_file():
+        raise InputError(f"piv.mask: no such file: {path}")
+    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"piv.mask: {path} is not an image OpenCV can read")
+    if img.ndim == 3:
+        img = img.max(axis=2)
+    if img.shape != shape:
+        raise InputError(f"piv.mask: {path} is {img.shape[1]} x {img.shape[0]} px, the frames "
+                         f"{shape[1]} x {shape[0]} px")
+    return img > 0
+
+
+def _scale_source(cfg, info: FrameInfo) -> tuple[float | str, str]:
+    """(camera.mm_per_px as claimed, who claims it): config, the recording, or nobody."""
+    if "camera.mm_per_px" in getattr(cfg, "explicit", ()):
+        return cfg["camera"]["mm_per_px"], "camera.mm_per_px"
+    if info.mm_per_px is not None:
+        return info.mm_per_px, f"the recording's scale ({info.description})"
+    return cfg["camera"]["mm_per_px"], ""
+
+
+def _rectified(walls, mean: np.ndarray, c: dict):
+    """(walls, stretch): where the walls are ellipses, the walls found again in the frame
+    seen square-on, and the map that does it (else None). A rectification is kept only if
+    it makes the walls rounder (elliptic noise of coarse frames does not go away by it);
+    it is repeated while it helps, for the perspective of wider tilts."""
+    stretch = None
+    for _ in range(3):
+        if not 1 - walls.axis_ratio > ELLIPSE_MIN:
+            break
+        trial = stretch_matrix(walls.axis_ratio, walls.major_angle_deg)
+        if stretch is not None:
+            trial = stretch @ trial
+        scale_now = (c["r_outer"] / walls.r_outer_px if math.isfinite(walls.r_outer_px)
+                     else c["r_inner"] / walls.r_inner_px)
+        try:
+            again = find_walls(rectify(mean, walls.center_px, trial), c["r_inner"],
+                               c["r_outer"], scale_now, walls.center_px)
+        except InputError:
+            break
+        if not 1 - again.axis_ratio < 0.5 * (1 - walls.axis_ratio):
+            if stretch is None:
+                log.info("piv: the walls look elliptic (minor / major axis %.4f) but "
+                         "rectifying does not make them round: not a tilt, left as is",
+                         walls.axis_ratio)
+            break
+        walls, stretch = again, trial
+    if stretch is not None:
+        q = float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)  # s_min / s_max
+        tilt = math.degrees(math.acos(min(q, 1.0)))
+        if tilt > MAX_TILT_DEG:
+            raise InputError(f"the walls are ellipses of axis ratio {q:.3f}: a camera tilted "
+                             f"by {tilt:.1f} degrees, more than the {MAX_TILT_DEG:g} an affine "
+                             "rectification is good for; record square-on, or rectify the "
+                             "frames first")
+        log.warning("piv: the walls are ellipses (minor / major axis %.4f): a camera tilted by "
+                    "%.1f degrees, or frames stretched by %.2f %%; the frames are rectified "
+                    "(the walls then %.5f)", q, tilt, 100 * (1 / q - 1), walls.axis_ratio)
+    return walls, stretch
+
+
+def calibrate(cfg, source, info: FrameInfo) -> Calibration:
+    """The scale and the axis. The scale: measured from the walls and the cell's radii with
+    camera.mm_per_px = "auto"; a scale given (config or recording) is checked against the
+    walls and refused when they disagree beyond their error; with none given, the walls'
+    scale replaces the default, loudly. The axis: given (config or recording) and refined
+    from the walls unless piv.refine_center is false, or found from them ("auto")."""
     c = cfg["cell"]
-    r_i, r_o = c["r_inner"] / mm_per_px, c["r_outer"] / mm_per_px
+    claimed, claimant = _scale_source(cfg, info)
     centre = _setting(cfg, "camera.center_px", info.center_px)
+    given = None
     if centre != "auto":
         given = (float(centre[0]), float(centre[1]))
-        check_axis(info.shape, given, r_o)
-        method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
+        check_axis(info.shape, given)
+    # with no scale at all, the search starts where the outer wall fills 90 % of the frame
+    search = (claimed if claimed != "auto" else info.mm_per_px
+              or c["r_outer"] / (0.45 * min(info.shape)))
+    mean = mean_frame(iter(source), 50)
+    try:
+        walls = find_walls(mean, c["r_inner"], c["r_outer"], search, given)
+    except InputError as exc:
+        if claimed == "auto" or given is None:
+            raise InputError(f"{exc}" if claimed != "auto" else
+                             f'camera.mm_per_px = "auto" needs the walls, and {exc}') from None
+        log.warning("piv: the walls could not be fitted; using the given axis (%.2f, %.2f) px "
+                    "as it is, and the scale %g mm/px unchecked", *given, claimed)
+        return Calibration(given, float(claimed), "config")
+    walls, stretch = _rectified(walls, mean, c)
+    measured, err = walls.scale(c["r_inner"], c["r_outer"], c["d_bulk"])
+    tolerance = max(3 * err, 0.001 * measured)
+    if stretch is not None and claimant and claimed != "auto":
+        # frames stretched by their writer keep the camera's scale across the stretch: a
+        # given scale that is the walls' along their minor axis is that
+        q = float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)
+        if (abs(claimed - measured) > tolerance
+                and abs(claimed - measured / q) <= tolerance / q):
+            log.warning("piv: %s matches the walls along their minor axis: frames stretched "
+                        "by %.2f %% along the other (resized by their writer?)", claimant,
+                        100 * (1 / q - 1))
+            stretch, measured, err, tolerance = (stretch / q, measured / q, err / q,
+                                                 tolerance / q)
+    log.info("piv: walls at %.1f and %.1f px around (%.2f, %.2f) px: %.5f +- %.5f mm/px for "
+             "cell radii %g and %g mm", walls.r_inner_px, walls.r_outer_px, *walls.center_px,
+             measured, err, c["r_inner"], c["r_outer"])
+    if claimed == "auto":
+        mm, how = measured, "walls"
+    elif claimant and abs(claimed - measured) > tolerance:
+        off = 100 * (claimed / measured - 1)
+        raise InputError(f"{claimant} = {claimed:g} mm/px disagrees with the walls, which "
+                         f"measure {measured:.5f} +- {err:.5f} mm/px ({off:+.1f} %) "
+                         f"for cell.r_inner, r_outer = {c['r_inner']:g}, {c['r_outer']:g} mm; "
+                         'set camera.mm_per_px = "auto" to use the walls\' scale, or correct '
+                         "the cell's radii")
+    elif claimant:
+        mm, how = float(claimed), "given"
+    elif abs(claimed - measured) > tolerance:
+        log.warning("piv: no scale given; the walls measure %.5f mm/px, used instead of the "
+                    "default camera.mm_per_px = %g", measured, claimed)
+        mm, how = measured, "walls"
+    else:
+        mm, how = float(claimed), "default"
+    axis_method = "auto"
+    axis = walls.center_px
+    if given is not None:
+        axis_method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
+        moved = math.hypot(axis[0] - given[0], axis[1] - given[1])
+        r_o = c["r_outer"] / mm
         if not cfg["piv"]["refine_center"]:
-            return Calibration(given, mm_per_px, method)
-        mean = mean_frame(iter(source), 50)
-        try:
-            fit = find_axis(mean, r_i, r_o, start=given)
-        except InputError:
-            log.warning("piv: the walls could not be fitted; using the given axis (%.2f, "
-                        "%.2f) px as it is", *given)
-            return Calibration(given, mm_per_px, method)
-        moved = math.hypot(fit.center_px[0] - given[0], fit.center_px[1] - given[1])
-        if moved > max(5.0, 0.02 * r_o):
-            log.warning("piv: the walls put the axis %.1f px from the given (%.2f, %.2f) px; "
-                        "keeping the given axis", moved, *given)
-            return Calibration(given, mm_per_px, method)
-        log.info("piv: axis refined from the walls by %.2f px to (%.2f, %.2f) px", moved,
-                 *fit.center_px)
-        return Calibration(fit.center_px, mm_per_px, method + "+walls")
-    fit = find_axis(mean_frame(iter(source), 50), r_i, r_o)
-    log.info("auto axis: centre (%.2f, %.2f) px, walls at %.1f and %.1f px (%.2f and %.2f mm "
-             "at %g mm/px), edge residual %.2f px", *fit.center_px, fit.r_inner_px,
-             fit.r_outer_px, fit.r_inner_px * mm_per_px, fit.r_outer_px * mm_per_px,
-             mm_per_px, fit.residual_px)
-    if abs(fit.r_outer_px / r_o - 1) > 0.03:
-        log.warning("auto axis: the outer wall is at %.1f mm, not cell.r_outer = %g mm: check "
-                    "camera.mm_per_px", fit.r_outer_px * mm_per_px, c["r_outer"])
-    return Calibration(fit.center_px, mm_per_px, "auto")
+            axis = given
+        elif moved > max(5.0, 0.02 * r_o):
+            who = ("camera.center_px" if axis_method == "config"
+                   else f"the recording's center_px ({info.description})")
+            raise InputError(f"{who} = ({given[0]:.2f}, {given[1]:.2f}) px is {moved:.1f} px "
+                             f"from the axis the walls put at ({axis[0]:.2f}, {axis[1]:.2f}) "
+                             'px; set camera.center_px = "auto" to take the walls\' axis, or '
+                             "piv.refine_center = false to use the given one as it is")
+        else:
+            log.info("piv: axis refined from the walls by %.2f px to (%.2f, %.2f) px", moved,
+                     *axis)
+            axis_method += "+walls"
+    return Calibration(axis, mm, axis_method, scale_method=how, mm_per_px_walls=measured,
+                       mm_per_px_walls_err=err,
+                       stretch=None if stretch is None else tuple(map(tuple, stretch)))
 
 
 @dataclass
@@ -94,10 +235,12 @@ class Measurement:
     omega_err_radius: np.ndarray
     series: tuple[np.ndarray, np.ndarray] | None  # (t in s, omega per window and ring)
     to_omega: float = 1.0  # rad/s per sample per frame
+    omega_err_scale: np.ndarray | None = None  # from a scale the walls measured
 
     @property
     def omega_err(self) -> np.ndarray:
-        return np.hypot(self.omega_err_stat, self.omega_err_radius)
+        err = np.hypot(self.omega_err_stat, self.omega_err_radius)
+        return err if self.omega_err_scale is None else np.hypot(err, self.omega_err_scale)
 
 
 def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
@@ -110,17 +253,25 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     p, c = cfg["piv"], cfg["cell"]
     source = open_frames(input_spec)
     info = source.info
-    fps = float(_setting(cfg, "camera.fps", info.fps))
-    mm = float(_setting(cfg, "camera.mm_per_px", info.mm_per_px))
+    fps = frame_rate(cfg, info)
     n_frames = info.count
     if p["max_frames"] and (n_frames is None or n_frames > p["max_frames"]):
         n_frames = p["max_frames"]
     if n_frames is not None and n_frames < 3:
         raise InputError(f"{info.description} has {n_frames} frame(s); the shortest lag "
                          "needs at least 3")
-    cal = calibrate(cfg, source, info, mm)
+    cal = calibrate(cfg, source, info)
+    mm = cal.mm_per_px
     sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
-                           p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"])
+                           p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"],
+                           hidden=read_mask(p["mask"], info.shape),
+                           hidden_sectors=[tuple(pair) for pair in p["mask_sectors"]],
+                           min_visible=p["min_visible"])
+    partial = int(np.count_nonzero(sampler.visible < 1))
+    if partial:
+        log.info("piv: %d of %d rings are measured over their visible arc (%.0f-%.0f %% of "
+                 "the circle in view)", partial, sampler.n_rings, 100 * sampler.visible.min(),
+                 100 * sampler.visible.max())
     lags = [lag for lag in p["lags"] if n_frames is None or lag <= max(1, n_frames // 3)]
     if not lags:
         raise InputError(f"{info.description} has {n_frames} frames: too few for the lags "
@@ -160,6 +311,17 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
         n_bad = int(np.count_nonzero(est.flag & flag))
         if n_bad:
             log.warning("piv: %d of %d rings flagged: %s", n_bad, sampler.n_rings, name)
+    if not np.isfinite(omega).any():
+        raise InputError(f"{info.description}: no ring could be measured (see the flags "
+                         "above); check camera.mm_per_px, camera.center_px and the cell's "
+                         "radii against the recording")
+    drive = c["omega"]
+    fps_from = "given" if "camera.fps" in getattr(cfg, "explicit", ()) else "the recording's"
+    check_drive(sampler.ring_r, omega / drive, np.hypot(est.shift_err * to_omega,
+                                                        radius_error(sampler, omega)) / drive,
+                info.description,
+                f"the frame rate ({fps_from} {fps:g} fps), the axis or cell.omega = {drive:g} "
+                "rad/s is likely wrong, or the frames are out of order; no result was written")
     series = None
     if acc.series:
         series = (np.array([(start + p["series_window"] / 2) / fps for start, _ in acc.series]),
@@ -167,31 +329,50 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     elif p["series_window"]:
         log.warning("piv: the recording is shorter than one series window (%d frames)",
                     p["series_window"])
+    scale_err = None
+    if cal.scale_method == "walls":  # the rings' radii are known as well as that scale
+        scale_err = (_slope(sampler, omega) * sampler.ring_r
+                     * cal.mm_per_px_walls_err / cal.mm_per_px)
     return Measurement(info, cal, fps, sampler, acc.frames, est, contrast, sign, omega,
                        est.shift_err * to_omega, radius_error(sampler, omega), series,
-                       to_omega)
+                       to_omega, scale_err)
 
 
 def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
           threads: int) -> Path:
-    """piv.h5, profile.csv, piv.png (and piv_series.png), each written atomically."""
-    omega_drive = cfg["cell"]["omega"]
-    sampler, est = m.sampler, m.rings
+    """piv.h5, profile.csv, piv.png (and piv_series.png), replaced as one set."""
     prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
                       threads=threads)
-    truth, realisation = _synthetic_truth(input_spec, sampler)
+    truth, realisation = _synthetic_truth(input_spec, m.sampler)
     path = out_dir / "piv.h5"
-    with write_result(path, "piv", prov) as f:
+    with result_set(out_dir, PIV_FILES) as rs:
+        _write_piv(rs, cfg, m, truth, realisation, prov)
+    log.info("wrote %s", path)
+    return path
+
+
+def _write_piv(rs, cfg, m: Measurement, truth, realisation, prov) -> None:
+    import pandas as pd
+
+    omega_drive = cfg["cell"]["omega"]
+    sampler, est = m.sampler, m.rings
+    with rs.h5("piv.h5", "piv", prov) as f:
         g = f.create_group("profile")
         put(g, "r", sampler.ring_r, "mm", long_name="ring centre radius")
         put(g, "omega", m.omega, "rad/s", long_name="surface angular velocity")
         put(g, "omega_err", m.omega_err, "rad/s",
-            long_name="standard error: omega_err_stat and omega_err_radius in quadrature")
+            long_name="standard error: omega_err_stat, omega_err_radius (and "
+                      "omega_err_scale) in quadrature")
         put(g, "omega_err_stat", m.omega_err_stat, "rad/s",
             long_name="statistical error from independent subsets of frame pairs")
         put(g, "omega_err_radius", m.omega_err_radius, "rad/s",
             long_name="from the radius a ring stands for, known to 1/sqrt(12) working px, "
                       "times the local gradient")
+        if m.omega_err_scale is not None:
+            put(g, "omega_err_scale", m.omega_err_scale, "rad/s",
+                long_name="from the scale the walls measured (mm_per_px_walls_err): the "
+                          "radius error r * that relative error, times the local gradient; "
+                          "the same for every ring (a systematic)")
         put(g, "omega_norm", m.omega / omega_drive, "1", long_name="omega / cell.omega")
         put(g, "r_lo", sampler.ring_edges[:-1], "mm")
         put(g, "r_hi", sampler.ring_edges[1:], "mm")
@@ -201,6 +382,9 @@ def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
         put(g, "peak_ratio", est.ratio, "1")
         put(g, "correlation", est.strength, "1", long_name="normalised correlation peak")
         put(g, "contrast", m.contrast, "1", long_name="texture rms / mean intensity")
+        put(g, "visible", sampler.visible, "1",
+            long_name="share of each ring's circle in view (frame edge, piv.mask, "
+                      "piv.mask_sectors); a ring is measured over that arc")
         if est.subset_shift is not None:
             put(g, "omega_subsets", m.sign * est.subset_shift * m.to_omega, "rad/s",
                 long_name="omega of each independent subset of frame pairs (subset, ring), "
@@ -217,6 +401,11 @@ def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
         cg.attrs["center_px"] = np.array(m.calibration.center_px)
         cg.attrs["method"] = m.calibration.method
         cg.attrs["mm_per_px"] = m.calibration.mm_per_px
+        cg.attrs["scale_method"] = m.calibration.scale_method
+        cg.attrs["mm_per_px_walls"] = m.calibration.mm_per_px_walls
+        cg.attrs["mm_per_px_walls_err"] = m.calibration.mm_per_px_walls_err
+        if m.calibration.stretch is not None:
+            cg.attrs["stretch"] = np.array(m.calibration.stretch)
         cg.attrs["fps"] = m.fps
         cg.attrs["working_scale"] = sampler.scale
         cg.attrs["n_theta"] = sampler.n_theta
@@ -230,21 +419,15 @@ def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
             put(sg, "r", sampler.ring_r, "mm")
             sg.attrs["window_frames"] = cfg["piv"]["series_window"]
             mark_nxdata(sg, "omega", ["t", "r"], title="time-resolved profile")
-    with atomic_path(out_dir / "profile.csv") as tmp:
-        import pandas as pd
-
-        pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega, "omega_err": m.omega_err,
-                      "flag": est.flag}).to_csv(tmp, index=False, float_format="%.8g")
-    save_figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
-                                  m.omega_err / omega_drive, est.flag, est.lag,
-                                  m.info.description,
-                                  None if truth is None else truth / omega_drive),
-                out_dir / "piv.png")
+    rs.csv("profile.csv", pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega,
+                                        "omega_err": m.omega_err, "flag": est.flag}))
+    rs.figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
+                                m.omega_err / omega_drive, est.flag, est.lag,
+                                m.info.description,
+                                None if truth is None else truth / omega_drive), "piv.png")
     if m.series is not None:
-        save_figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
-                    out_dir / "piv_series.png")
-    log.info("wrote %s", path)
-    return path
+        rs.figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
+                  "piv_series.png")
 
 
 def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
@@ -294,14 +477,19 @@ def _synthetic_truth(input_spec: str, sampler: PolarSampler
         return truth, realisation
 
 
-def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
-    """The error from where a ring's grains 'count' radially, known to about a pixel
-    (rms 1/sqrt(12) working px): that position error times the local gradient."""
+def _slope(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
+    """|d omega / dr| over the measured rings (NaN elsewhere)."""
     grad = np.full(omega.shape, np.nan)
     ok = np.isfinite(omega)
     if ok.sum() >= 2:
         grad[ok] = np.gradient(omega[ok], sampler.ring_r[ok])
-    return np.abs(grad) * sampler.mm_per_px_work / math.sqrt(12)
+    return np.abs(grad)
+
+
+def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
+    """The error from where a ring's grains 'count' radially, known to about a pixel
+    (rms 1/sqrt(12) working px): that position error times the local gradient."""
+    return _slope(sampler, omega) * sampler.mm_per_px_work / math.sqrt(12)
 
 
 def _direction(setting: str, shift: np.ndarray) -> float:
