@@ -142,6 +142,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "mask_sectors": Key("pairs", [], "deg", "[[from, to], ...] angular sectors hidden at "
                             "every radius, counter-clockwise as displayed from +x (3 o'clock)",
                             low=-360.0, high=720.0),
+        "background": Key("str", "none", "", '"median": take away the per-pixel median of '
+                          "frames spread over the recording (static marks on a cover glass); "
+                          "it takes grains at rest with it, whose rings are then flagged",
+                          choices=("none", "median")),
+        "drive_check": Key("bool", True, "", "check the frame rate and cell.omega against the "
+                           "rotation of the inner cylinder's top, where it shows texture"),
         "min_visible": Key("float", 0.1, "1", "a ring is measured over its visible arc when "
                            "at least this share of its circle is in view (frame, masks)",
                            low=0.0, low_open=True, high=1.0),

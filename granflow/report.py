@@ -289,6 +289,10 @@ BENCH_FIGURES = (
                           "evaluation; the default marked."),
     ("piv_stability.png", "Where the PIV fails: error against noise, flicker, blur, "
                           "texture, jitter, surface renewal, displacement per frame, axis."),
+    ("piv_recordings.png", "Recordings as labs make them: error (or refusal) against a "
+                           "given scale's, frame rate's and axis's error, camera tilt, the "
+                           "hidden share of the circle, the outer wall cut by the frame, "
+                           "codec quality; TIFF reading against OpenCV page by page."),
     ("fit_stability.png", "Where the Eq. 3 fit fails: parameter error against noise for "
                           "both forms; model-selection hit rate against noise and weight."),
     ("band_error_vs_cost.png", "Band model: standard error of the profile against slips and "

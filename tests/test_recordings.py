@@ -139,7 +139,8 @@ def test_a_given_frame_rate_overrides_the_recordings_exactly(tmp_path, scene):
 
 
 def test_omega_beyond_the_drive_is_refused(tmp_path, scene):
-    said = piv(scene, tmp_path / "a", "camera.fps=120", code=2)  # 60 fps read at 120
+    # a 60 fps recording read at 120, the drive's own rotation not looked at
+    said = piv(scene, tmp_path / "a", "camera.fps=120", "piv.drive_check=false", code=2)
     assert "faster than the drive" in said and "frame rate" in said
     table = tmp_path / "norm.csv"  # a profile in omega/Omega where rad/s belong
     r = np.linspace(58, 98, 30)
@@ -148,6 +149,17 @@ def test_omega_beyond_the_drive_is_refused(tmp_path, scene):
     result = CliRunner().invoke(main, ["fit", str(table), "-o", str(tmp_path / "f"), "-q",
                                        "--set", "fit.mu_rel=false"])
     assert result.exit_code == 2 and "in rad/s" in result.output, result.output
+
+
+def test_the_inner_cylinders_rotation_checks_the_frame_rate_both_ways(tmp_path, scene):
+    piv(scene, tmp_path / "ok")
+    with h5py.File(tmp_path / "ok" / "piv.h5") as f:
+        cal = f["calibration"].attrs
+        assert abs(cal["drive_omega_norm"] - 1) < max(3 * cal["drive_omega_norm_err"], 1e-3)
+    for fps in (58.2, 61.8):  # 3 % off either way; ω <= Ω alone catches neither
+        said = piv(scene, tmp_path / f"{fps}", f"camera.fps={fps}", code=2)
+        assert "inner cylinder's top turns at" in said and "camera.fps = 60 " in said
+    piv(scene, tmp_path / "unchecked", "camera.fps=58.2", "piv.drive_check=false")
 
 
 def test_the_scale_is_checked_against_the_walls(tmp_path, scene, frames):
@@ -179,7 +191,7 @@ def test_a_given_axis_the_walls_contradict_is_refused(tmp_path, scene, frames):
     # insisted on, the wrong axis shows: the inner rings outrun the drive
     said = piv(scene, tmp_path / "insist", f"camera.center_px=[{cx + 15},{cy}]",
                "piv.refine_center=false", code=2)
-    assert "faster than the drive" in said and "the axis" in said
+    assert "the axis" in said  # the inner top no longer turns at the drive about it
 
 
 @pytest.mark.parametrize("setting", ["camera.mm_per_px=0", "camera.mm_per_px=nan",
@@ -223,9 +235,11 @@ def test_masked_sectors_and_mask_images(tmp_path, scene, frames, clean):
     hidden = write_h5(tmp_path / "arm.h5", np.where(arm > 0, marks, stack), fps=60.0,
                       mm_per_px=MM, center_px=[cx, cy])
     cv2.imwrite(str(tmp_path / "mask.png"), arm * 255)
-    piv(hidden, tmp_path / "none")
-    assert rms(tmp_path / "none", scene) > 2 * clean  # the arm pulls the rings to rest
-    piv(hidden, tmp_path / "sector", "piv.mask_sectors=[[40,50]]")
+    # unmasked, the arm stops the inner cylinder's top as the drive check sees it ...
+    assert "needs piv.mask" in piv(hidden, tmp_path / "none", code=2)
+    piv(hidden, tmp_path / "none", "piv.drive_check=false")
+    assert rms(tmp_path / "none", scene) > 2 * clean  # ... and pulls the rings to rest
+    piv(hidden, tmp_path / "sector", "piv.mask_sectors=[[30,60]]")  # the arm at 0.4 R_i too
     piv(hidden, tmp_path / "image", f"piv.mask=\"{tmp_path / 'mask.png'}\"")
     for out in ("sector", "image"):
         assert rms(tmp_path / out, scene) < 1.15 * clean
@@ -234,6 +248,25 @@ def test_masked_sectors_and_mask_images(tmp_path, scene, frames, clean):
     cv2.imwrite(str(tmp_path / "small.png"), arm[:100, :100] * 255)
     assert "px, the frames" in piv(hidden, tmp_path / "bad",
                                    f"piv.mask=\"{tmp_path / 'small.png'}\"", code=2)
+
+
+def test_background_removal_keeps_only_rings_whose_grains_travel_far(tmp_path, scene):
+    slow = render(tmp_path / "slow", "camera.mm_per_px=0.25", "camera.fps=6",
+                  "synth.frames=60")  # 10 s: the fast rings' grains travel tens of beads
+    piv(slow, tmp_path / "plain")
+    piv(slow, tmp_path / "median", "piv.background=\"median\"")
+    with h5py.File(tmp_path / "median" / "piv.h5") as f, h5py.File(slow) as g:
+        p, t = f["profile"], g["truth"]
+        truth = ring_truth(t["r"][()], t["omega"][()], t["weight"][()],
+                           np.append(p["r_lo"][()], p["r_hi"][()][-1])) / OMEGA
+        static = (p["flag"][()] & 16) > 0
+        kept = np.isfinite(p["omega"][()])
+        err = (p["omega"][()][kept] / OMEGA - truth[kept])
+    assert static.any() and np.all(truth[static] < 0.15)  # the slow ones, flagged
+    assert kept.sum() >= 20 and np.sqrt(np.mean(err**2)) < 0.003
+    # over one second nothing travels ten beads: nothing is returned
+    assert "no ring could be measured" in piv(scene, tmp_path / "short",
+                                              "piv.background=\"median\"", code=2)
 
 
 def test_a_tilted_camera_is_measured_and_rectified_or_refused(tmp_path, scene, frames, clean):

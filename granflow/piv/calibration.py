@@ -39,6 +39,7 @@ log = logging.getLogger(__name__)
 
 # where the grains' half-level crossing sits from a wall, and how well it is known, in bead
 # diameters; a strongest edge that is not the grains' is known to half a bead
+AXIS_SYSTEMATIC_PX = 0.05
 GRAIN_EDGE_OFFSET_D = 0.1
 GRAIN_EDGE_SYSTEMATIC_D = 0.05
 STRONGEST_EDGE_SYSTEMATIC_D = 0.5
@@ -53,6 +54,7 @@ class AxisFit:
     r_inner_err_px: float = math.nan  # standard errors of the radii
     r_outer_err_px: float = math.nan
     grain_edges: tuple[bool, bool] = (False, False)  # each radius is the grains' crossing
+    center_err_px: float = math.nan  # standard error of the axis (either coordinate)
     axis_ratio: float = math.nan  # the walls as ellipses: minor / major axis
     major_angle_deg: float = math.nan  # direction of the major axis, image x towards y
 
@@ -195,8 +197,13 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
     (r_in, in_ok, in_pts), (r_out, out_ok, out_pts) = _grain_edges(
         smooth, (cx, cy), inner[2], outer[2], r_inner_px, r_outer_px)
     ratio, angle = _ellipse([in_pts, out_pts])
+    # a circle's centre from n points of scatter rms: rms * sqrt(2 / n) in each coordinate,
+    # and 0.05 px the rendered scenes' axes are found within beyond that
+    centre_err = math.hypot(
+        1 / math.sqrt(sum(f[4] / (2 * max(f[3], 0.05) ** 2) for f in fits.values())),
+        AXIS_SYSTEMATIC_PX)
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
-                   inner[5], outer[5], (in_ok, out_ok), ratio, angle)
+                   inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle)
 
 
 def _ellipse(walls: list[np.ndarray]) -> tuple[float, float]:

@@ -28,9 +28,12 @@ FLAG_NO_TEXTURE = 1
 FLAG_OUT_OF_RANGE = 2
 FLAG_BAD_PEAK = 4
 FLAG_HIDDEN = 8
+FLAG_STATIC = 16
 FLAG_NAMES = {FLAG_NO_TEXTURE: "no texture", FLAG_OUT_OF_RANGE: "beyond search range",
               FLAG_BAD_PEAK: "peak failed validation",
-              FLAG_HIDDEN: "too little of the ring in view (piv.min_visible)"}
+              FLAG_HIDDEN: "too little of the ring in view (piv.min_visible)",
+              FLAG_STATIC: "texture static: grains at rest, or marks (piv.background "
+                           "took it away)"}
 
 
 def refine_peak(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s0: float,

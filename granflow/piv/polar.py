@@ -38,6 +38,7 @@ class Calibration:
     scale_method: str = "given"  # "given", "walls" (auto, or replacing the default), "default"
     mm_per_px_walls: float = float("nan")  # what the walls measure, and its standard error
     mm_per_px_walls_err: float = float("nan")
+    center_px_err: float = float("nan")  # the walls' axis: standard error per coordinate
     # 2 x 2 map from the cell's plane to the image where the walls are ellipses (a tilted
     # camera), None where they are circles; mm_per_px is then along the major axis
     stretch: tuple[tuple[float, float], tuple[float, float]] | None = None
@@ -126,6 +127,7 @@ class PolarSampler:
             self.visible = np.bincount(ring_of_kept, (self.weight**2).mean(axis=1),
                                        minlength=n_rings) / np.diff(self.ring_start)
         self.min_visible = min_visible
+        self.background: np.ndarray | None = None  # rows to take away (set_background)
         # band of angular modes kept per ring: wavelengths from a third of a bead (the
         # prefilter leaves little below) to 4 beads (above: illumination, not texture)
         circumference = 2 * math.pi * self.ring_r
@@ -201,16 +203,37 @@ class PolarSampler:
         return cv2.remap(frame, self.map1, self.map2, cv2.INTER_LINEAR)
 
     def spectrum(self, frame: np.ndarray, workers: int) -> np.ndarray:
-        """The angular spectrum of every row, modes 0..n_modes-1, complex64. With a
-        window, of the row's departures from its visible mean, windowed; mode 0 then
-        carries that mean (times n_theta), as without one."""
-        rows = self.unwrap(frame)
-        if self.weight is None:
+        """The angular spectrum of every row, modes 0..n_modes-1, complex64: of the row's
+        departures from its visible mean, windowed where part of it is hidden, less the
+        background where one is set; mode 0 carries the row's mean intensity (times
+        n_theta) in every case."""
+        return self.rows_spectrum(self.unwrap(frame), workers, self.background)
+
+    def rows_spectrum(self, rows: np.ndarray, workers: int,
+                      background: np.ndarray | None = None) -> np.ndarray:
+        if self.weight is None and background is None:
             spec = sfft.rfft(rows, axis=1, workers=workers)
-        else:
-            total = self.weight.sum(axis=1)
-            mean = np.divide((rows * self.weight).sum(axis=1), total,
-                             out=np.zeros(rows.shape[0], np.float32), where=total > 0)
-            spec = sfft.rfft((rows - mean[:, None]) * self.weight, axis=1, workers=workers)
-            spec[:, 0] = mean * self.n_theta
+            return np.ascontiguousarray(spec[:, : self.n_modes], dtype=np.complex64)
+        w = self.weight if self.weight is not None else np.ones_like(rows)
+        total = w.sum(axis=1)
+        mean = np.divide((rows * w).sum(axis=1), total, out=np.zeros(rows.shape[0], np.float32),
+                         where=total > 0)
+        if background is not None:
+            rows = rows - background
+        own = np.divide((rows * w).sum(axis=1), total, out=np.zeros(rows.shape[0], np.float32),
+                        where=total > 0)
+        spec = sfft.rfft((rows - own[:, None]) * w, axis=1, workers=workers)
+        spec[:, 0] = mean * self.n_theta
         return np.ascontiguousarray(spec[:, : self.n_modes], dtype=np.complex64)
+
+    def set_background(self, frames) -> None:
+        """Take the per-sample median of `frames` (spread over the recording) away from
+        every frame: what does not move (marks on a cover glass, and grains at rest)."""
+        self.background = np.median(np.stack([self.unwrap(f) for f in frames]), axis=0)
+
+    def band_power(self, spec: np.ndarray) -> np.ndarray:
+        """Each ring's band power of one spectrum (as the accumulator counts it)."""
+        power = np.abs(spec) ** 2
+        return np.array([2 * power[self.ring_start[k]:self.ring_start[k + 1],
+                                   self.mode_lo[k]:self.mode_hi[k] + 1].sum()
+                         for k in range(self.n_rings)])

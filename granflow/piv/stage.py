@@ -21,10 +21,13 @@ from granflow.frames.readers import FrameInfo, open_frames
 from granflow.piv.calibration import find_walls, mean_frame, rectify, stretch_matrix
 from granflow.piv.correlation import (
     FLAG_NAMES,
+    FLAG_STATIC,
     CorrelationAccumulator,
     RingEstimate,
     estimate_rings,
 )
+from granflow.piv.drive import DriveCheck, DriveReading
+from granflow.piv.drive import check as check_drive_rotation
 from granflow.piv.polar import Calibration, PolarSampler, check_axis
 from granflow.profiles import check_drive
 from granflow.store import Provenance, mark_nxdata, put, result_set
@@ -39,6 +42,11 @@ log = logging.getLogger(__name__)
 ELLIPSE_MIN = 0.001
 MAX_TILT_DEG = 10.0
 PIV_FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
+# piv.background: frames spread over the recording for the median; a ring whose grains
+# travel fewer beads than this over the recording is flagged (the median keeps some of
+# their texture)
+BACKGROUND_FRAMES = 48
+MIN_TRAVEL_BEADS = 10.0
 
 
 def _setting(cfg, key: str, from_file):
@@ -134,12 +142,45 @@ def _rectified(walls, mean: np.ndarray, c: dict):
     return walls, stretch
 
 
+def _decide_scale(claimed, claimant: str, walls, stretch, c: dict):
+    """(mm_per_px, how, stretch, walls' value, its error): the walls' scale for "auto" or
+    where none is given (loudly, if it differs from the default); a given one if the walls
+    agree, along their major axis or, for frames stretched by their writer, their minor."""
+    measured, err = walls.scale(c["r_inner"], c["r_outer"], c["d_bulk"])
+    tolerance = max(3 * err, 0.001 * measured)
+    log.info("piv: walls at %.1f and %.1f px around (%.2f, %.2f) px: %.5f +- %.5f mm/px for "
+             "cell radii %g and %g mm", walls.r_inner_px, walls.r_outer_px, *walls.center_px,
+             measured, err, c["r_inner"], c["r_outer"])
+    if claimed == "auto":
+        return measured, "walls", stretch, measured, err
+    if stretch is not None and claimant and abs(claimed - measured) > tolerance:
+        q = float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)  # minor / major
+        if abs(claimed - measured / q) <= tolerance / q:
+            log.warning("piv: %s matches the walls along their minor axis: frames stretched "
+                        "by %.2f %% along the other (resized by their writer?)", claimant,
+                        100 * (1 / q - 1))
+            return float(claimed), "given", stretch / q, measured / q, err / q
+    if abs(claimed - measured) <= tolerance:
+        return float(claimed), "given" if claimant else "default", stretch, measured, err
+    if claimant:
+        off = 100 * (claimed / measured - 1)
+        raise InputError(f"{claimant} = {claimed:g} mm/px disagrees with the walls, which "
+                         f"measure {measured:.5f} +- {err:.5f} mm/px ({off:+.1f} %) "
+                         f"for cell.r_inner, r_outer = {c['r_inner']:g}, {c['r_outer']:g} mm; "
+                         'set camera.mm_per_px = "auto" to use the walls\' scale, or correct '
+                         "the cell's radii")
+    log.warning("piv: no scale given; the walls measure %.5f mm/px, used instead of the "
+                "default camera.mm_per_px = %g", measured, claimed)
+    return measured, "walls", stretch, measured, err
+
+
 def calibrate(cfg, source, info: FrameInfo) -> Calibration:
     """The scale and the axis. The scale: measured from the walls and the cell's radii with
     camera.mm_per_px = "auto"; a scale given (config or recording) is checked against the
     walls and refused when they disagree beyond their error; with none given, the walls'
-    scale replaces the default, loudly. The axis: given (config or recording) and refined
-    from the walls unless piv.refine_center is false, or found from them ("auto")."""
+    scale replaces the default, loudly. Walls that are ellipses are rectified. The axis:
+    given (config or recording) and refined from the walls unless piv.refine_center is
+    false (refused if they put it far from the given one), or found from them ("auto")."""
     c = cfg["cell"]
     claimed, claimant = _scale_source(cfg, info)
     centre = _setting(cfg, "camera.center_px", info.center_px)
@@ -154,55 +195,22 @@ def calibrate(cfg, source, info: FrameInfo) -> Calibration:
     try:
         walls = find_walls(mean, c["r_inner"], c["r_outer"], search, given)
     except InputError as exc:
-        if claimed == "auto" or given is None:
-            raise InputError(f"{exc}" if claimed != "auto" else
-                             f'camera.mm_per_px = "auto" needs the walls, and {exc}') from None
+        if claimed == "auto":
+            raise InputError(f'camera.mm_per_px = "auto" needs the walls, and {exc}') from None
+        if given is None:
+            raise
         log.warning("piv: the walls could not be fitted; using the given axis (%.2f, %.2f) px "
                     "as it is, and the scale %g mm/px unchecked", *given, claimed)
         return Calibration(given, float(claimed), "config")
     walls, stretch = _rectified(walls, mean, c)
-    measured, err = walls.scale(c["r_inner"], c["r_outer"], c["d_bulk"])
-    tolerance = max(3 * err, 0.001 * measured)
-    if stretch is not None and claimant and claimed != "auto":
-        # frames stretched by their writer keep the camera's scale across the stretch: a
-        # given scale that is the walls' along their minor axis is that
-        q = float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)
-        if (abs(claimed - measured) > tolerance
-                and abs(claimed - measured / q) <= tolerance / q):
-            log.warning("piv: %s matches the walls along their minor axis: frames stretched "
-                        "by %.2f %% along the other (resized by their writer?)", claimant,
-                        100 * (1 / q - 1))
-            stretch, measured, err, tolerance = (stretch / q, measured / q, err / q,
-                                                 tolerance / q)
-    log.info("piv: walls at %.1f and %.1f px around (%.2f, %.2f) px: %.5f +- %.5f mm/px for "
-             "cell radii %g and %g mm", walls.r_inner_px, walls.r_outer_px, *walls.center_px,
-             measured, err, c["r_inner"], c["r_outer"])
-    if claimed == "auto":
-        mm, how = measured, "walls"
-    elif claimant and abs(claimed - measured) > tolerance:
-        off = 100 * (claimed / measured - 1)
-        raise InputError(f"{claimant} = {claimed:g} mm/px disagrees with the walls, which "
-                         f"measure {measured:.5f} +- {err:.5f} mm/px ({off:+.1f} %) "
-                         f"for cell.r_inner, r_outer = {c['r_inner']:g}, {c['r_outer']:g} mm; "
-                         'set camera.mm_per_px = "auto" to use the walls\' scale, or correct '
-                         "the cell's radii")
-    elif claimant:
-        mm, how = float(claimed), "given"
-    elif abs(claimed - measured) > tolerance:
-        log.warning("piv: no scale given; the walls measure %.5f mm/px, used instead of the "
-                    "default camera.mm_per_px = %g", measured, claimed)
-        mm, how = measured, "walls"
-    else:
-        mm, how = float(claimed), "default"
-    axis_method = "auto"
-    axis = walls.center_px
+    mm, how, stretch, measured, err = _decide_scale(claimed, claimant, walls, stretch, c)
+    axis, axis_method = walls.center_px, "auto"
     if given is not None:
         axis_method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
         moved = math.hypot(axis[0] - given[0], axis[1] - given[1])
-        r_o = c["r_outer"] / mm
         if not cfg["piv"]["refine_center"]:
             axis = given
-        elif moved > max(5.0, 0.02 * r_o):
+        elif moved > max(5.0, 0.02 * c["r_outer"] / mm):
             who = ("camera.center_px" if axis_method == "config"
                    else f"the recording's center_px ({info.description})")
             raise InputError(f"{who} = ({given[0]:.2f}, {given[1]:.2f}) px is {moved:.1f} px "
@@ -210,11 +218,14 @@ def calibrate(cfg, source, info: FrameInfo) -> Calibration:
                              'px; set camera.center_px = "auto" to take the walls\' axis, or '
                              "piv.refine_center = false to use the given one as it is")
         else:
-            log.info("piv: axis refined from the walls by %.2f px to (%.2f, %.2f) px", moved,
-                     *axis)
             axis_method += "+walls"
+    if axis is walls.center_px:
+        log.info("piv: axis (%.2f, %.2f) +- %.2f px from the walls%s", *axis,
+                 walls.center_err_px, "" if given is None else
+                 f", {math.hypot(axis[0] - given[0], axis[1] - given[1]):.2f} px from the "
+                 "given one")
     return Calibration(axis, mm, axis_method, scale_method=how, mm_per_px_walls=measured,
-                       mm_per_px_walls_err=err,
+                       mm_per_px_walls_err=err, center_px_err=walls.center_err_px,
                        stretch=None if stretch is None else tuple(map(tuple, stretch)))
 
 
@@ -236,6 +247,7 @@ class Measurement:
     series: tuple[np.ndarray, np.ndarray] | None  # (t in s, omega per window and ring)
     to_omega: float = 1.0  # rad/s per sample per frame
     omega_err_scale: np.ndarray | None = None  # from a scale the walls measured
+    drive: DriveReading | None = None  # the inner cylinder's top, in units of the drive
 
     @property
     def omega_err(self) -> np.ndarray:
@@ -262,9 +274,10 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
                          "needs at least 3")
     cal = calibrate(cfg, source, info)
     mm = cal.mm_per_px
+    hidden = read_mask(p["mask"], info.shape)
     sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
                            p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"],
-                           hidden=read_mask(p["mask"], info.shape),
+                           hidden=hidden,
                            hidden_sectors=[tuple(pair) for pair in p["mask_sectors"]],
                            min_visible=p["min_visible"])
     partial = int(np.count_nonzero(sampler.visible < 1))
@@ -272,6 +285,8 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
         log.info("piv: %d of %d rings are measured over their visible arc (%.0f-%.0f %% of "
                  "the circle in view)", partial, sampler.n_rings, 100 * sampler.visible.min(),
                  100 * sampler.visible.max())
+    if p["background"] == "median":
+        sampler.set_background(_spread(source, n_frames, BACKGROUND_FRAMES))
     lags = [lag for lag in p["lags"] if n_frames is None or lag <= max(1, n_frames // 3)]
     if not lags:
         raise InputError(f"{info.description} has {n_frames} frames: too few for the lags "
@@ -293,8 +308,21 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
 
     acc = CorrelationAccumulator(sampler, lags, n_frames, p["subsets"], p["series_window"],
                                  workers=threads, window_estimate=window_shifts)
+    drive = None
+    if p["drive_check"]:
+        try:
+            drive = DriveCheck(info.shape, cal, c, p, lags, n_frames, hidden)
+        except InputError as exc:  # the top is not in view
+            log.info("piv: no drive check (%s)", exc)
+
+    def frames():
+        for k, frame in enumerate(itertools.islice(iter(source), n_frames)):
+            if drive is not None:
+                drive.add(k, frame)
+            yield frame
+
     bar = ctx.progress(n_frames, "piv", "frames")
-    for spec in _spectra(source, sampler, n_frames, threads):
+    for spec in _spectra(frames(), sampler, n_frames, threads):
         acc.add_spectrum(spec)
         bar.advance()
     bar.close()
@@ -304,6 +332,13 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     est = estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), p["target_shift"],
                          p["max_shift"], p["min_peak_ratio"], contrast, p["min_contrast"],
                          acc.cross, acc.pairs)
+    if sampler.background is not None:
+        # the median keeps the texture of grains that travel few beads over the recording,
+        # and taking it away biases them: only rings whose grains travel far are kept
+        travel = np.abs(est.shift) * acc.frames / sampler.grain_samples
+        static = ~(travel >= MIN_TRAVEL_BEADS)
+        est.flag[static] |= FLAG_STATIC
+        est.shift[static] = np.nan
     to_omega = 2 * math.pi / sampler.n_theta * fps  # samples per frame -> rad/s
     sign = _direction(p["direction"], est.shift)
     omega = sign * est.shift * to_omega
@@ -315,8 +350,10 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
         raise InputError(f"{info.description}: no ring could be measured (see the flags "
                          "above); check camera.mm_per_px, camera.center_px and the cell's "
                          "radii against the recording")
-    drive = c["omega"]
     fps_from = "given" if "camera.fps" in getattr(cfg, "explicit", ()) else "the recording's"
+    reading = None if drive is None else drive.reading(fps, sign, c["omega"])
+    check_drive_rotation(reading, fps, fps_from, c["omega"], info.description)
+    drive = c["omega"]
     check_drive(sampler.ring_r, omega / drive, np.hypot(est.shift_err * to_omega,
                                                         radius_error(sampler, omega)) / drive,
                 info.description,
@@ -335,7 +372,7 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
                      * cal.mm_per_px_walls_err / cal.mm_per_px)
     return Measurement(info, cal, fps, sampler, acc.frames, est, contrast, sign, omega,
                        est.shift_err * to_omega, radius_error(sampler, omega), series,
-                       to_omega, scale_err)
+                       to_omega, scale_err, reading)
 
 
 def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
@@ -400,10 +437,14 @@ def _write_piv(rs, cfg, m: Measurement, truth, realisation, prov) -> None:
         cg = f.create_group("calibration")
         cg.attrs["center_px"] = np.array(m.calibration.center_px)
         cg.attrs["method"] = m.calibration.method
+        cg.attrs["center_px_err"] = m.calibration.center_px_err
         cg.attrs["mm_per_px"] = m.calibration.mm_per_px
         cg.attrs["scale_method"] = m.calibration.scale_method
         cg.attrs["mm_per_px_walls"] = m.calibration.mm_per_px_walls
         cg.attrs["mm_per_px_walls_err"] = m.calibration.mm_per_px_walls_err
+        if m.drive is not None:
+            cg.attrs["drive_omega_norm"] = m.drive.omega_norm
+            cg.attrs["drive_omega_norm_err"] = m.drive.err
         if m.calibration.stretch is not None:
             cg.attrs["stretch"] = np.array(m.calibration.stretch)
         cg.attrs["fps"] = m.fps
@@ -428,6 +469,19 @@ def _write_piv(rs, cfg, m: Measurement, truth, realisation, prov) -> None:
     if m.series is not None:
         rs.figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
                   "piv_series.png")
+
+
+def _spread(source, n_frames: int | None, count: int) -> list[np.ndarray]:
+    """`count` frames spread evenly over the recording (the first ones where its length
+    is not known); one pass through it."""
+    stride = max(1, (n_frames or count) // count)
+    picked = []
+    for k, frame in enumerate(itertools.islice(iter(source), n_frames)):
+        if k % stride == 0:
+            picked.append(frame)
+            if len(picked) == count:
+                break
+    return picked
 
 
 def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
