@@ -45,3 +45,4 @@ def test_peak_ratio_separates_texture_from_noise(rng):
     noise = np.fft.rfft(rng.normal(size=n)) * np.conj(np.fft.rfft(rng.normal(size=n)))
     bad = find_peak(noise, 1.0, lo, hi, n, 0.0, 20, 4)
     assert good.ratio > 3 and bad.ratio < 1.5
+

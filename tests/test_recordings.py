@@ -243,6 +243,10 @@ def test_masked_sectors_and_mask_images(tmp_path, scene, frames, clean):
     piv(hidden, tmp_path / "image", f"piv.mask=\"{tmp_path / 'mask.png'}\"")
     for out in ("sector", "image"):
         assert rms(tmp_path / out, scene) < 1.15 * clean
+    # a rigid rotation read over half of the circle: the inner cylinder's top turns at Omega
+    piv(scene, tmp_path / "half", "piv.mask_sectors=[[0,180]]")
+    with h5py.File(tmp_path / "half" / "piv.h5") as f:
+        assert abs(f["calibration"].attrs["drive_omega_norm"] - 1) < 0.002
     assert "no ring could be measured" in piv(hidden, tmp_path / "all",
                                               "piv.mask_sectors=[[0,350]]", code=2)
     cv2.imwrite(str(tmp_path / "small.png"), arm[:100, :100] * 255)

@@ -36,15 +36,40 @@ FLAG_NAMES = {FLAG_NO_TEXTURE: "no texture", FLAG_OUT_OF_RANGE: "beyond search r
                            "took it away)"}
 
 
+class Overlap:
+    """A ring's window overlap A(s) = sum over its rows of sum_theta w(theta) w(theta + s),
+    over A(0), with its first two derivatives, sampled on the n_theta grid: a correlation
+    over visible arcs is divided by it, so that it is normalised over the valid overlap
+    (otherwise the overlap's fall with |s| pulls the peak towards zero shift)."""
+
+    def __init__(self, a: np.ndarray):
+        n = a.size
+        self.a = a
+        self.d1 = (np.roll(a, -1) - np.roll(a, 1)) / 2
+        self.d2 = np.roll(a, -1) - 2 * a + np.roll(a, 1)
+        self.grid = np.arange(n + 1)
+
+    def at(self, s: float) -> tuple[float, float, float]:
+        n = self.a.size
+        x = s % n
+        return tuple(float(np.interp(x, self.grid, np.append(v, v[0])))
+                     for v in (self.a, self.d1, self.d2))
+
+
 def refine_peak(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s0: float,
-                iterations: int = 6) -> float:
-    """Newton iterations for the maximum of the band-limited correlation near s0."""
+                iterations: int = 6, overlap: Overlap | None = None) -> float:
+    """Newton iterations for the maximum of the band-limited correlation c(s) near s0; with
+    an overlap A(s), of c(s) / A(s) (the root of c' A - c A')."""
     k = 2 * math.pi * modes / n_theta
     s = s0
     for _ in range(iterations):
         z = spectrum * np.exp(1j * k * s)
         d1 = -np.sum(k * z.imag)
         d2 = -np.sum(k * k * z.real)
+        if overlap is not None:
+            c = np.sum(z.real)
+            a, a1, a2 = overlap.at(s)
+            d1, d2 = d1 * a - c * a1, d2 * a - c * a2
         if d2 >= 0:  # not at a maximum: keep the grid estimate
             return s0
         step = -d1 / d2
@@ -68,11 +93,16 @@ def _circular(d, n: int):
 
 
 def find_peak(spectrum: np.ndarray, power: float, mode_lo: int, mode_hi: int, n_theta: int,
-              centre: float, half_width: float, exclusion: float) -> Peak:
-    """The correlation peak within centre +- half_width samples (circular)."""
+              centre: float, half_width: float, exclusion: float,
+              overlap: Overlap | None = None) -> Peak:
+    """The correlation peak within centre +- half_width samples (circular); over visible
+    arcs, of the correlation normalised by the window overlap (shifts whose overlap is
+    below a fifth of the full one are not looked at)."""
     band = np.zeros(spectrum.shape[0], dtype=np.complex128)
     band[mode_lo:mode_hi + 1] = spectrum[mode_lo:mode_hi + 1]
     corr = np.fft.irfft(band, n=n_theta)
+    if overlap is not None:
+        corr = np.where(overlap.a > 0.2, corr / np.maximum(overlap.a, 0.2), -np.inf)
     lags = _circular(np.arange(n_theta), n_theta)  # signed samples
     window = np.abs(_circular(lags - centre, n_theta)) <= half_width
     idx = np.flatnonzero(window)
@@ -80,8 +110,9 @@ def find_peak(spectrum: np.ndarray, power: float, mode_lo: int, mode_hi: int, n_
     s_int = float(lags[best])
     at_edge = abs(_circular(s_int - centre, n_theta)) >= half_width - 1
     modes = np.arange(mode_lo, mode_hi + 1)
-    shift = refine_peak(2 * spectrum[mode_lo:mode_hi + 1], modes, n_theta, s_int)
-    far = np.abs(_circular(lags - s_int, n_theta)) > exclusion
+    shift = refine_peak(2 * spectrum[mode_lo:mode_hi + 1], modes, n_theta, s_int,
+                        overlap=overlap)
+    far = (np.abs(_circular(lags - s_int, n_theta)) > exclusion) & np.isfinite(corr)
     second = corr[far].max() if far.any() else 0.0
     ratio = corr[best] / second if second > 0 else math.inf
     strength = corr[best] * n_theta / power if power > 0 else 0.0
@@ -220,6 +251,7 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
         excl = max(2.0, s.grain_samples[k])
         band = slice(s.mode_lo[k], s.mode_hi[k] + 1)
         modes = np.arange(s.mode_lo[k], s.mode_hi[k] + 1)
+        overlap = None if s.overlap is None else Overlap(s.overlap[k])
         candidates = []  # (error per frame, lag, peak)
         for li in usable:
             lag = acc.lags[li]
@@ -232,7 +264,7 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
                     break
                 half = max(2.0, 0.25 * abs(centre), excl / 2)
             peak = find_peak(cross[li, k], power * pairs[li], s.mode_lo[k], s.mode_hi[k],
-                             s.n_theta, centre, half, excl)
+                             s.n_theta, centre, half, excl, overlap)
             if peak.ratio < min_ratio or peak.at_edge:
                 if not candidates:
                     out.flag[k] = FLAG_OUT_OF_RANGE if peak.at_edge else FLAG_BAD_PEAK
@@ -242,7 +274,7 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
             shifts = None
             if subset_cross is not None:
                 shifts = np.array([refine_peak(2 * subset_cross[j, li, k, band], modes,
-                                               s.n_theta, peak.shift)
+                                               s.n_theta, peak.shift, overlap=overlap)
                                    if subset_pairs[j, li] > 0 else np.nan
                                    for j in range(subset_cross.shape[0])])
                 if np.count_nonzero(np.isfinite(shifts)) >= 2:

@@ -11,9 +11,10 @@ rotation by d theta is a shift of d theta * n_theta / (2 pi) samples along each 
 
 Where part of a ring cannot be seen (beyond the frame's edge, or hidden by a mask: a support
 arm, a cable, a ruler), the ring is measured over its visible arc: each row's samples are
-weighted by a window that is 1 on the visible arc and falls to 0 over two beads at its ends
+weighted by a window that is 1 on the visible arc and falls to 0 over 8 beads at its ends
 (a hard edge would be a static pattern, pulling the correlation towards zero shift), after
-the row's mean over the visible arc is taken out. Rings with less than `min_visible` of the
+the row's mean over the visible arc is taken out; the correlation is divided by the
+window's overlap at each shift. Rings with less than `min_visible` of the
 circle in view are not measured. A fully visible cell takes the plain path, unchanged.
 """
 
@@ -26,6 +27,11 @@ import numpy as np
 from scipy import fft as sfft
 
 from granflow.errors import InputError
+
+# the window's fall at the ends of a visible arc, in beads: over 2 beads a rigid rotation
+# read over part of the circle came out 0.5-0.7 % slow, over 8 within 0.06 % (with the
+# correlation divided by the window's overlap; 0.1-0.17 % without)
+TAPER_BEADS = 8.0
 
 
 @dataclass
@@ -121,11 +127,17 @@ class PolarSampler:
         self.map1, self.map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
         self.weight = self._visibility(map_x, map_y, hidden, hidden_sectors, theta, d_bulk)
         ring_of_kept = np.repeat(np.arange(n_rings), np.diff(self.ring_start))
+        self.overlap = None  # (n_rings, n_theta): each ring's window overlap A(s) / A(0)
         if self.weight is None:
             self.visible = np.ones(n_rings)
         else:  # the share of each ring's circle in view (mean window power)
             self.visible = np.bincount(ring_of_kept, (self.weight**2).mean(axis=1),
                                        minlength=n_rings) / np.diff(self.ring_start)
+            auto = sfft.irfft(np.abs(sfft.rfft(self.weight, axis=1)) ** 2, n=self.n_theta,
+                              axis=1)
+            sums = np.add.reduceat(auto, self.ring_start[:-1], axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self.overlap = np.where(sums[:, :1] > 0, sums / sums[:, :1], 0.0)
         self.min_visible = min_visible
         self.background: np.ndarray | None = None  # rows to take away (set_background)
         # band of angular modes kept per ring: wavelengths from a third of a bead (the
@@ -162,7 +174,7 @@ class PolarSampler:
             valid[:, inside] = False
         if valid.all():
             return None
-        taper = max(2.0, 2 * d_bulk / self.mm_per_px_work)  # two beads, in samples
+        taper = max(2.0, TAPER_BEADS * d_bulk / self.mm_per_px_work)  # in samples at R_o
         weight = np.zeros(valid.shape, np.float32)
         n = valid.shape[1]
         for i in range(valid.shape[0]):
