@@ -111,6 +111,15 @@ def test_imagej_and_ome_tiff_calibration_is_read_and_used(tmp_path, scene, frame
         np.testing.assert_allclose(a["profile/omega"][()], b["profile/omega"][()], rtol=1e-6)
 
 
+def test_tiff_time_units_are_read_or_the_interval_left_unused(tmp_path, frames):
+    stack = frames[0][:4]
+    for unit, fps in (("ms", 50.0), ("sec", 0.05), ("fortnight", None)):
+        path = tmp_path / f"{unit}.tif"
+        tifffile.imwrite(path, stack, imagej=True,
+                         metadata={"axes": "TYX", "finterval": 20, "tunit": unit})
+        assert open_frames(path).info.fps == (None if fps is None else pytest.approx(fps))
+
+
 def test_frames_from_python_sequences(frames):
     source = open_frames(list(frames[0][:5]))
     assert source.info.count == 5

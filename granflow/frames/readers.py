@@ -158,6 +158,15 @@ _TIME_S = {"s": 1.0, "sec": 1.0, "second": 1.0, "seconds": 1.0, "ms": 1e-3, "mse
            "us": 1e-6, "\u00b5s": 1e-6, "min": 60.0}
 
 
+def _time_unit(name: str, what: str, where: str) -> float | None:
+    """Seconds per unit, or None (and the file's frame interval unused) if unknown."""
+    if name.lower() not in _TIME_S:
+        log.warning("%s: %s %r is not a time unit granflow knows: its frame interval is not "
+                    "used", where, what, name)
+        return None
+    return _TIME_S[name.lower()]
+
+
 class TiffStack(FrameSource):
     """A TIFF through tifffile: read page by page (streamed), with the frame interval and
     pixel size of ImageJ and OME metadata. Plain TIFF resolution tags are not trusted (most
@@ -186,8 +195,9 @@ class TiffStack(FrameSource):
             meta = tif.imagej_metadata or {}
             fps = None
             if meta.get("finterval"):
-                unit = _TIME_S.get(str(meta.get("tunit", "sec")).lower(), 1.0)
-                fps = 1.0 / (_positive(meta["finterval"], "ImageJ finterval", where) * unit)
+                unit = _time_unit(str(meta.get("tunit", "sec")), "ImageJ tunit", where)
+                if unit is not None:
+                    fps = 1.0 / (_positive(meta["finterval"], "ImageJ finterval", where) * unit)
             mm = None
             tag = tif.pages[0].tags.get("XResolution")
             unit = _LENGTH_MM.get(str(meta.get("unit", "")).lower())
@@ -207,9 +217,11 @@ class TiffStack(FrameSource):
                 return None, None
             fps = mm = None
             if pixels.get("TimeIncrement"):
-                unit = _TIME_S.get(pixels.get("TimeIncrementUnit", "s"), 1.0)
-                fps = 1.0 / (_positive(pixels.get("TimeIncrement"), "OME TimeIncrement",
-                                       where) * unit)
+                unit = _time_unit(pixels.get("TimeIncrementUnit", "s"), "OME TimeIncrementUnit",
+                                  where)
+                if unit is not None:
+                    fps = 1.0 / (_positive(pixels.get("TimeIncrement"), "OME TimeIncrement",
+                                           where) * unit)
             if pixels.get("PhysicalSizeX"):
                 unit = _LENGTH_MM.get(pixels.get("PhysicalSizeXUnit", "\u00b5m"))
                 if unit is None:
@@ -227,7 +239,11 @@ class TiffStack(FrameSource):
             series = tif.series[0]
             if len(series.pages) == self.info.count:  # one page per frame: streamed
                 for k, page in enumerate(series.pages):
-                    yield _grey(_as_bgr(page.asarray()), f"{self.path} page {k}")
+                    try:
+                        img = page.asarray()
+                    except (OSError, ValueError, tifffile.TiffFileError) as exc:
+                        raise InputError(f"cannot read page {k} of {self.path}: {exc}") from None
+                    yield _grey(_as_bgr(img), f"{self.path} page {k}")
                 return
             # pages not stored one per frame (ImageJ hyperstacks over 4 GB, planar colour):
             # a memory map where possible, else the whole series
