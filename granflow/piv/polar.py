@@ -46,7 +46,8 @@ class Calibration:
     mm_per_px_walls_err: float = float("nan")
     center_px_err: float = float("nan")  # the walls' axis: standard error per coordinate
     # 2 x 2 map from the cell's plane to the image where the walls are ellipses (a tilted
-    # camera), None where they are circles; mm_per_px is then along the major axis
+    # camera, frames stretched by their writer), None where they are circles; mm_per_px is
+    # then per px of that plane (the walls' major axis; the minor for a writer's stretch)
     stretch: tuple[tuple[float, float], tuple[float, float]] | None = None
 
 
