@@ -353,12 +353,13 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     fps_from = "given" if "camera.fps" in getattr(cfg, "explicit", ()) else "the recording's"
     reading = None if drive is None else drive.reading(fps, sign, c["omega"])
     check_drive_rotation(reading, fps, fps_from, c["omega"], info.description)
-    drive = c["omega"]
-    check_drive(sampler.ring_r, omega / drive, np.hypot(est.shift_err * to_omega,
-                                                        radius_error(sampler, omega)) / drive,
+    omega_drive = c["omega"]
+    check_drive(sampler.ring_r, omega / omega_drive,
+                np.hypot(est.shift_err * to_omega, radius_error(sampler, omega)) / omega_drive,
                 info.description,
-                f"the frame rate ({fps_from} {fps:g} fps), the axis or cell.omega = {drive:g} "
-                "rad/s is likely wrong, or the frames are out of order; no result was written")
+                f"the frame rate ({fps_from} {fps:g} fps), the axis or cell.omega = "
+                f"{omega_drive:g} rad/s is likely wrong, or the frames are out of order; no "
+                "result was written")
     series = None
     if acc.series:
         series = (np.array([(start + p["series_window"] / 2) / fps for start, _ in acc.series]),
