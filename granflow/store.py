@@ -233,10 +233,7 @@ class ResultSet:
         table.to_csv(self.path(name), index=False, float_format="%.8g")
 
     def figure(self, fig, name: str) -> None:
-        import matplotlib.pyplot as plt
-
-        fig.savefig(self.path(name), format="png", dpi=120)
-        plt.close(fig)
+        _write_png(fig, self.path(name))
 
     def commit(self) -> None:
         for tmp in self.pending.values():
@@ -302,13 +299,20 @@ def linked_nxdata(f: h5py.File, name: str, signal: str, axes: list[str],
     mark_nxdata(g, signal, axes, title)
 
 
-def save_figure(fig, path: Path) -> None:
-    """Write a matplotlib figure as PNG, atomically."""
+def _write_png(fig, path: Path) -> None:
+    """Write a matplotlib figure as PNG to `path` and let it go."""
     import matplotlib.pyplot as plt
 
+    try:
+        fig.savefig(path, format="png", dpi=120)
+    finally:
+        plt.close(fig)
+
+
+def save_figure(fig, path: Path) -> None:
+    """Write a matplotlib figure as PNG, atomically."""
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
+        _write_png(fig, tmp)
 
 
 def open_result(path: str | Path, stage: str | None = None) -> h5py.File:

@@ -326,6 +326,11 @@ def stretch_matrix(axis_ratio: float, major_angle_deg: float) -> np.ndarray:
     return rot @ np.diag([1.0, axis_ratio]) @ rot.T
 
 
+def stretch_ratio(stretch: np.ndarray) -> float:
+    """minor / major axis of the ellipse a stretch matrix makes of a circle."""
+    return float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)
+
+
 def rectify(mean: np.ndarray, centre: tuple[float, float], stretch: np.ndarray) -> np.ndarray:
     """The mean frame seen square-on: image = centre + stretch @ (plane - centre)."""
     import cv2

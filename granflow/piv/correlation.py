@@ -43,17 +43,16 @@ class Overlap:
     (otherwise the overlap's fall with |s| pulls the peak towards zero shift)."""
 
     def __init__(self, a: np.ndarray):
-        n = a.size
         self.a = a
-        self.d1 = (np.roll(a, -1) - np.roll(a, 1)) / 2
-        self.d2 = np.roll(a, -1) - 2 * a + np.roll(a, 1)
-        self.grid = np.arange(n + 1)
+        d1 = (np.roll(a, -1) - np.roll(a, 1)) / 2
+        d2 = np.roll(a, -1) - 2 * a + np.roll(a, 1)
+        # closed over the circle (sample n is sample 0), for interpolation at any s
+        self._closed = [np.append(v, v[0]) for v in (a, d1, d2)]
+        self._grid = np.arange(a.size + 1)
 
     def at(self, s: float) -> tuple[float, float, float]:
-        n = self.a.size
-        x = s % n
-        return tuple(float(np.interp(x, self.grid, np.append(v, v[0])))
-                     for v in (self.a, self.d1, self.d2))
+        x = s % self.a.size
+        return tuple(float(np.interp(x, self._grid, v)) for v in self._closed)
 
 
 def refine_peak(spectrum: np.ndarray, modes: np.ndarray, n_theta: int, s0: float,
@@ -217,6 +216,14 @@ class RingEstimate:
     strength: np.ndarray
     flag: np.ndarray
     subset_shift: np.ndarray | None = None  # (subsets, rings) at the chosen lag, NaN if none
+
+
+def estimate_all(acc: CorrelationAccumulator, target_shift: float, max_shift: float,
+                 min_ratio: float, min_contrast: float) -> RingEstimate:
+    """estimate_rings over everything the accumulator summed, with its subsets' errors."""
+    return estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), target_shift,
+                          max_shift, min_ratio, acc.contrast(), min_contrast, acc.cross,
+                          acc.pairs)
 
 
 def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.ndarray,

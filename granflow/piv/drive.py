@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granflow.errors import InputError
-from granflow.piv.correlation import CorrelationAccumulator, estimate_rings
+from granflow.piv.correlation import CorrelationAccumulator, estimate_all
 from granflow.piv.polar import Calibration, PolarSampler
 
 log = logging.getLogger(__name__)
@@ -44,7 +44,7 @@ class DriveCheck:
         self.sampler = PolarSampler(frame_shape, cal, r_lo, r_hi, r_hi - r_lo, 0.0,
                                     cell["d_bulk"], piv["samples_per_grain"], piv["prefilter"],
                                     hidden=hidden,
-                                    hidden_sectors=[tuple(p) for p in piv["mask_sectors"]],
+                                    hidden_sectors=piv["mask_sectors"],
                                     min_visible=piv["min_visible"])
         self.frames = min(DRIVE_FRAMES, n_frames) if n_frames else DRIVE_FRAMES
         self.lags = [lag for lag in lags if lag <= max(1, self.frames // 3)]
@@ -59,10 +59,8 @@ class DriveCheck:
         p = self.piv
         if self.acc.frames < 3:
             return None
-        est = estimate_rings(self.acc, self.acc.cross.sum(axis=0), self.acc.pairs.sum(axis=0),
-                             p["target_shift"], p["max_shift"], p["min_peak_ratio"],
-                             self.acc.contrast(), p["min_contrast"], self.acc.cross,
-                             self.acc.pairs)
+        est = estimate_all(self.acc, p["target_shift"], p["max_shift"], p["min_peak_ratio"],
+                           p["min_contrast"])
         if est.flag[0] or not math.isfinite(est.shift_err[0]):
             return None
         to_norm = sign * 2 * math.pi / self.sampler.n_theta * fps / drive

@@ -21,6 +21,7 @@ circle in view are not measured. A fully visible cell takes the plain path, unch
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,7 @@ class PolarSampler:
                  r_outer: float, ring_width: float, margin: float, d_bulk: float,
                  samples_per_grain: float, prefilter: float = 1.0, *,
                  hidden: np.ndarray | None = None,
-                 hidden_sectors: list[tuple[float, float]] = (), min_visible: float = 0.1):
+                 hidden_sectors: Sequence[Sequence[float]] = (), min_visible: float = 0.1):
         """`hidden`: a bool image of the frame's shape, True where the view is blocked;
         `hidden_sectors`: (from, to) angles in degrees, counter-clockwise as displayed from
         the +x axis, blocked at every radius."""
@@ -231,10 +232,11 @@ class PolarSampler:
         total = w.sum(axis=1)
         mean = np.divide((rows * w).sum(axis=1), total, out=np.zeros(rows.shape[0], np.float32),
                          where=total > 0)
+        own = mean
         if background is not None:
             rows = rows - background
-        own = np.divide((rows * w).sum(axis=1), total, out=np.zeros(rows.shape[0], np.float32),
-                        where=total > 0)
+            own = np.divide((rows * w).sum(axis=1), total,
+                            out=np.zeros(rows.shape[0], np.float32), where=total > 0)
         spec = sfft.rfft((rows - own[:, None]) * w, axis=1, workers=workers)
         spec[:, 0] = mean * self.n_theta
         return np.ascontiguousarray(spec[:, : self.n_modes], dtype=np.complex64)

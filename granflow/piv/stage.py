@@ -18,12 +18,19 @@ from granflow import plots
 from granflow.context import RunContext, check_memory, resolve_threads
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo, open_frames
-from granflow.piv.calibration import find_walls, mean_frame, rectify, stretch_matrix
+from granflow.piv.calibration import (
+    find_walls,
+    mean_frame,
+    rectify,
+    stretch_matrix,
+    stretch_ratio,
+)
 from granflow.piv.correlation import (
     FLAG_NAMES,
     FLAG_STATIC,
     CorrelationAccumulator,
     RingEstimate,
+    estimate_all,
     estimate_rings,
 )
 from granflow.piv.drive import DriveCheck, DriveReading
@@ -129,7 +136,7 @@ def _rectified(walls, mean: np.ndarray, c: dict):
             break
         walls, stretch = again, trial
     if stretch is not None:
-        q = float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)  # s_min / s_max
+        q = stretch_ratio(stretch)
         tilt = math.degrees(math.acos(min(q, 1.0)))
         if tilt > MAX_TILT_DEG:
             raise InputError(f"the walls are ellipses of axis ratio {q:.3f}: a camera tilted "
@@ -154,7 +161,7 @@ def _decide_scale(claimed, claimant: str, walls, stretch, c: dict):
     if claimed == "auto":
         return measured, "walls", stretch, measured, err
     if stretch is not None and claimant and abs(claimed - measured) > tolerance:
-        q = float(np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2)  # minor / major
+        q = stretch_ratio(stretch)
         if abs(claimed - measured / q) <= tolerance / q:
             log.warning("piv: %s matches the walls along their minor axis: frames stretched "
                         "by %.2f %% along the other (resized by their writer?)", claimant,
@@ -278,7 +285,7 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
                            p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"],
                            hidden=hidden,
-                           hidden_sectors=[tuple(pair) for pair in p["mask_sectors"]],
+                           hidden_sectors=p["mask_sectors"],
                            min_visible=p["min_visible"])
     partial = int(np.count_nonzero(sampler.visible < 1))
     if partial:
@@ -329,9 +336,8 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     if acc.frames < 3:
         raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
     contrast = acc.contrast()
-    est = estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), p["target_shift"],
-                         p["max_shift"], p["min_peak_ratio"], contrast, p["min_contrast"],
-                         acc.cross, acc.pairs)
+    est = estimate_all(acc, p["target_shift"], p["max_shift"], p["min_peak_ratio"],
+                       p["min_contrast"])
     if sampler.background is not None:
         # the median keeps the texture of grains that travel few beads over the recording,
         # and taking it away biases them: only rings whose grains travel far are kept
