@@ -33,6 +33,7 @@ all: $(STAMP)
 	done; $(BIN)/granflow fit $$specs -o runs/fit
 	$(BIN)/granflow simulate -c configs/simulate-sweep.toml -o runs/simulate
 	$(BIN)/granflow phase-diagram -c $(PHASE_CONFIG) --fit runs/fit/fit.h5 -o runs/phase
+	$(BIN)/granflow dynamics -c configs/dynamics-quick.toml -o runs/dynamics
 	$(BIN)/granflow report runs -o runs/report
 
 # the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts
@@ -67,6 +68,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_scaling.py
 	$(BIN)/python benchmarks/mu_rel_coverage.py
 	$(BIN)/python benchmarks/pareto.py
+	$(BIN)/python benchmarks/bench_dynamics.py
 
 clean:
 	rm -rf runs benchmarks/results

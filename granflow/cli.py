@@ -191,6 +191,25 @@ def phase_diagram(cfg, out_dir, ctx, fit_files, force):
     stage.run(cfg, out_dir, ctx, list(fit_files), force=force)
 
 
+@stage_command("Slow driving: states, switching and dwell times (Fig. 5) -> dynamics.h5")
+@click.argument("input_path", metavar="[INPUT]", required=False,
+                type=click.Path(dir_okay=False))
+def dynamics(cfg, out_dir, ctx, input_path):
+    """Run the band model with ageing in real time at each drive of dynamics.omega (and
+    the plain, rate-independent model beside it), cut it into windows of dynamics.window
+    radians of drive rotation and classify each window: zones at both walls, inner only,
+    outer only. Per drive: the switches between the asymmetric states, the mean dwell time
+    with its error and a test against an exponential, the share of time asymmetric and the
+    long-time average profile; over the drives an estimate of Omega_c.
+
+    With INPUT, a piv.h5 holding a time series (granflow piv with piv.series_window > 0):
+    its measured windows are classified the same way. Writes dynamics.h5 and dynamics.png.
+    """
+    from granflow import dynamics as stage
+
+    stage.run(cfg, out_dir, ctx, Path(input_path) if input_path else None)
+
+
 @stage_command("An HTML report of a run directory of the chain -> index.html")
 @click.argument("runs_dir", metavar="RUNS", default="runs")
 def report(cfg, out_dir, ctx, runs_dir):

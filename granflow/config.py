@@ -84,7 +84,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "center_offset_px": Key("float_list", [0.0, 0.0], "px",
                                 "axis offset [dx, dy] from the image centre"),
         "profile": Key("str", "erf", "",
-                       'omega(r): "erf", "eq3", or a simulate.h5 / profile CSV path'),
+                       'omega(r): "erf", "eq3", or a simulate.h5 / profile CSV path; or a '
+                   'dynamics.h5: the flow changes window by window as its series at '
+                   'cell.omega does'),
         "r_w": _pos(80.0, "mm", 'centre of the "erf" profile\'s wide zone'),
         "xi": _pos(8.0, "mm", 'width of the "erf" profile\'s wide zone'),
         "eq3": Key("float_list", [0.05, 0.5, 0.02, 0.5, 0.6, 82.0, 8.0], "",
@@ -206,6 +208,36 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      'model\'s bands end, zones.route_fraction) or "eq3" (the Eq. 3 '
                      'selection a measured profile gets); the other is kept beside it',
                      choices=("routes", "eq3")),
+    },
+    "dynamics": {
+        "omega": Key("float_list", [0.1, 0.01, 0.006, 0.004, 0.003, 0.002], "rad/s",
+                     "drives run (granflow dynamics without INPUT)", low=0.0, low_open=True,
+                     high=100.0),
+        "mu_rel": _pos(0.3, "1", "mu_rel of the Fig. 5 material: zones at both walls and "
+                       "next to none in the bulk", high=100.0),
+        "fill_height": _pos(72.0, "mm", "H at which the plain model's two wall zones carry "
+                            "equal drops for dynamics.mu_rel (the paper tuned its H to "
+                            "about 80 mm for the same balance)"),
+        "ageing_rate": Key("float", 0.1, "1", "beta: a cell's strength grows by beta per "
+                           "e-fold of the time since it was last renewed; 0 is the plain "
+                           "model", low=0.0, high=10.0),
+        "ageing_time": _pos(600.0, "s", "tau: the age at which the strengthening sets in; "
+                            "set from the paper's Omega_c = 5e-3 rad/s (docs/dynamics.md)"),
+        "window": _pos(2.0, "rad", "a window spans this much drive rotation (about 100 "
+                       "slips in the paper's cell), so that every drive's windows hold as "
+                       "much shear"),
+        "edge": _pos(3.0, "d_bulk", "a wall zone's drop is read this far from its wall"),
+        "min_zone": Key("float", 0.2, "1", "share of the drop in omega/Omega a wall zone "
+                        "must carry in a window to be active", low=0.0, low_open=True,
+                        high=1.0),
+        "persist": Key("int", 3, "1", "windows a new asymmetric state must hold to count "
+                       "as a switch", low=1, high=1000),
+        "switches": Key("int", 25, "1", "a drive stops once it has this many switches "
+                        "(25: a 20 % error on the mean dwell time)", low=1),
+        "turns": _pos(100.0, "1", "drive turns run at least per drive (and by the plain "
+                      "model)"),
+        "max_turns": _pos(1000.0, "1", "drive turns run at most per drive"),
+        "seed": Key("int", 5, "1", "random seed (each drive its own stream from it)", low=0),
     },
     "run": {
         "threads": Key("int", 0, "1", "worker threads; 0 means one per core", low=0, high=256),
@@ -396,7 +428,8 @@ def validate(cfg: dict) -> dict:
                          f"holds fewer than 3 lattice cells of {ell:g} mm")
     for key, heights in (("cell.fill_height", [c["fill_height"]]),
                          ("sweep.fill_height", out["sweep"]["fill_height"]),
-                         ("phase.fill_height_range", out["phase"]["fill_height_range"])):
+                         ("phase.fill_height_range", out["phase"]["fill_height_range"]),
+                         ("dynamics.fill_height", [out["dynamics"]["fill_height"]])):
         for h in heights:
             if round(h / ell) < 2:
                 raise InputError(f"{key}: fill height {h:g} mm is less than two lattice "
@@ -423,6 +456,8 @@ def validate(cfg: dict) -> dict:
         if len(pair) != 2 or not pair[0] < pair[1]:
             raise InputError(f"{section}.{name} must be [low, high] with low < high, "
                              f"got {pair}")
+    if not out["dynamics"]["omega"]:
+        raise InputError("dynamics.omega must list at least one drive (rad/s)")
     for name in ("mu_rel", "fill_height"):
         values = out["sweep"][name]
         if len(set(values)) != len(values):

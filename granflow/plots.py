@@ -432,3 +432,89 @@ def mu_identifiability(mu, h, rel_sigma, limit: float = 0.03) -> plt.Figure:
     ax.set(xlabel="μ_rel", ylabel="H (mm)",
            title="where a profile constrains μ_rel (1 mm rings, 0.003 Ω each)")
     return fig
+
+
+def _state_profile(series, state: int):
+    rows = series.omega_norm[series.state == state]
+    return np.nanmean(rows, axis=0) if rows.shape[0] else None
+
+
+def _strain_rate(r, omega_norm):
+    return -np.gradient(omega_norm, r)
+
+
+def dynamics_summary(r, drives, plain, fractions, omega_c: float, cfg: dict,
+                     measured: bool = False) -> plt.Figure:
+    """Fig. 5 and its time series: (a) the profile at the fastest drive and the two
+    asymmetric profiles at a slow one, strain rates inset; (b) the state against time at up
+    to three drives; (c) mean dwell time and asymmetric fraction against the drive."""
+    from granflow.switching import INNER, OUTER, STATE_NAMES
+
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6), constrained_layout=True)
+    ax = axes[0]
+    inset = ax.inset_axes([0.55, 0.5, 0.42, 0.45])
+    fast = max(drives, key=lambda s: s.omega)
+    slow = min(drives, key=lambda s: s.omega)
+    if not measured:
+        ax.plot(r, fast.mean_omega_norm, "k-", label=f"Ω = {fast.omega:g} rad/s, long-time")
+        inset.plot(r, _strain_rate(r, fast.mean_omega_norm), "k-")
+        ax.plot(r, plain.mean_omega_norm, ":", color="0.5", label="plain band model")
+    for state, colour in ((INNER, "tab:blue"), (OUTER, "tab:red")):
+        prof = _state_profile(slow, state)
+        if prof is not None:
+            ax.plot(r, prof, "--", color=colour,
+                    label=f"Ω = {slow.omega:g} rad/s, {STATE_NAMES[state]} windows")
+            inset.plot(r, _strain_rate(r, prof), "--", color=colour)
+    ax.set(xlabel="r (mm)", ylabel="ω/Ω", ylim=(-0.03, 1.03),
+           title="Fig. 5: fast and slow driving")
+    inset.set_title("−d(ω/Ω)/dr", fontsize=8)
+    inset.tick_params(labelsize=7)
+    ax.legend(fontsize=7, loc="lower left")
+    ax = axes[1]
+    picks = sorted({0, len(drives) // 2, len(drives) - 1})
+    order = sorted(range(len(drives)), key=lambda k: drives[k].omega)
+    for row, k in enumerate(order[p] for p in picks):
+        s = drives[k]
+        y = np.where(s.state == INNER, -1.0, np.where(s.state == OUTER, 1.0, 0.0))
+        y = np.where(s.state == 3, np.nan, y)
+        ax.step(s.t / s.t[-1], 3 * row + y, where="mid", lw=0.8)
+        ax.text(1.01, 3 * row, f"Ω = {s.omega:g}\n{s.t[-1]:.3g} s", fontsize=7, va="center",
+                transform=ax.get_yaxis_transform())
+    ax.set_yticks([3 * row + v for row in range(len(picks)) for v in (-1, 0, 1)])
+    ax.set_yticklabels(["inner", "both", "outer"] * len(picks), fontsize=7)
+    ax.set(xlabel="t / run length", title="state per window")
+    ax = axes[2]
+    w = np.array([s.omega for s in drives])
+    mean = np.array([s.stats.mean for s in drives])
+    err = np.array([s.stats.err for s in drives])
+    ax.errorbar(w, mean, yerr=err, fmt="o-", capsize=3, label="mean dwell time")
+    ax.set(xscale="log", xlabel="Ω (rad/s)", ylabel="dwell time (s)",
+           title="dwell time and asymmetry against the drive")
+    if np.any(np.isfinite(mean) & (mean > 0)):
+        ax.set_yscale("log")
+    else:
+        _note(ax, "fewer than two switches at every drive: no dwell time")
+    twin = ax.twinx()
+    twin.plot(w, fractions, "s--", color="tab:orange", label="asymmetric fraction")
+    if plain is not None:
+        from granflow.switching import asymmetric_fraction
+
+        twin.axhline(asymmetric_fraction(plain.state), color="tab:orange", lw=0.8, ls=":",
+                     label="plain model")
+    twin.set(ylabel="share of windows with one wall zone", ylim=(0, 1.05))
+    if np.isfinite(omega_c):
+        ax.axvline(omega_c, color="k", lw=0.8)
+        ax.text(omega_c, 0.02, f" Ω_c = {omega_c:.2g}", transform=ax.get_xaxis_transform(),
+                fontsize=8)
+    paper = 5e-3
+    ax.axvline(paper, color="0.6", lw=0.8, ls="--")
+    ax.text(paper, 0.92, " paper", transform=ax.get_xaxis_transform(), fontsize=7,
+            color="0.4")
+    lines = ax.get_legend_handles_labels()
+    more = twin.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="upper right")
+    d = cfg["dynamics"]
+    fig.suptitle(f"slow driving: μ_rel = {d['mu_rel']:g}, H = {d['fill_height']:g} mm, ageing "
+                 f"β = {d['ageing_rate']:g}, τ = {d['ageing_time']:g} s"
+                 if not measured else "slow driving: measured windows", fontsize=10)
+    return fig

@@ -263,6 +263,22 @@ def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
                                  "several H for three μ_rel (configs/simulate-sweep.toml).")],
                          ""))
 
+    dyn_h5 = runs / "dynamics" / "dynamics.h5"
+    if dyn_h5.exists() and (runs / "dynamics" / "dynamics.png").exists():
+        with open_result(dyn_h5, "dynamics") as f:
+            command, omega_c = _command(f), float(f.attrs["omega_c"])
+            drives = f["omega_drive"][()]
+        shutil.copy(runs / "dynamics" / "dynamics.png", out / "dynamics.png")
+        found = f"Ω_c = {omega_c:.2g} rad/s" if np.isfinite(omega_c) else "no Ω_c bracketed"
+        sections.append(("Slow driving (granflow dynamics)", [Figure(
+            "dynamics.png", "Fig. 5: the long-time profile at a fast drive beside the plain "
+                            "band model and the two asymmetric profiles at the slowest, "
+                            "strain rates inset; the state of each window against time at "
+                            "three drives; mean dwell time and the share of time with one "
+                            f"wall zone against Ω over {drives.size} drives ({found}; the "
+                            f"paper: about 5 × 10⁻³). Run: <code>{html.escape(command)}</code>"
+                            ".")], ""))
+
     bench = []
     for name, caption in BENCH_FIGURES:
         if (BENCH / name).exists():
@@ -304,6 +320,8 @@ BENCH_FIGURES = (
     ("coverage.png", "μ_rel intervals: how often the 68 % interval holds the truth, and its "
                      "width, against μ_rel, H and the table's cost, over pseudo-experiments "
                      "of three input classes."),
+    ("dynamics_sweep.png", "Slow driving: mean dwell time against Ω with 25 switches per "
+                           "drive, and each drive's cost."),
     ("scaling.png", "Executors: the default phase grid on threads, a LocalCluster and an "
                     "external Dask cluster; the projection of a 33 × 49 grid at ℓ = 1 mm."),
 )

@@ -235,3 +235,35 @@ def run_blocks(n_blocks, first, block, weights, scale, n_r, n_h, offsets, heads,
         run_slips(block, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state,
                   stamp, dist, pred, heap_d, heap_n, path, side, stack,
                   block_counts[b], block_costs[b], field_sum, True, False)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def run_aged_slips(n_slips, first_slip, base, scale, born, beta, tau_slips, weights,
+                   n_r, n_h, offsets, heads, half_len, rng_state,
+                   stamp, dist, pred, heap_d, heap_n, path, ends):
+    """run_slips with ageing: a cell's strength grows as 1 + beta ln(1 + age / tau_slips)
+    with its age, in slips, since it was last renewed (born). Slip s of this call is slip
+    first_slip + s of the run; its band's surface column goes to ends[s].
+    With beta = 0 the weights are the drawn ones exactly and the slips are run_slips'."""
+    n = n_r * n_h
+    for s in range(n_slips):
+        now = first_slip + s
+        for q in range(n):
+            weights[q] = base[q] * (1.0 + beta * np.log1p((now - born[q]) / tau_slips))
+        end = shortest_band(weights, n_r - 1, n_r * (n_h - 1), offsets, heads, half_len,
+                            dist, pred, heap_d, heap_n)
+        n_path = trace_path(pred, end, path)
+        ends[s] = end % n_r
+        counter = stamp[n] + 1
+        stamp[n] = counter
+        for p in range(n_path):
+            node = path[p]
+            j = node // n_r
+            i = node - j * n_r
+            for jj in range(max(j - 1, 0), min(j + 2, n_h)):
+                for ii in range(max(i - 1, 0), min(i + 2, n_r)):
+                    q = jj * n_r + ii
+                    if stamp[q] != counter:
+                        stamp[q] = counter
+                        base[q] = _uniform(rng_state) * scale[q]
+                        born[q] = now

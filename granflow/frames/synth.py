@@ -46,10 +46,58 @@ def _contrast_levels(contrast: float) -> tuple[float, float]:
     return (BEAD_LEVEL - contrast * (BEAD_LEVEL - BACKGROUND["annulus"]), 0.65 * contrast)
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """A flow that changes in time (a dynamics.h5 series): omega/Omega per window."""
+
+    window_seconds: float
+    r: np.ndarray  # mm
+    omega_norm: np.ndarray  # (windows the recording covers, N_r)
+    source: str
+
+    def mean(self) -> np.ndarray:
+        return self.omega_norm.mean(axis=0)
+
+
+def _is_dynamics(path: str) -> bool:
+    from granflow.store import open_result
+
+    if not path.endswith(".h5") or not Path(path).is_file():
+        return False
+    with open_result(path) as f:
+        return f.attrs.get("stage") == "dynamics"
+
+
+def schedule(cfg: dict) -> Schedule | None:
+    """The time series a scene follows when [synth].profile is a dynamics.h5: the drive
+    equal to cell.omega, over the windows the recording spans."""
+    from granflow.store import open_result
+
+    s, c = cfg["synth"], cfg["cell"]
+    if s["profile"] in ("erf", "eq3") or not _is_dynamics(s["profile"]):
+        return None
+    with open_result(s["profile"], "dynamics") as f:
+        drives = f["omega_drive"][()]
+        match = np.flatnonzero(np.isclose(drives, c["omega"], rtol=1e-6, atol=0))
+        if match.size == 0:
+            raise InputError(f"{s['profile']} has no series at cell.omega = {c['omega']:g} "
+                             f"rad/s; its drives: {', '.join(f'{w:g}' for w in drives)}")
+        g = f[f"series/{match[0]}"]
+        t = g["t"][()]
+        window = float(t[1] - t[0]) if t.size > 1 else 2.0 * float(t[0])
+        fps = float(cfg["camera"]["fps"])
+        span = s["frames"] / fps
+        if span > t.size * window:
+            raise InputError(f"{s['frames']} frames at {fps:g} fps span {span:.4g} s, "
+                             f"longer than the series in {s['profile']} ({t.size * window:.4g} s)")
+        n = min(t.size, int(math.ceil(span / window)) + 1)
+        return Schedule(window, f["r"][()], g["omega_norm"][:n], s["profile"])
+
+
 def source_profile(cfg: dict):
     """The Profile a scene follows when [synth].profile names a file, else None."""
     s, c = cfg["synth"], cfg["cell"]
-    if s["profile"] in ("erf", "eq3"):
+    if s["profile"] in ("erf", "eq3") or _is_dynamics(s["profile"]):
         return None
     return read_profile(s["profile"], c["omega"], cfg["model"]["mu_rel"], c["fill_height"])
 
@@ -63,6 +111,10 @@ def omega_norm_function(cfg: dict):
     if s["profile"] == "eq3":
         eq = Eq3.from_list(s["eq3"])
         return lambda r: eq.omega(r, ri, ro)
+    sched = schedule(cfg)
+    if sched is not None:  # the truth of a changing flow: its mean over the recording
+        mean = sched.mean()
+        return lambda r: np.interp(r, sched.r, mean)
     prof = source_profile(cfg)
     order = np.argsort(prof.r)
     r_tab, w_tab = prof.r[order], prof.omega_norm[order]
@@ -92,6 +144,18 @@ class Scene:
     truth_omega: np.ndarray  # rad/s, grain-weighted
     truth_weight: np.ndarray
     truth_omega_continuum: np.ndarray
+    # a flow changing in time: window length (s), each disc's rate per window (rad/s) and
+    # its angle turned by the start of each window
+    window_seconds: float = 0.0
+    window_omega: np.ndarray | None = None
+    window_start_angle: np.ndarray | None = None
+
+    def turned(self, t: float) -> np.ndarray:
+        """Angle each disc has turned by time t."""
+        if self.window_omega is None:
+            return self.omega * t
+        j = min(int(t // self.window_seconds), self.window_omega.shape[0] - 1)
+        return self.window_start_angle[j] + self.window_omega[j] * (t - j * self.window_seconds)
 
 
 def _grain_rings(cfg, rng, omega_norm):
@@ -209,6 +273,20 @@ def build_scene(cfg: dict) -> Scene:
                     * (1 - 0.3 * a * (rho / c["r_outer"]) ** 2)).astype(np.float32)
     n_g = g_r.size
     cat = np.concatenate
+    timing = {}
+    sched = schedule(cfg)
+    if sched is not None:
+        n_w = sched.omega_norm.shape[0]
+        check_memory(2 * 8 * n_w * (g_r.size + i_r.size + o_r.size),
+                     cfg["run"]["memory_fraction"], "render fewer frames")
+        rates = np.concatenate([np.array([np.interp(g_r, sched.r, row) for row in
+                                          sched.omega_norm]) * c["omega"],
+                                np.broadcast_to(cat([i_om, o_om]), (n_w, i_r.size + o_r.size))],
+                               axis=1)
+        start = np.zeros_like(rates)
+        start[1:] = np.cumsum(rates[:-1] * sched.window_seconds, axis=0)
+        timing = {"window_seconds": sched.window_seconds, "window_omega": rates,
+                  "window_start_angle": start}
     return Scene(
         size=size, centre=centre, mm_per_px=mm, fps=cam["fps"],
         r=cat([g_r, i_r, o_r]), theta0=cat([g_t, i_t, o_t]), omega=cat([g_om, i_om, o_om]),
@@ -217,7 +295,7 @@ def build_scene(cfg: dict) -> Scene:
         is_grain=cat([np.ones(n_g, bool), np.zeros(i_r.size + o_r.size, bool)]),
         background=background, illumination=np.clip(illumination, 0.1, None),
         truth_r=truth[0], truth_omega=truth[1], truth_weight=truth[2],
-        truth_omega_continuum=truth[3])
+        truth_omega_continuum=truth[3], **timing)
 
 
 class Renderer:
@@ -231,7 +309,8 @@ class Renderer:
         self.value = scene.value.copy()
         self.d_bulk = cfg["cell"]["d_bulk"]
         self.grains = np.flatnonzero(scene.is_grain)
-        max_px = np.max(np.abs(scene.omega) * scene.r) / scene.mm_per_px / scene.fps
+        rates = scene.omega if scene.window_omega is None else scene.window_omega
+        max_px = np.max(np.abs(rates) * scene.r) / scene.mm_per_px / scene.fps
         self.substeps = 1 if self.s["blur"] == 0 else int(np.clip(
             np.ceil(self.s["blur"] * max_px / 0.5), 2, 16))
         self.radius_px = (scene.radius / scene.mm_per_px).astype(np.float64)
@@ -239,7 +318,7 @@ class Renderer:
 
     def _draw(self, t: float, jitter_x, jitter_y) -> np.ndarray:
         sc = self.scene
-        theta = self.theta0 + sc.omega * t
+        theta = self.theta0 + sc.turned(t)
         x = sc.centre[0] + sc.r * np.cos(theta) / sc.mm_per_px + jitter_x
         y = sc.centre[1] - sc.r * np.sin(theta) / sc.mm_per_px + jitter_y
         img = sc.background.copy()
