@@ -10,6 +10,7 @@ fraction and Omega_c follow. With INPUT = a piv.h5 holding a time series
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 import math
@@ -101,26 +102,36 @@ def run_drive(item: tuple[float, float, int], on_progress=None, *, cfg: dict) ->
         done += n
         if on_progress is not None:
             on_progress(n * per_window)
-        if done >= min_windows and rate > 0:
-            ends = np.concatenate(chunks)
-            series = _model_series(ends, omega, run.slip_seconds, per_window, cfg)
-            if series.switch_times.size >= d["switches"]:
-                break
-        elif done >= min_windows:
+        if done < min_windows:
+            continue
+        if rate == 0:
             break  # the plain model: one run of dynamics.turns
+        profiles = _window_profiles(np.concatenate(chunks), per_window, run.lattice.n_r)
+        th = thresholds(cfg)
+        inner, outer = sw.zone_weights(run.lattice.r, profiles, c["r_inner"], c["r_outer"],
+                                       th.edge)
+        state = sw.classify(inner, outer, th.min_zone)
+        if sw.switch_times(np.arange(state.size), state, d["persist"]).size >= d["switches"]:
+            break
     return np.concatenate(chunks)
+
+
+def _window_profiles(ends: np.ndarray, per_window: int, n_r: int) -> np.ndarray:
+    """omega/Omega of each whole window of `per_window` slips, (windows, n_r)."""
+    n_w = ends.size // per_window
+    windows = ends[: n_w * per_window].reshape(n_w, per_window).astype(np.int64)
+    counts = np.zeros((n_w, n_r))
+    np.add.at(counts, (np.repeat(np.arange(n_w), per_window), windows.ravel()), 1.0)
+    return profile_from_counts(counts)
 
 
 def _model_series(ends: np.ndarray, omega: float, slip_seconds: float, per_window: int,
                   cfg: dict) -> Series:
     lat = _lattice(cfg)
-    n_w = ends.size // per_window
-    windows = ends[: n_w * per_window].reshape(n_w, per_window).astype(np.int64)
-    counts = np.zeros((n_w, lat.n_r))
-    np.add.at(counts, (np.repeat(np.arange(n_w), per_window), windows.ravel()), 1.0)
-    t = (np.arange(n_w) + 0.5) * per_window * slip_seconds
+    profiles = _window_profiles(ends, per_window, lat.n_r)
+    t = (np.arange(profiles.shape[0]) + 0.5) * per_window * slip_seconds
     total = np.bincount(ends.astype(np.int64), minlength=lat.n_r)
-    return analyse(omega, t, lat.r, profile_from_counts(counts), profile_from_counts(total),
+    return analyse(omega, t, lat.r, profiles, profile_from_counts(total),
                    ends.size * slip_seconds, cfg)
 
 
@@ -160,7 +171,8 @@ def simulate_drives(cfg: dict, ctx: RunContext) -> tuple[list[Series], Series, d
 
 
 def measured_series(path: Path, cfg: dict) -> tuple[Series, np.ndarray, dict]:
-    """The windows of a piv.h5 time series, classified as the model's are."""
+    """The windows of a piv.h5 time series, classified as the model's are. The cell's radii
+    and bead size are the recording's (set into cfg, with a warning where they differ)."""
     with open_result(path, "piv") as f:
         if "series" not in f:
             raise InputError(f"{path} holds no time series: run granflow piv with "
@@ -204,6 +216,7 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, input_path: Path | None = Non
         log.info("dynamics: plain model asymmetric in %.0f %% of windows; Omega_c = %.3g rad/s",
                  100 * plain_fraction, omega_c)
     else:
+        cfg = copy.deepcopy(cfg)  # the recording's cell replaces this config's
         series, r, info = measured_series(Path(input_path), cfg)
         drives, plain = [series], None
         fractions = np.array([sw.asymmetric_fraction(series.state)])
