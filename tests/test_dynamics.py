@@ -205,3 +205,15 @@ def test_a_switching_recording_is_recovered(tmp_path):
     found = found[found < span - 3 * window]
     assert found.size == truth.size, (truth, found)
     assert np.all(np.abs(found - truth) <= window), (truth, found)
+
+
+def test_dynamics_results_do_not_depend_on_the_thread_count(tmp_path):
+    outs = []
+    for threads in (1, 2):
+        out = tmp_path / f"t{threads}"
+        assert invoke("dynamics", "-o", out, *QUICK, "--set", "model.cell_size=4", "--set",
+                      f"run.threads={threads}").exit_code == 0
+        outs.append(h5py.File(out / "dynamics.h5"))
+    a, b = outs
+    for name in ("asymmetric_fraction", "dwell_time", "mean_omega_norm", "series/2/state"):
+        assert np.array_equal(a[name][()], b[name][()], equal_nan=True), name
