@@ -69,6 +69,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/mu_rel_coverage.py
 	$(BIN)/python benchmarks/pareto.py
 	$(BIN)/python benchmarks/bench_dynamics.py
+	$(BIN)/python benchmarks/dynamics_recording.py
 
 clean:
 	rm -rf runs benchmarks/results

@@ -322,6 +322,8 @@ BENCH_FIGURES = (
                      "of three input classes."),
     ("dynamics_sweep.png", "Slow driving: mean dwell time against Ω with 25 switches per "
                            "drive, and each drive's cost."),
+    ("dynamics_recording.png", "Slow driving measured: share of PIV windows in the model's "
+                               "state against frames per window of a rendered time lapse."),
     ("scaling.png", "Executors: the default phase grid on threads, a LocalCluster and an "
                     "external Dask cluster; the projection of a 33 × 49 grid at ℓ = 1 mm."),
 )
