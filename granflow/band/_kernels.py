@@ -184,6 +184,28 @@ def _rotating_side(path, n_path, n_r, n_h, side, stack):
                 top += 1
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _renew(path, n_path, n_r, n_h, stamp, weights, scale, rng_state, born, now):
+    """Fresh strengths on the band and its 8 next neighbours, each cell once (stamp's
+    last entry is the slip counter); with a non-empty `born`, the slip `now` recorded as
+    each renewed cell's birth."""
+    counter = stamp[n_r * n_h] + 1
+    stamp[n_r * n_h] = counter
+    keep_births = born.shape[0] > 0
+    for p in range(n_path):
+        node = path[p]
+        j = node // n_r
+        i = node - j * n_r
+        for jj in range(max(j - 1, 0), min(j + 2, n_h)):
+            for ii in range(max(i - 1, 0), min(i + 2, n_r)):
+                q = jj * n_r + ii
+                if stamp[q] != counter:
+                    stamp[q] = counter
+                    weights[q] = _uniform(rng_state) * scale[q]
+                    if keep_births:
+                        born[q] = now
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state,
               stamp, dist, pred, heap_d, heap_n, path, side, stack,
@@ -196,6 +218,7 @@ def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_s
     to field_sum (1 turning, 1/2 on the band, 0 at rest).
     `stamp` (n nodes + 1, last entry the slip counter) makes each cell renewed once per slip.
     """
+    no_births = np.empty(0)  # the plain model keeps no renewal times
     for _ in range(n_slips):
         end = shortest_band(weights, n_r - 1, n_r * (n_h - 1), offsets, heads, half_len,
                             dist, pred, heap_d, heap_n)
@@ -210,18 +233,7 @@ def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_s
                         field_sum[q] += 1.0
                     elif side[q] == 1:
                         field_sum[q] += 0.5
-        counter = stamp[n_r * n_h] + 1
-        stamp[n_r * n_h] = counter
-        for p in range(n_path):
-            node = path[p]
-            j = node // n_r
-            i = node - j * n_r
-            for jj in range(max(j - 1, 0), min(j + 2, n_h)):
-                for ii in range(max(i - 1, 0), min(i + 2, n_r)):
-                    q = jj * n_r + ii
-                    if stamp[q] != counter:
-                        stamp[q] = counter
-                        weights[q] = _uniform(rng_state) * scale[q]
+        _renew(path, n_path, n_r, n_h, stamp, weights, scale, rng_state, no_births, 0)
 
 
 @njit(cache=True, nogil=True)
@@ -254,16 +266,4 @@ def run_aged_slips(n_slips, first_slip, base, scale, born, beta, tau_slips, weig
                             dist, pred, heap_d, heap_n)
         n_path = trace_path(pred, end, path)
         ends[s] = end % n_r
-        counter = stamp[n] + 1
-        stamp[n] = counter
-        for p in range(n_path):
-            node = path[p]
-            j = node // n_r
-            i = node - j * n_r
-            for jj in range(max(j - 1, 0), min(j + 2, n_h)):
-                for ii in range(max(i - 1, 0), min(i + 2, n_r)):
-                    q = jj * n_r + ii
-                    if stamp[q] != counter:
-                        stamp[q] = counter
-                        base[q] = _uniform(rng_state) * scale[q]
-                        born[q] = now
+        _renew(path, n_path, n_r, n_h, stamp, base, scale, rng_state, born, now)
