@@ -58,14 +58,20 @@ def thresholds(cfg: dict) -> sw.Thresholds:
     return sw.Thresholds(edge=d["edge"] * cfg["cell"]["d_bulk"], min_zone=d["min_zone"])
 
 
+def classify_windows(r: np.ndarray, omega_norm: np.ndarray, cfg: dict):
+    """(inner weight, outer weight, state) of each window, by [dynamics]' thresholds."""
+    c = cfg["cell"]
+    th = thresholds(cfg)
+    inner, outer = sw.zone_weights(r, omega_norm, c["r_inner"], c["r_outer"], th.edge)
+    return inner, outer, sw.classify(inner, outer, th.min_zone)
+
+
 def analyse(omega: float, t: np.ndarray, r: np.ndarray, omega_norm: np.ndarray,
             mean_omega_norm: np.ndarray, seconds: float, cfg: dict) -> Series:
     """Classify windows and gather their switching statistics: the one path for model and
     measurement."""
-    c, d = cfg["cell"], cfg["dynamics"]
-    th = thresholds(cfg)
-    inner, outer = sw.zone_weights(r, omega_norm, c["r_inner"], c["r_outer"], th.edge)
-    state = sw.classify(inner, outer, th.min_zone)
+    d = cfg["dynamics"]
+    inner, outer, state = classify_windows(r, omega_norm, cfg)
     times = sw.switch_times(t, state, d["persist"])
     return Series(omega, t, omega_norm, inner, outer, state, times,
                   sw.dwell_statistics(times, d["seed"]), mean_omega_norm, seconds)
@@ -77,18 +83,21 @@ def _lattice(cfg: dict) -> Lattice:
                    m["neighbours"])
 
 
+def _slip_angle(cfg: dict) -> float:
+    return slip_angle(cfg["cell"]["d_bulk"], cfg["cell"]["r_outer"])
+
+
 def window_slips(cfg: dict) -> int:
     """Slips per window: dynamics.window radians of drive rotation."""
-    angle = slip_angle(cfg["cell"]["d_bulk"], cfg["cell"]["r_outer"])
-    return max(1, round(cfg["dynamics"]["window"] / angle))
+    return max(1, round(cfg["dynamics"]["window"] / _slip_angle(cfg)))
 
 
 def run_drive(item: tuple[float, float, int], on_progress=None, *, cfg: dict) -> np.ndarray:
     """Surface columns of every slip at one drive (ageing rate, drive, seed), until
     dynamics.switches switches are seen after dynamics.turns, or dynamics.max_turns."""
     rate, omega, seed = item
-    c, d = cfg["cell"], cfg["dynamics"]
-    angle = slip_angle(c["d_bulk"], c["r_outer"])
+    d = cfg["dynamics"]
+    angle = _slip_angle(cfg)
     run = TimeRun(_lattice(cfg), omega=omega, ageing=Ageing(rate, d["ageing_time"]),
                   slip_angle=angle, seed=seed, transient=cfg["model"]["transient"])
     per_window = window_slips(cfg)
@@ -107,10 +116,7 @@ def run_drive(item: tuple[float, float, int], on_progress=None, *, cfg: dict) ->
         if rate == 0:
             break  # the plain model: one run of dynamics.turns
         profiles = _window_profiles(np.concatenate(chunks), per_window, run.lattice.n_r)
-        th = thresholds(cfg)
-        inner, outer = sw.zone_weights(run.lattice.r, profiles, c["r_inner"], c["r_outer"],
-                                       th.edge)
-        state = sw.classify(inner, outer, th.min_zone)
+        _, _, state = classify_windows(run.lattice.r, profiles, cfg)
         if sw.switch_times(np.arange(state.size), state, d["persist"]).size >= d["switches"]:
             break
     return np.concatenate(chunks)
@@ -145,7 +151,7 @@ def simulate_drives(cfg: dict, ctx: RunContext) -> tuple[list[Series], Series, d
     d = cfg["dynamics"]
     drives = list(d["omega"])
     per_window = window_slips(cfg)
-    angle = slip_angle(cfg["cell"]["d_bulk"], cfg["cell"]["r_outer"])
+    angle = _slip_angle(cfg)
     items = [(d["ageing_rate"], w, _seed(d["seed"], k)) for k, w in enumerate(drives)]
     # the plain model is rate-independent: one run at the fastest drive gives its clock
     items.append((0.0, max(drives), _seed(d["seed"], len(drives))))

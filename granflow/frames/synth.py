@@ -53,7 +53,6 @@ class Schedule:
     window_seconds: float
     r: np.ndarray  # mm
     omega_norm: np.ndarray  # (windows the recording covers, N_r)
-    source: str
 
     def mean(self) -> np.ndarray:
         return self.omega_norm.mean(axis=0)
@@ -91,7 +90,7 @@ def schedule(cfg: dict) -> Schedule | None:
             raise InputError(f"{s['frames']} frames at {fps:g} fps span {span:.4g} s, "
                              f"longer than the series in {s['profile']} ({t.size * window:.4g} s)")
         n = min(t.size, int(math.ceil(span / window)) + 1)
-        return Schedule(window, f["r"][()], g["omega_norm"][:n], s["profile"])
+        return Schedule(window, f["r"][()], g["omega_norm"][:n])
 
 
 def source_profile(cfg: dict):
@@ -102,8 +101,9 @@ def source_profile(cfg: dict):
     return read_profile(s["profile"], c["omega"], cfg["model"]["mu_rel"], c["fill_height"])
 
 
-def omega_norm_function(cfg: dict):
-    """omega/Omega as a function of r (mm), from [synth].profile."""
+def omega_norm_function(cfg: dict, sched: Schedule | None):
+    """omega/Omega as a function of r (mm), from [synth].profile (`sched`: its schedule(),
+    read once by the caller)."""
     s, c = cfg["synth"], cfg["cell"]
     ri, ro = c["r_inner"], c["r_outer"]
     if s["profile"] == "erf":
@@ -111,7 +111,6 @@ def omega_norm_function(cfg: dict):
     if s["profile"] == "eq3":
         eq = Eq3.from_list(s["eq3"])
         return lambda r: eq.omega(r, ri, ro)
-    sched = schedule(cfg)
     if sched is not None:  # the truth of a changing flow: its mean over the recording
         mean = sched.mean()
         return lambda r: np.interp(r, sched.r, mean)
@@ -250,7 +249,8 @@ def build_scene(cfg: dict) -> Scene:
         log.warning("beads are only %.1f px across at %g mm/px: the texture is undersampled",
                     c["d_bulk"] / mm, mm)
     rng = np.random.default_rng(s["seed"])
-    omega_norm = omega_norm_function(cfg)
+    sched = schedule(cfg)
+    omega_norm = omega_norm_function(cfg, sched)
     g_r, g_t, g_rad, g_val, g_om = _grain_rings(cfg, rng, omega_norm)
     truth = _truth(cfg, g_r, g_rad, g_val, g_om, omega_norm)
     n_inner = int(c["r_inner"] ** 2 / 40)
@@ -274,7 +274,6 @@ def build_scene(cfg: dict) -> Scene:
     n_g = g_r.size
     cat = np.concatenate
     timing = {}
-    sched = schedule(cfg)
     if sched is not None:
         n_w = sched.omega_norm.shape[0]
         check_memory(2 * 8 * n_w * (g_r.size + i_r.size + o_r.size),
