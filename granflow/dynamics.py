@@ -67,12 +67,13 @@ def classify_windows(r: np.ndarray, omega_norm: np.ndarray, cfg: dict):
 
 
 def analyse(omega: float, t: np.ndarray, r: np.ndarray, omega_norm: np.ndarray,
-            mean_omega_norm: np.ndarray, seconds: float, cfg: dict) -> Series:
+            mean_omega_norm: np.ndarray, seconds: float, cfg: dict,
+            persist_windows: int) -> Series:
     """Classify windows and gather their switching statistics: the one path for model and
-    measurement."""
+    measurement. A switch must hold for `persist_windows` of these windows."""
     d = cfg["dynamics"]
     inner, outer, state = classify_windows(r, omega_norm, cfg)
-    times = sw.switch_times(t, state, d["persist"])
+    times = sw.switch_times(t, state, persist_windows)
     return Series(omega, t, omega_norm, inner, outer, state, times,
                   sw.dwell_statistics(times, d["seed"]), mean_omega_norm, seconds)
 
@@ -138,7 +139,7 @@ def _model_series(ends: np.ndarray, omega: float, slip_seconds: float, per_windo
     t = (np.arange(profiles.shape[0]) + 0.5) * per_window * slip_seconds
     total = np.bincount(ends.astype(np.int64), minlength=lat.n_r)
     return analyse(omega, t, lat.r, profiles, profile_from_counts(total),
-                   ends.size * slip_seconds, cfg)
+                   ends.size * slip_seconds, cfg, cfg["dynamics"]["persist"])
 
 
 def _seed(base: int, k: int) -> int:
@@ -191,6 +192,7 @@ def measured_series(path: Path, cfg: dict) -> tuple[Series, np.ndarray, dict]:
         mean = f["profile/omega"][()] / omega
         frames = int(f.attrs.get("frames", 0))
         fps = float(f["calibration"].attrs["fps"])
+        window_frames = int(f["series"].attrs["window_frames"])
     if t.size < 2:
         raise InputError(f"{path}: a time series of {t.size} window cannot show switching")
     for key in ("r_inner", "r_outer", "d_bulk"):
@@ -199,7 +201,11 @@ def measured_series(path: Path, cfg: dict) -> tuple[Series, np.ndarray, dict]:
                         key, cfg["cell"][key], recorded["cell"][key], path)
             cfg["cell"][key] = recorded["cell"][key]
     seconds = frames / fps if frames else float(t[-1] + t[0])
-    series = analyse(omega, t, r, series_omega / omega, mean, seconds, cfg)
+    # dynamics.persist is a time, persist windows' length; PIV windows overlap (their
+    # centres a fraction of a window apart), so that time spans more of them
+    spacing = float(np.median(np.diff(t)))
+    persist = round((cfg["dynamics"]["persist"] - 1) * window_frames / fps / spacing) + 1
+    series = analyse(omega, t, r, series_omega / omega, mean, seconds, cfg, persist)
     return series, r, {"omega": omega}
 
 

@@ -3,6 +3,8 @@ writes it. The Agg backend is chosen here, so no figure ever needs a display."""
 
 from __future__ import annotations
 
+import warnings
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -436,7 +438,11 @@ def mu_identifiability(mu, h, rel_sigma, limit: float = 0.03) -> plt.Figure:
 
 def _state_profile(series, state: int):
     rows = series.omega_norm[series.state == state]
-    return np.nanmean(rows, axis=0) if rows.shape[0] else None
+    if not rows.shape[0]:
+        return None
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # rings unmeasured in every window
+        return np.nanmean(rows, axis=0)
 
 
 def _strain_rate(r, omega_norm):

@@ -32,11 +32,20 @@ class Thresholds:
     min_zone: float  # share of the drop a wall zone must carry to be active
 
 
+def _read(rr: np.ndarray, ww: np.ndarray, x: float, reach: float) -> float:
+    """omega/Omega at x, interpolated between the measured rings on either side of it,
+    each within `reach`; NaN where x is not bracketed so closely (never extrapolated)."""
+    k = np.searchsorted(rr, x)
+    if k == 0 or k == rr.size or x - rr[k - 1] > reach or rr[k] - x > reach:
+        return math.nan
+    return float(np.interp(x, rr[k - 1:k + 1], ww[k - 1:k + 1]))
+
+
 def zone_weights(r: np.ndarray, omega_norm: np.ndarray, r_inner: float, r_outer: float,
                  edge: float) -> tuple[np.ndarray, np.ndarray]:
     """(inner, outer) drop carried by each wall zone, per window (rows of omega_norm).
-    Rings without a measurement (NaN) are left out of the interpolation; a window with
-    fewer than two measured rings gets NaN."""
+    Rings without a measurement (NaN) are left out; a drop whose reading point has no
+    measured ring within `edge` on either side is NaN (the window is then OTHER)."""
     omega_norm = np.atleast_2d(np.asarray(omega_norm, dtype=float))
     r = np.asarray(r, dtype=float)
     inner = np.full(omega_norm.shape[0], np.nan)
@@ -44,16 +53,14 @@ def zone_weights(r: np.ndarray, omega_norm: np.ndarray, r_inner: float, r_outer:
     order = np.argsort(r)
     for k, row in enumerate(omega_norm[:, order]):
         ok = np.isfinite(row)
-        if ok.sum() < 2:
-            continue
         rr, ww = r[order][ok], row[ok]
-        inner[k] = 1.0 - np.interp(r_inner + edge, rr, ww)
-        outer[k] = np.interp(r_outer - edge, rr, ww)
+        inner[k] = 1.0 - _read(rr, ww, r_inner + edge, edge)
+        outer[k] = _read(rr, ww, r_outer - edge, edge)
     return inner, outer
 
 
 def classify(inner: np.ndarray, outer: np.ndarray, min_zone: float) -> np.ndarray:
-    """State of each window from its zone weights (NaN weights give OTHER)."""
+    """State of each window from its zone weights (a NaN weight gives OTHER)."""
     inner = np.asarray(inner, dtype=float)
     outer = np.asarray(outer, dtype=float)
     with np.errstate(invalid="ignore"):
@@ -63,6 +70,7 @@ def classify(inner: np.ndarray, outer: np.ndarray, min_zone: float) -> np.ndarra
     state[a_in & a_out] = BOTH
     state[a_in & ~a_out] = INNER
     state[~a_in & a_out] = OUTER
+    state[np.isnan(inner) | np.isnan(outer)] = OTHER  # one zone unread: the state is unknown
     return state
 
 

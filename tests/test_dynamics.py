@@ -94,6 +94,13 @@ def test_zone_weights_and_states_of_known_profiles():
     assert np.allclose(outer[:4], [0.5, 0.0, 1.0, 0.0])
     state = sw.classify(inner, outer, 0.2)
     assert state.tolist() == [sw.BOTH, sw.INNER, sw.OUTER, sw.OTHER, sw.OTHER]
+    # rings lost near the outer reading point: that drop is unread, never extrapolated,
+    # and the window's state is unknown rather than "inner only"
+    lost = both.copy()
+    lost[(r > 85) & (r < 98)] = np.nan  # nearest measured rings 8 and 5 mm from 93
+    i_lost, o_lost = sw.zone_weights(r, lost, 57.0, 99.0, 6.0)
+    assert i_lost[0] == pytest.approx(0.5) and np.isnan(o_lost[0])
+    assert sw.classify(i_lost, o_lost, 0.2).tolist() == [sw.OTHER]
 
 
 def test_switch_times_need_the_new_state_to_persist():
