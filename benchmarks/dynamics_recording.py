@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+import tomllib
 from pathlib import Path
 
 import h5py
@@ -21,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
+from granflow import switching  # noqa: E402
 from granflow.cli import main  # noqa: E402
 
 OUT = Path(__file__).parent / "results"
@@ -42,10 +44,13 @@ def main_() -> None:
         with h5py.File(tmp / "dyn" / "dynamics.h5") as f:
             t_model = f["series/0/t"][()]
             s_model = f["series/0/state"][()]
-            truth = f["series/0/switch_times"][()]
+            persist = int(tomllib.loads(str(f["provenance"].attrs["config_toml"]))
+                          ["dynamics"]["persist"])
         window = t_model[1] - t_model[0]
         span = WINDOWS * window
-        truth = truth[truth < span - 3 * window]
+        # the model's switches as the recording can show them: confirmed within its span
+        inside = t_model < span
+        truth = switching.switch_times(t_model[inside], s_model[inside], persist)
         common = ["--set", "cell.omega=0.01", "--set", "camera.mm_per_px=0.4", "-q"]
         for n in FRAMES_PER_WINDOW:
             d = tmp / f"f{n}"
@@ -64,7 +69,6 @@ def main_() -> None:
                 t = f["series/0/t"][()]
                 state = f["series/0/state"][()]
                 found = f["series/0/switch_times"][()]
-            found = found[found < span - 3 * window]
             # the model window holding each measured window's centre
             expected = s_model[np.minimum((t // window).astype(int), s_model.size - 1)]
             agree = float(np.mean(state == expected))

@@ -199,17 +199,16 @@ def test_a_switching_recording_is_recovered(tmp_path):
     assert invoke("piv", scene / "frames.h5", "-o", piv, *common,
                   "--set", "piv.series_window=40").exit_code == 0
     assert invoke("dynamics", piv / "piv.h5", "-o", meas, "-q").exit_code == 0
-    with h5py.File(dyn / "dynamics.h5") as f:
-        window = f["series/0/t"][1] - f["series/0/t"][0]
-        truth = f["series/0/switch_times"][()]
     span = 800 / 0.2
-    # a switch needs `persist` windows after it to be seen
-    truth = truth[truth < span - 3 * window]
+    with h5py.File(dyn / "dynamics.h5") as f:
+        t, state = f["series/0/t"][()], f["series/0/state"][()]
+        window = t[1] - t[0]
+    # the model's switches as the recording can show them: confirmed within its span
+    truth = sw.switch_times(t[t < span], state[t < span], persist=3)
     with h5py.File(meas / "dynamics.h5") as f:
         found = f["series/0/switch_times"][()]
         assert f.attrs["source"].startswith("measurement")
     assert truth.size >= 1
-    found = found[found < span - 3 * window]
     assert found.size == truth.size, (truth, found)
     assert np.all(np.abs(found - truth) <= window), (truth, found)
 
