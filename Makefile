@@ -8,7 +8,8 @@ STAMP := $(VENV)/.installed
 .PHONY: all paper install test lint bench clean
 
 # the measured series of make all, mu_rel:H:d_wall:truth of each recording (the truth is
-# the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from)
+# the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from); the
+# recordings are rendered and measured two at a time (synth runs on one core)
 SERIES := 0.45:20:2:truth 0.45:35:2:truth 0.45:50:2:truth 0.45:65:2:truth \
 	0.45:80:2:truth 0.45:100:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials \
 	0.95:35:5:truth-bulk 0.95:50:5:truth-bulk 0.95:65:5:truth-bulk 0.95:80:5:truth-bulk \
@@ -23,17 +24,21 @@ all: $(STAMP)
 	$(BIN)/granflow simulate -c configs/truth-series.toml -o runs/truth
 	$(BIN)/granflow simulate -c configs/truth-materials.toml -o runs/truth-materials
 	$(BIN)/granflow simulate -c configs/truth-bulk.toml -o runs/truth-bulk
-	set -e; specs=""; for s in $(SERIES); do \
-		IFS=: read mu h dw truth <<< "$$s"; name=mu$${mu}_H$${h}; \
+	printf '%s\n' $(SERIES) | xargs -P 2 -I SPEC bash -c 'set -e; \
+		IFS=: read mu h dw truth <<< SPEC; name=mu$${mu}_H$${h}; \
 		$(BIN)/granflow synth -c configs/series-scene.toml -q --set model.mu_rel=$$mu \
 			--set cell.fill_height=$$h --set synth.profile=runs/$$truth/simulate.h5 \
 			-o runs/scenes/$$name; \
-		$(BIN)/granflow piv runs/scenes/$$name/frames.h5 -q -o runs/piv/$$name; \
-		specs="$$specs runs/piv/$$name/piv.h5@H=$$h,d_wall=$$dw"; \
+		$(BIN)/granflow piv runs/scenes/$$name/frames.h5 -q -o runs/piv/$$name'
+	set -e; specs=""; for s in $(SERIES); do \
+		IFS=: read mu h dw truth <<< "$$s"; \
+		specs="$$specs runs/piv/mu$${mu}_H$${h}/piv.h5@H=$$h,d_wall=$$dw"; \
 	done; $(BIN)/granflow fit $$specs -o runs/fit
 	$(BIN)/granflow simulate -c configs/simulate-sweep.toml -o runs/simulate
 	$(BIN)/granflow phase-diagram -c $(PHASE_CONFIG) --fit runs/fit/fit.h5 -o runs/phase
 	$(BIN)/granflow dynamics -c configs/dynamics-quick.toml -o runs/dynamics
+	for b in pareto piv_stability fit_stability; do \
+		$(BIN)/python benchmarks/$$b.py --quick --out runs/bench-quick || exit 1; done
 	$(BIN)/granflow report runs -o runs/report
 
 # the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts

@@ -15,13 +15,13 @@ from __future__ import annotations
 import functools
 import json
 import time
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import RESULTS as OUT  # noqa: E402
 
 from granflow.band import (  # noqa: E402
     Lattice,
@@ -33,8 +33,6 @@ from granflow.band.reference import reference_slips  # noqa: E402
 from granflow.cell import Cell  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
 from granflow.variational import bulk_band  # noqa: E402
-
-OUT = Path(__file__).parent / "results"
 
 
 def best_rate(fn, n, repeats=3):

@@ -2,7 +2,7 @@
 
 1. Cost per slip and per simulated second of the ageing model against the plain kernel
    (run_slips through simulate_point) on the same lattice, measured in this run.
-2. The drive sweep of the shipped stage (granflow.dynamics.simulate_drives) at the default
+2. The drive sweep of the shipped stage (granflow.stages.dynamics.simulate_drives) at the default
    six drives, each run until 25 switches (a 20 % dwell-time error) or 1000 turns: seconds,
    slips and switches per drive, Omega_c and the dwell times.
 Results go to benchmarks/results/dynamics.json and dynamics_sweep.png.
@@ -12,20 +12,19 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import RESULTS as OUT  # noqa: E402
 
-from granflow import config, dynamics, switching  # noqa: E402
+from granflow import config, switching
 from granflow.band import simulate_point  # noqa: E402
 from granflow.band.ageing import Ageing, TimeRun, slip_angle  # noqa: E402
 from granflow.context import RunContext  # noqa: E402
-
-OUT = Path(__file__).parent / "results"
+from granflow.stages import dynamics  # noqa: E402
 
 
 def per_slip(fn, n, repeats=3) -> float:
@@ -39,14 +38,13 @@ def per_slip(fn, n, repeats=3) -> float:
 
 def main() -> None:
     OUT.mkdir(exist_ok=True)
-    cfg = config.validate(config.defaults())
-    cfg["run"]["threads"] = 2
+    cfg = config.load(None, ("run.threads=2",))
     lat = dynamics._lattice(cfg)
-    angle = slip_angle(cfg["cell"]["d_bulk"], cfg["cell"]["r_outer"])
-    d = cfg["dynamics"]
-    aged = TimeRun(lat, omega=0.004, ageing=Ageing(d["ageing_rate"], d["ageing_time"]),
+    angle = slip_angle(cfg.cell.d_bulk, cfg.cell.r_outer)
+    d = cfg.dynamics
+    aged = TimeRun(lat, omega=0.004, ageing=Ageing(d.ageing_rate, d.ageing_time),
                    slip_angle=angle, seed=1, transient=500)
-    off = TimeRun(lat, omega=0.004, ageing=Ageing(0.0, d["ageing_time"]), slip_angle=angle,
+    off = TimeRun(lat, omega=0.004, ageing=Ageing(0.0, d.ageing_time), slip_angle=angle,
                   seed=1, transient=500)
     n = 20000
     cost = {
@@ -55,7 +53,7 @@ def main() -> None:
         "ageing_off": per_slip(off.advance, n),
         "ageing": per_slip(aged.advance, n),
     }
-    slips_per_second = {w: w / angle for w in d["omega"]}
+    slips_per_second = {w: w / angle for w in d.omega}
     print("cost per slip (us): " + ", ".join(f"{k} {v * 1e6:.1f}" for k, v in cost.items()))
     print(f"ageing / plain kernel: {cost['ageing'] / cost['plain_kernel']:.2f}")
     for w, rate in slips_per_second.items():
@@ -67,7 +65,7 @@ def main() -> None:
     drives, plain, info = dynamics.simulate_drives(cfg, ctx)
     seconds = time.perf_counter() - start
     fractions = [switching.asymmetric_fraction(s.state) for s in drives]
-    omega_c = switching.critical_drive(np.array(d["omega"]), np.array(fractions),
+    omega_c = switching.critical_drive(np.array(d.omega), np.array(fractions),
                                        switching.asymmetric_fraction(plain.state))
     rows = [{"omega": s.omega, "slips": n_s, "switches": s.stats.switches,
              "dwell_time": s.stats.mean, "dwell_time_err": s.stats.err,

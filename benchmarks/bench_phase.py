@@ -22,12 +22,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import RESULTS as OUT  # noqa: E402
 
-from granflow import config, phase  # noqa: E402
+from granflow import config
 from granflow.context import RunContext  # noqa: E402
-
-OUT = Path(__file__).parent / "results"
-
+from granflow.stages import phase  # noqa: E402
 
 KEYS = ("zones", "zones_eq3", "zone_weight", "omega_norm", "slips", "point_seconds")
 
@@ -37,7 +36,7 @@ def run(overrides: list[str]) -> tuple[float, dict]:
     cfg = config.load(None, tuple(overrides))
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        phase.run(cfg, Path(tmp), RunContext(show_progress=False), [])
+        phase.run(cfg, (), Path(tmp), RunContext(show_progress=False))
         seconds = time.perf_counter() - start
         with h5py.File(Path(tmp) / "phase.h5") as f:
             data = {k: f[k][()] for k in KEYS}

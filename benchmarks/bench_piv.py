@@ -1,8 +1,10 @@
 """Speed and accuracy of `granflow piv`, beside OpenPIV on the same frames (make bench).
 
-1. Frame pairs per second at 1 Mpx (0.2 mm/px) and at the paper's 2830 x 2830 px
-   (70 um/px), frames already in memory; a pair is one (frame, lag) cross-spectrum, and each
-   frame also counts once as a pair with its predecessor ("frames/s").
+1. Frame pairs per second of the shipped measurement (granflow.stages.piv.measure, from
+   an uncompressed HDF5 recording: reading, calibration, drive check and all) at 1 Mpx
+   (0.2 mm/px) and at the paper's 2830 x 2830 px (70 um/px); a pair is one (frame, lag)
+   cross-spectrum, and each frame also counts once as a pair with its predecessor
+   ("frames/s").
 2. Memory: peak RSS growth from 100 to 1000 frames (it must stay flat).
 3. OpenPIV (extended_search_area_piv, 32 px windows, 50 % overlap, lag 4, vectors averaged
    over all pairs, then binned into the same rings) against granflow on the same frames:
@@ -14,20 +16,24 @@ from __future__ import annotations
 
 import json
 import resource
+import tempfile
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
+from bench_common import RESULTS as OUT
 
 from granflow import config
-from granflow.frames.synth import Renderer, build_scene
-from granflow.frames.truth import ring_truth
-from granflow.piv.correlation import CorrelationAccumulator, estimate_rings
+from granflow.context import RunContext
+from granflow.piv.correlation import CorrelationAccumulator
 from granflow.piv.polar import Calibration, PolarSampler
-from granflow.piv.stage import _spectra
+from granflow.stages import piv as piv_stage
+from granflow.synthetic.scene import Renderer, build_scene
+from granflow.synthetic.truth import ring_truth
 
-OUT = Path(__file__).parent / "results"
 OMEGA = 0.15
+QUIET = RunContext(command_line="bench_piv", show_progress=False)
 
 
 def scene_frames(mm_per_px: float, n: int, size_px: int = 0):
@@ -37,21 +43,25 @@ def scene_frames(mm_per_px: float, n: int, size_px: int = 0):
     return cfg, scene, [renderer.frame(k) for k in range(n)]
 
 
-def granflow_piv(cfg, scene, frames, threads=2):
-    p, c = cfg["piv"], cfg["cell"]
-    sampler = PolarSampler(frames[0].shape, Calibration(scene.centre, scene.mm_per_px, "bench"),
-                           c["r_inner"], c["r_outer"], p["ring_width"], p["margin"],
-                           c["d_bulk"], p["samples_per_grain"], p["prefilter"])
-    acc = CorrelationAccumulator(sampler, p["lags"], len(frames), p["subsets"], 0, threads)
-    t = time.perf_counter()
-    for spec in _spectra(frames, sampler, None, threads):
-        acc.add_spectrum(spec)
-    seconds = time.perf_counter() - t
-    est = estimate_rings(acc, acc.cross.sum(0), acc.pairs.sum(0), p["target_shift"],
-                         p["max_shift"], p["min_peak_ratio"], acc.contrast(), p["min_contrast"],
-                         acc.cross, acc.pairs)
-    omega = est.shift * 2 * np.pi / sampler.n_theta * scene.fps
-    return sampler, omega, seconds, int(acc.pairs.sum())
+def granflow_piv(cfg, scene, frames, threads=2, centre=None):
+    """The shipped `granflow piv` measurement (granflow.stages.piv.measure: reading,
+    calibration, checks, correlation, estimation) of `frames`, written as a plain HDF5
+    recording at the scene's scale and axis (or `centre`, what the PIV is told).
+    Returns (sampler, omega, seconds, frame pairs); InputError if the stage refuses."""
+    centre = scene.centre if centre is None else centre
+    cfg = cfg.updated({"camera.mm_per_px": scene.mm_per_px,
+                       "camera.center_px": [float(centre[0]), float(centre[1])],
+                       "run.threads": threads})
+    with tempfile.TemporaryDirectory(prefix="granflow-bench-") as tmp:
+        path = Path(tmp) / "frames.h5"
+        with h5py.File(path, "w") as f:
+            ds = f.create_dataset("frames", data=np.asarray(frames))
+            ds.attrs["fps"] = scene.fps
+        t = time.perf_counter()
+        m = piv_stage.measure(cfg, str(path), QUIET, threads)
+        seconds = time.perf_counter() - t
+    pairs = sum(max(0, m.frames - lag) for lag in cfg.piv.lags if lag <= max(1, m.frames // 3))
+    return m.sampler, m.omega, seconds, pairs
 
 
 def rms_against_truth(scene, edges, omega):
@@ -93,13 +103,13 @@ def openpiv_profile(scene, frames, edges, lag=4, window=32, pairs=30):
 
 
 def memory_flat(cfg, scene, frames):
-    p, c = cfg["piv"], cfg["cell"]
+    p, c = cfg.piv, cfg.cell
     sampler = PolarSampler(frames[0].shape, Calibration(scene.centre, scene.mm_per_px, "bench"),
-                           c["r_inner"], c["r_outer"], p["ring_width"], p["margin"],
-                           c["d_bulk"], p["samples_per_grain"], p["prefilter"])
+                           c.r_inner, c.r_outer, p.ring_width, p.margin,
+                           c.d_bulk, p.samples_per_grain, p.prefilter)
     out = {}
     for n in (100, 1000):
-        acc = CorrelationAccumulator(sampler, p["lags"], n, p["subsets"], 200, 2,
+        acc = CorrelationAccumulator(sampler, p.lags, n, p.subsets, 200, 2,
                                      window_estimate=lambda a, cross, pairs: np.zeros(1))
         for k in range(n):
             acc.add(frames[k % len(frames)])

@@ -26,9 +26,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "tests"))
 import bench_phase  # noqa: E402
+from bench_common import RESULTS as OUT  # noqa: E402
 from cluster import Cluster  # noqa: E402  (the tests' launcher of a real cluster)
 
-OUT = Path(__file__).parent / "results"
 KEYS = ("omega_norm", "slips", "zones", "zone_weight")  # compared for identity
 
 

@@ -20,12 +20,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import RESULTS as OUT  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
 from granflow import switching  # noqa: E402
 from granflow.cli import main  # noqa: E402
 
-OUT = Path(__file__).parent / "results"
 FRAMES_PER_WINDOW = (5, 10, 20, 40, 80)
 WINDOWS = 20
 

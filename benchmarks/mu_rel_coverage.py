@@ -32,20 +32,18 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import RESULTS as OUT  # noqa: E402
 
 from granflow import config  # noqa: E402
 from granflow.band import Lattice, simulate_seeded  # noqa: E402
 from granflow.context import RunContext  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
-from granflow.fit.mu_rel import DataNoise, TablePlan, fit_mu_rel  # noqa: E402
-from granflow.frames import synth  # noqa: E402
-from granflow.piv import stage as piv  # noqa: E402
+from granflow.fit.mu_rel import DataNoise, fit_mu_rel, model_tables  # noqa: E402
 from granflow.profiles import read_profile  # noqa: E402
+from granflow.stages import piv, synth  # noqa: E402
 
-OUT = Path(__file__).parent / "results"
 QUIET = RunContext(show_progress=False)
 EXECUTOR = ThreadExecutor(2)
-TABLE_MU = np.linspace(0.3, 1.6, 14)
 
 
 def band_runs(items, slips):
@@ -54,9 +52,10 @@ def band_runs(items, slips):
 
 
 def make_table(h, slips, seed):
-    plan = TablePlan.make(57.0, 99.0, h, 2.0, 16, TABLE_MU, 4, seed)
+    """The table `granflow fit` builds at H (its defaults), of `slips` per run, on `seed`."""
+    cfg = config.load(None, (f"fit.slips={slips}", f"model.seed={seed}"))
     t = time.perf_counter()
-    table = plan.assemble(band_runs(plan.runs(), slips))
+    table = model_tables(cfg, [h], EXECUTOR)[h]
     return table, time.perf_counter() - t
 
 
@@ -71,8 +70,8 @@ def rendered(mu, h, seed, tmp: Path):
     cfg = config.load("configs/series-scene.toml",
                       (f"synth.profile='{csv}'", f"cell.fill_height={h}",
                        f"model.mu_rel={mu}", f"synth.seed={seed}"))
-    synth.run(cfg, tmp / f"s{seed}", QUIET)
-    piv.run(config.load(None, ()), str(tmp / f"s{seed}" / "frames.h5"), tmp / f"p{seed}", QUIET)
+    synth.run(cfg, (), tmp / f"s{seed}", QUIET)
+    piv.run(config.load(), [tmp / f"s{seed}" / "frames.h5"], tmp / f"p{seed}", QUIET)
     return read_profile(tmp / f"p{seed}" / "piv.h5", 0.15)
 
 

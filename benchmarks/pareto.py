@@ -12,12 +12,14 @@
   per table run.
 
 Each chart: error against seconds, the target as a line, the default as a red star.
-Writes benchmarks/results/pareto_{piv,band,mu_rel}.png and pareto.json.
+Writes pareto_{piv,band,mu_rel}.png and pareto.json into benchmarks/results (or --out).
+With --quick (make all's report, about a minute): 40 frames and one timing per PIV setting;
+an 80 000-slip band reference and fewer variants; the mu_rel fit on the 4 mm lattice with
+the default table and one of 7 points of 5 000 slips, against three 40 000-slip profiles.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import time
 
@@ -26,16 +28,18 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_piv import OUT, granflow_piv, rms_against_truth, scene_frames  # noqa: E402
+from bench_common import options  # noqa: E402
+from bench_piv import granflow_piv, rms_against_truth, scene_frames  # noqa: E402
 
 from granflow import config  # noqa: E402
-from granflow.band import Lattice, simulate_point, simulate_seeded  # noqa: E402
+from granflow.band import Lattice, simulate_point  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
-from granflow.fit.mu_rel import DataNoise, TablePlan, fit_mu_rel  # noqa: E402
+from granflow.fit.mu_rel import DataNoise, fit_mu_rel, model_tables  # noqa: E402
 
 
-def chart(name, title, rows, target, xlabel="seconds", ylabel="error"):
-    """rows: dicts with label, group, seconds, error, default."""
+def chart(out, name, title, rows, target, xlabel="seconds", ylabel="error", floor=None):
+    """rows: dicts with label, group, seconds, error, default; `floor`: the error the
+    reference itself carries (differences below it are not resolved)."""
     fig, ax = plt.subplots(figsize=(7.5, 5), constrained_layout=True)
     groups = sorted({r["group"] for r in rows})
     for g, marker in zip(groups, "osD^v<>", strict=False):
@@ -50,28 +54,33 @@ def chart(name, title, rows, target, xlabel="seconds", ylabel="error"):
         ax.plot(default[0]["seconds"], default[0]["error"], "r*", ms=16, label="default",
                 zorder=5)
     ax.axhline(target, color="0.4", ls=":", label=f"target {target:g}")
+    if floor is not None:
+        ax.axhline(floor, color="0.6", ls="--",
+                   label=f"the reference's own noise (2σ = {floor:.3f}): not resolved below")
     ax.set(xscale="log", yscale="log", xlabel=xlabel, ylabel=ylabel, title=title)
     ax.legend(fontsize=7)
-    fig.savefig(OUT / f"pareto_{name}.png", dpi=110)
+    fig.savefig(out / f"pareto_{name}.png", dpi=110)
     plt.close(fig)
 
 
-def piv_rows():
+def piv_rows(quick: bool):
     base = ["camera.mm_per_px=0.2"]
-    cfg0, scene, frames = scene_frames(0.2, 100)
-    variants = [("default", [], 100, True)]
-    variants += [(f"ring {w:g} mm", [f"piv.ring_width={w}"], 100, False) for w in (0.5, 2.0)]
-    variants += [(f"{s:g} px/bead", [f"piv.samples_per_grain={s}"], 100, False)
-                 for s in (4, 6, 12)]
-    variants += [(f"{n} frames", [], n, False) for n in (25, 50)]
-    variants += [(f"lags {lags}", [f"piv.lags={lags}"], 100, False)
-                 for lags in ([1], [1, 3], [1, 3, 9])]
+    n_all = 40 if quick else 100
+    cfg0, scene, frames = scene_frames(0.2, n_all)
+    variants = [("default", [], n_all, True)]
+    variants += [(f"ring {w:g} mm", [f"piv.ring_width={w}"], n_all, False)
+                 for w in ((2.0,) if quick else (0.5, 2.0))]
+    variants += [(f"{s:g} px/bead", [f"piv.samples_per_grain={s}"], n_all, False)
+                 for s in ((4,) if quick else (4, 6, 12))]
+    variants += [(f"{n} frames", [], n, False) for n in ((20,) if quick else (25, 50))]
+    variants += [(f"lags {lags}", [f"piv.lags={lags}"], n_all, False)
+                 for lags in (([1],) if quick else ([1], [1, 3], [1, 3, 9]))]
     rows = []
     granflow_piv(cfg0, scene, frames[:10])  # warm up the kernels
     for label, over, n, is_default in variants:
         cfg = config.load(None, tuple(base + over))
         best = None
-        for _ in range(2):  # the faster of two: the machine is shared
+        for _ in range(1 if quick else 2):  # the faster of two: the machine is shared
             sampler, omega, seconds, _pairs = granflow_piv(cfg, scene, frames[:n])
             best = seconds if best is None else min(best, seconds)
         err, _ = rms_against_truth(scene, sampler.ring_edges, omega)
@@ -83,10 +92,11 @@ def piv_rows():
     return rows
 
 
-def band_rows():
+def band_rows(quick: bool):
     mu, h = 0.8, 60.0
     ref_lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
-    ref = simulate_point(ref_lat, slips=400_000, transient=500, batches=20, seed=11)
+    ref = simulate_point(ref_lat, slips=80_000 if quick else 400_000, transient=500,
+                         batches=20, seed=11)
     rows = []
 
     def one(ell, nb, slips, is_default):
@@ -97,6 +107,7 @@ def band_rows():
         profile = np.interp(ref_lat.r, lat.r, res.omega_norm)
         err = float(np.max(np.abs(profile - ref.omega_norm)))
         rows.append({"label": f"{slips // 1000}k" if ell == 2 else f"ℓ={ell:g}",
+                     "reference_2sigma": 2 * float(ref.omega_norm_err.max()),
                      "group": f"{nb} neighbours" + ("" if ell == 2 else ", ℓ varied"),
                      "seconds": seconds, "error": err, "default": is_default})
         print(f"band l={ell} nb={nb} slips={slips}: {seconds:.2f} s, max error {err:.4f}",
@@ -104,32 +115,33 @@ def band_rows():
 
     simulate_point(ref_lat, slips=100, transient=0, batches=2, seed=1)
     for nb in (16, 8):
-        for slips in (2000, 5000, 20000, 50000):
+        for slips in (2000, 20000) if quick else (2000, 5000, 20000, 50000):
             one(2.0, nb, slips, nb == 16 and slips == 20000)
-    for ell in (1.0, 4.0):
+    for ell in (4.0,) if quick else (1.0, 4.0):
         one(ell, 16, 20000, False)
     return rows
 
 
-def mu_rows():
+def mu_rows(quick: bool):
     h = 80.0
+    ell = 4.0 if quick else 2.0
     truths = (0.5, 0.8, 1.1)
     profiles = []
     for mu in truths:
-        lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
-        p = simulate_point(lat, slips=100_000, transient=500, batches=20, seed=99)
+        lat = Lattice(57.0, 99.0, h, ell, mu, 16)
+        p = simulate_point(lat, slips=40_000 if quick else 100_000, transient=500,
+                           batches=20, seed=99)
         profiles.append((lat.r, p.omega_norm, p.omega_norm_err))
     rows = []
-    settings = [(14, 20000, True), (7, 20000, False), (28, 20000, False), (14, 5000, False),
-                (14, 10000, False), (14, 40000, False)]
+    settings = ([(14, 20000, True), (7, 5000, False)]
+                if quick else
+                [(14, 20000, True), (7, 20000, False), (28, 20000, False), (14, 5000, False),
+                 (14, 10000, False), (14, 40000, False)])
     for points, slips, is_default in settings:
-        plan = TablePlan.make(57.0, 99.0, h, 2.0, 16, np.linspace(0.3, 1.6, points), 4,
-                              20130923)
+        cfg = config.load(None, (f"fit.mu_rel_points={points}", f"fit.slips={slips}",
+                                 f"model.cell_size={ell}"))
         t = time.perf_counter()
-        results = ThreadExecutor(2).map(
-            functools.partial(simulate_seeded, slips=slips, transient=500, batches=20),
-            plan.runs(), cost=lambda run: run[0].n_nodes)
-        table = plan.assemble(results)
+        table = model_tables(cfg, [h], ThreadExecutor(2))[h]
         errs = [abs(fit_mu_rel(r, w, DataNoise(realisation=e), table).value / mu - 1)
                 for (r, w, e), mu in zip(profiles, truths, strict=True)]
         seconds = time.perf_counter() - t
@@ -142,15 +154,21 @@ def mu_rows():
 
 
 def main() -> None:
-    OUT.mkdir(exist_ok=True)
-    result = {"piv": piv_rows(), "band": band_rows(), "mu_rel": mu_rows()}
-    (OUT / "pareto.json").write_text(json.dumps(result, indent=1))
-    chart("piv", "PIV: error against time (default scene, 1 Mpx)", result["piv"], 0.002,
-          "seconds (frames in memory, 2 threads)", "RMS error of ω/Ω")
-    chart("band", "band model at μ_rel = 0.8, H = 60 mm", result["band"], 0.01,
-          "seconds (one core)", "largest |ω/Ω − reference|")
-    chart("mu_rel", "μ_rel fit at H = 80 mm", result["mu_rel"], 0.03,
-          "seconds (table and fits, 2 threads)", "worst relative error of μ_rel (3 profiles)")
+    args = options(__doc__)
+    quick = args.quick
+    tag = " (quick)" if quick else ""
+    result = {"piv": piv_rows(quick), "band": band_rows(quick), "mu_rel": mu_rows(quick)}
+    (args.out / "pareto.json").write_text(json.dumps(result, indent=1))
+    chart(args.out, "piv", f"PIV: error against time (default scene, 1 Mpx){tag}",
+          result["piv"], 0.002, "seconds (granflow piv's measurement, 2 threads)",
+          "RMS error of ω/Ω")
+    chart(args.out, "band", f"band model at μ_rel = 0.8, H = 60 mm{tag}", result["band"], 0.01,
+          "seconds (one core)", "largest |ω/Ω − reference|"
+          + (" (80k-slip reference)" if quick else ""),
+          floor=result["band"][0]["reference_2sigma"])
+    chart(args.out, "mu_rel", "μ_rel fit at H = 80 mm" + (" (quick: ℓ = 4 mm)" if quick else ""),
+          result["mu_rel"], 0.03, "seconds (table and fits, 2 threads)",
+          "worst relative error of μ_rel (3 profiles)")
 
 
 if __name__ == "__main__":

@@ -27,16 +27,16 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from bench_common import RESULTS as OUT  # noqa: E402
 
 from granflow import config
 from granflow.context import RunContext
 from granflow.errors import InputError
-from granflow.frames import synth
 from granflow.frames.readers import open_frames
-from granflow.frames.truth import ring_truth
-from granflow.piv import stage
+from granflow.stages import piv as stage
+from granflow.stages import synth
+from granflow.synthetic.truth import ring_truth
 
-OUT = Path(__file__).parent / "results"
 MM, FPS, OMEGA = 0.2, 60.0, 0.15
 QUIET = RunContext(command_line="bench", show_progress=False)
 sys.path.insert(0, str(Path(__file__).parent.parent / "tests"))
@@ -68,7 +68,7 @@ def main():
     OUT.mkdir(exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="granflow-bench-"))
     cfg = config.load(None, (f"camera.mm_per_px={MM}", "synth.frames=60"))
-    scene = synth.run(cfg, work / "scene", QUIET)
+    scene = synth.run(cfg, (), work / "scene", QUIET)
     with h5py.File(scene) as f:
         stack, centre = f["frames"][()], tuple(f["frames"].attrs["center_px"])
         t = f["truth"]

@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from granflow.config import Config
 
 
 def roughness_eta(d_wall: float, d_bulk: float) -> float:
@@ -25,9 +29,9 @@ class Cell:
     omega: float = 0.15
 
     @classmethod
-    def from_config(cls, cfg: dict) -> Cell:
-        c = cfg["cell"]
-        return cls(c["r_inner"], c["r_outer"], c["d_bulk"], c["d_wall"], c["omega"])
+    def from_config(cls, cfg: Config) -> Cell:
+        c = cfg.cell
+        return cls(c.r_inner, c.r_outer, c.d_bulk, c.d_wall, c.omega)
 
     @property
     def gap(self) -> float:

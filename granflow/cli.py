@@ -9,6 +9,7 @@ anything.
 from __future__ import annotations
 
 import functools
+import importlib
 import logging
 import os
 import shlex
@@ -46,8 +47,10 @@ def _terminate(signum, frame):
     raise Terminated
 
 
-def stage_command(help_short: str):
-    """Decorator: a stage command with -c, -o, --set, -q, -v and the error handling."""
+def stage_command(help_short: str, name: str | None = None):
+    """Decorator: a stage command with -c, -o, --set, -q, -v and the error handling. The
+    decorated function is named after its stage module (granflow.stages.NAME) and returns
+    the stage's inputs from its own arguments; the stage's run() does the work."""
 
     def wrap(fn):
         @click.option("-c", "--config", "config_path", type=click.Path(dir_okay=False),
@@ -66,7 +69,7 @@ def stage_command(help_short: str):
             from granflow.context import RunContext
 
             ctx = RunContext(command_line=shlex.join(["granflow", *sys.argv[1:]]),
-                             show_progress=not quiet)
+                             show_progress=not quiet, force=kwargs.pop("force", False))
             # signals reach the main thread only (a CLI called from a thread keeps its own)
             main_thread = threading.current_thread() is threading.main_thread()
             before = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
@@ -75,7 +78,8 @@ def stage_command(help_short: str):
                 from granflow.store import check_output_dir
 
                 check_output_dir(Path(out_dir))
-                fn(cfg=cfg, out_dir=Path(out_dir), ctx=ctx, **kwargs)
+                stage = importlib.import_module(f"granflow.stages.{fn.__name__}")
+                stage.run(cfg, fn(**kwargs), Path(out_dir), ctx)
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)
                 sys.exit(2)
@@ -90,7 +94,7 @@ def stage_command(help_short: str):
                     signal.signal(signal.SIGTERM, before)
 
         command.__doc__ = fn.__doc__
-        return main.command(short_help=help_short)(command)
+        return main.command(name, short_help=help_short)(command)
 
     return wrap
 
@@ -108,7 +112,7 @@ def main():
 
 
 @stage_command("Band-model profiles over a (mu_rel, H) sweep -> simulate.h5")
-def simulate(cfg, out_dir, ctx):
+def simulate():
     """Run the fluctuating band model (Török et al. 2007) at one point or over the sweep
     sweep.mu_rel x sweep.fill_height, on all cores, and write simulate.h5 and
     simulate.png (plus simulate_field.png with model.field = true).
@@ -117,13 +121,11 @@ def simulate(cfg, out_dir, ctx):
     distribution of band ends (the strain rate), zone fractions and the mean dissipation.
     With model.deterministic = true: the single minimum band with mean strengths.
     """
-    from granflow import simulate as stage
-
-    stage.run(cfg, out_dir, ctx)
+    return ()
 
 
 @stage_command("Synthetic top-view frames with a known omega(r) -> frames.h5")
-def synth(cfg, out_dir, ctx):
+def synth():
     """Render top-view frames of the cell (beads carried around the axis by a prescribed
     ω(r), set by [synth] profile: "erf", "eq3" or a simulate.h5 / profile CSV), with the
     camera effects of [synth], at camera.mm_per_px and camera.fps.
@@ -132,14 +134,12 @@ def synth(cfg, out_dir, ctx):
     /truth: the grain-weighted true ω(r)); frames.mkv (lossless FFV1) with synth.video =
     true; frames_png/ with synth.png = true.
     """
-    from granflow.frames import synth as stage
-
-    stage.run(cfg, out_dir, ctx)
+    return ()
 
 
 @stage_command("Angular cross-correlation PIV of a recording -> piv.h5, profile.csv")
 @click.argument("input_spec", metavar="INPUT")
-def piv(cfg, out_dir, ctx, input_spec):
+def piv(input_spec):
     """Measure the surface profile ω(r) of INPUT: a video file, a folder or glob of images,
     a multi-page TIFF, or an HDF5 file (FILE.h5 or FILE.h5:/DATASET, e.g. from synth).
 
@@ -147,14 +147,12 @@ def piv(cfg, out_dir, ctx, input_spec):
     rings between the walls are cross-correlated along θ, averaged over frame pairs, with a
     lag per ring. Writes piv.h5, profile.csv (r_mm,omega,omega_err,flag) and piv.png.
     """
-    from granflow.piv import stage
-
-    stage.run(cfg, input_spec, out_dir, ctx)
+    return (input_spec,)
 
 
 @stage_command("Shear zones (Eq. 3), mu_rel and scaling laws of profiles -> fit.h5")
 @click.argument("profiles", nargs=-1, metavar="PROFILE...")
-def fit(cfg, out_dir, ctx, profiles):
+def fit(profiles):
     """Fit each PROFILE (piv.h5, a CSV with columns r_mm,omega[,omega_err] in rad/s, or a
     simulate.h5 point near model.mu_rel, cell.fill_height) with Eq. 3: all seven subsets
     of {inner, outer, bulk} zones, chosen by zones.criterion; and fit μ_rel with the band
@@ -164,37 +162,34 @@ def fit(cfg, out_dir, ctx, profiles):
     Writes fit.h5 (/eq3 and /mu_rel attributes, details per profile in /profiles) and
     fit.png; for several profiles also the scaling laws: /series, series.csv, series.png.
     """
-    from granflow.fit import stage
-
-    stage.run(cfg, list(profiles), out_dir, ctx)
+    return profiles
 
 
 @stage_command("Shear-zone phase diagram over (mu_rel, H) and the variational minimum "
-               "-> phase.h5")
+               "-> phase.h5", name="phase-diagram")
 @click.option("--fit", "fit_files", multiple=True, type=click.Path(dir_okay=False),
               help="fit.h5 whose measured profiles are drawn in the diagram; repeatable.")
 @click.option("--force", is_flag=True,
               help="Run a sweep estimated to exceed phase.max_seconds or the memory limit.")
-def phase_diagram(cfg, out_dir, ctx, fit_files, force):
+def phase(fit_files):
     """Run the band model over the grid sweep.mu_rel x sweep.fill_height (or the
     phase.*_range defaults, like the paper's Fig. 3), each point until its profile's
-    standard error is below phase.precision, and classify each point's zones with the
-    Eq. 3 selection that `granflow fit` uses (zones.*). Beside it, the deterministic
+    standard error is below phase.precision, and read each point's zones from where its
+    bands run (zones.route_fraction), beside the Eq. 3 selection that `granflow fit` gives
+    its profile (phase.zones picks which one /zones holds). Beside it, the deterministic
     minimum of Eq. 1 for every family of paths.
 
     Finished points are kept in OUT/phase_points/: an interrupted sweep continues on rerun
-    (a stored sweep from another config is refused). Writes phase.h5, phase.png (Fig. 3)
-    and dissipation.png (Fig. 2c).
+    (a stored sweep from another config is refused). Writes phase.h5, phase.png (Fig. 3),
+    dissipation.png (Fig. 2c) and zones_eq3_vs_routes.png.
     """
-    from granflow import phase as stage
-
-    stage.run(cfg, out_dir, ctx, list(fit_files), force=force)
+    return fit_files
 
 
 @stage_command("Slow driving: states, switching and dwell times (Fig. 5) -> dynamics.h5")
 @click.argument("input_path", metavar="[INPUT]", required=False,
                 type=click.Path(dir_okay=False))
-def dynamics(cfg, out_dir, ctx, input_path):
+def dynamics(input_path):
     """Run the band model with ageing in real time at each drive of dynamics.omega (and
     the plain, rate-independent model beside it), cut it into windows of dynamics.window
     radians of drive rotation and classify each window: zones at both walls, inner only,
@@ -205,23 +200,19 @@ def dynamics(cfg, out_dir, ctx, input_path):
     With INPUT, a piv.h5 holding a time series (granflow piv with piv.series_window > 0):
     its measured windows are classified the same way. Writes dynamics.h5 and dynamics.png.
     """
-    from granflow import dynamics as stage
-
-    stage.run(cfg, out_dir, ctx, Path(input_path) if input_path else None)
+    return (input_path,) if input_path else ()
 
 
 @stage_command("An HTML report of a run directory of the chain -> index.html")
 @click.argument("runs_dir", metavar="RUNS", default="runs")
-def report(cfg, out_dir, ctx, runs_dir):
+def report(runs_dir):
     """Gather the figures of RUNS (the directory `make all` writes: piv-*, fit, phase,
     simulate) into OUT/index.html: the analogues of the paper's Fig. 1c, 2a-c, 3 and 4, with
     a caption saying what was run, a table of the fitted μ_rel against the μ_rel each
     synthetic recording was rendered with, the identifiability map of μ_rel, and the charts
     of `make bench` where they exist.
     """
-    from granflow import report as stage
-
-    stage.run(cfg, Path(runs_dir), out_dir, ctx)
+    return (runs_dir,)
 
 
 if __name__ == "__main__":

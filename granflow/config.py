@@ -8,11 +8,11 @@ The resolved config is validated as a whole before any stage starts work.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import math
 import re
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,7 @@ CONFIG_SCHEMA_VERSION = 1
 SCHEDULER_ADDRESS = re.compile(r"^([a-z][a-z0-9+]*://)?(\[[0-9a-fA-F:]+\]|[\w.\-]+):\d+$")
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class Key:
     kind: str  # "float", "int", "bool", "str", "float_list", "pairs", "center", "scale"
     default: Any
@@ -376,15 +376,88 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     return section, name, value
 
 
-class Config(dict):
-    """The resolved config; `explicit` holds the dotted keys the user set (file or --set),
-    so that a stage can let metadata found in an input file win over a mere default."""
+_FIELD_TYPES = {"float": float, "int": int, "bool": bool, "str": str,
+                "float_list": tuple[float, ...], "pairs": tuple[tuple[float, float], ...],
+                "center": str | tuple[float, float], "scale": str | float}
 
+
+def _frozen(value: Any) -> Any:
+    """Lists become tuples, so that a section is immutable all the way down."""
+    return tuple(_frozen(v) for v in value) if isinstance(value, list | tuple) else value
+
+
+def _thawed(value: Any) -> Any:
+    return [_thawed(v) for v in value] if isinstance(value, list | tuple) else value
+
+
+def _section_class(section: str, keys: dict[str, Key]) -> type:
+    """A frozen dataclass with one typed field per key of SCHEMA[section], each defaulting
+    to the schema's value: the schema is the one source, the class is generated from it."""
+    fields = [(name, _FIELD_TYPES[spec.kind],
+               dataclasses.field(default=_frozen(spec.default),
+                                 metadata={"unit": spec.unit, "help": spec.help}))
+              for name, spec in keys.items()]
+    doc = f"[{section}] of the config:\n\n" + "\n".join(
+        f"    {name} ({spec.unit or '-'}): {spec.help}" for name, spec in keys.items())
+    cls = dataclasses.make_dataclass(f"{section.title()}Section", fields, frozen=True,
+                                     namespace={"__doc__": doc, "__module__": __name__})
+    return cls
+
+
+SECTIONS: dict[str, type] = {sec: _section_class(sec, keys) for sec, keys in SCHEMA.items()}
+
+
+@dataclasses.dataclass(frozen=True)
+class _ConfigBase:
     explicit: frozenset = frozenset()
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The config as nested plain data (lists, not tuples): what TOML holds."""
+        return {sec: {k: _thawed(v) for k, v in dataclasses.asdict(getattr(self, sec)).items()}
+                for sec in SCHEMA}
+
+    def value(self, dotted: str) -> Any:
+        """One value by its dotted key, e.g. cfg.value("camera.fps")."""
+        section, name = _split_dotted(dotted)
+        return getattr(getattr(self, section), name)
+
+    def updated(self, values: dict[str, Any]) -> Config:
+        """A new, validated config with the dotted keys of `values` changed, e.g.
+        `cfg.updated({"cell.fill_height": 60, "sweep.mu_rel": [0.5, 0.8]})`."""
+        raw = self.to_dict()
+        for dotted, value in values.items():
+            section, name = _split_dotted(dotted)
+            raw[section][name] = value
+        return _build(validate(raw), self.explicit | set(values))
+
+
+Config = dataclasses.make_dataclass(
+    "Config", [(sec, SECTIONS[sec], dataclasses.field(default_factory=SECTIONS[sec]))
+               for sec in SCHEMA],
+    bases=(_ConfigBase,), frozen=True,
+    namespace={"__module__": __name__, "__doc__": (
+        "The resolved config: one frozen section per [table] (cfg.cell.fill_height, "
+        "cfg.piv.lags, ...); `explicit` holds the dotted keys the user set (file, --set or "
+        "updated()), so that a stage can let metadata found in an input file win over a "
+        "mere default.")})
+
+
+def _split_dotted(dotted: str) -> tuple[str, str]:
+    if dotted.count(".") != 1:
+        raise InputError(f"config key must be SECTION.KEY, got '{dotted}'")
+    section, name = dotted.split(".")
+    _lookup(section, name)
+    return section, name
+
+
+def _build(raw: dict, explicit) -> Config:
+    sections = {sec: SECTIONS[sec](**{k: _frozen(v) for k, v in raw[sec].items()})
+                for sec in SCHEMA}
+    return Config(explicit=frozenset(explicit), **sections)
 
 
 def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Config:
-    """Defaults, then the TOML file, then --set overrides; validated."""
+    """Defaults, then the TOML file, then --set overrides ("SECTION.KEY=VALUE"); validated."""
     cfg = defaults()
     explicit: set[str] = set()
     if path is not None:
@@ -405,12 +478,11 @@ def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Con
         section, name, value = parse_set(item)
         cfg[section][name] = value
         explicit.add(f"{section}.{name}")
-    out = Config(validate(cfg))
-    out.explicit = frozenset(explicit)
-    return out
+    return _build(validate(cfg), explicit)
 
 
 def validate(cfg: dict) -> dict:
+    """Every key coerced and range-checked, then the checks across keys; plain data in and out."""
     out = defaults()
     for section, keys in SCHEMA.items():
         for key, spec in keys.items():
@@ -465,10 +537,12 @@ def validate(cfg: dict) -> dict:
     return out
 
 
-def to_toml(cfg: dict) -> str:
-    """The resolved config as TOML text (stored in every output's provenance)."""
+def to_toml(cfg: Config | dict) -> str:
+    """The resolved config (or tables of plain values) as TOML text, as every output's
+    provenance stores it."""
     lines = [f"schema_version = {CONFIG_SCHEMA_VERSION}"]
-    for section, table in cfg.items():
+    tables = cfg.to_dict() if isinstance(cfg, _ConfigBase) else cfg
+    for section, table in tables.items():
         lines.append(f"\n[{section}]")
         for key, value in table.items():
             lines.append(f"{key} = {_toml_value(value)}")

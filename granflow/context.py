@@ -11,8 +11,12 @@ from granflow.progress import Progress
 
 @dataclass
 class RunContext:
+    """How a stage is run: the command line its provenance records, whether it shows
+    progress, and `force` (run a sweep estimated to exceed the time or memory limits)."""
+
     command_line: str = "granflow"
     show_progress: bool = True
+    force: bool = False
 
     def progress(self, total: int | None, label: str, unit: str = "") -> Progress:
         return Progress(total, label, unit, enabled=self.show_progress)

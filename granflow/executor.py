@@ -224,14 +224,15 @@ def _check_workers(client, address: str, timeout: float) -> None:
 
 
 @contextlib.contextmanager
-def open_executor(run_cfg: dict) -> Iterator[Executor]:
-    """The executor run.scheduler selects, open for the duration of the block."""
-    scheduler = run_cfg["scheduler"]
-    threads = resolve_threads(run_cfg["threads"])
+def open_executor(run_cfg) -> Iterator[Executor]:
+    """The executor run.scheduler selects (`run_cfg`: a Config's [run] section), open for the
+    duration of the block."""
+    scheduler = run_cfg.scheduler
+    threads = resolve_threads(run_cfg.threads)
     if scheduler == "":
         yield ThreadExecutor(threads)
         return
-    timeout = run_cfg["connect_timeout"]
+    timeout = run_cfg.connect_timeout
     if scheduler == "local":
         from distributed import LocalCluster
 

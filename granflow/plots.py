@@ -1,16 +1,25 @@
-"""Every figure granflow draws. Functions return a matplotlib Figure; store.save_figure
-writes it. The Agg backend is chosen here, so no figure ever needs a display."""
+"""Every figure granflow draws. Functions return a matplotlib Figure made without pyplot
+(no backend is chosen, no global figure state: importing granflow in a notebook leaves its
+backend alone, and a figure shows there as it is); store.save_figure writes it."""
 
 from __future__ import annotations
 
 import warnings
+from typing import TYPE_CHECKING
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
+if TYPE_CHECKING:
+    from granflow.config import Config
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
+def _subplots(nrows: int = 1, ncols: int = 1, *, figsize=None, constrained_layout=False,
+              **kw):
+    """pyplot.subplots without pyplot: a detached Figure and its axes."""
+    fig = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
+    return fig, fig.subplots(nrows, ncols, **kw)
 
 
 def _point_label(mu: float, h: float) -> str:
@@ -18,13 +27,13 @@ def _point_label(mu: float, h: float) -> str:
 
 
 def simulate_profiles(mu_rel: list[float], fill_height: list[float], results,
-                      max_rows: int = 6) -> plt.Figure:
+                      max_rows: int = 6) -> Figure:
     """One row per mu_rel (up to max_rows): omega/Omega(r) with its standard error, and the
     strain rate; colour codes H."""
     rows = min(len(mu_rel), max_rows)
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 3.2 * rows + 0.4), squeeze=False,
+    fig, axes = _subplots(rows, 2, figsize=(11, 3.2 * rows + 0.4), squeeze=False,
                              constrained_layout=True)
-    colours = plt.cm.viridis(np.linspace(0, 0.9, len(fill_height)))
+    colours = matplotlib.colormaps["viridis"](np.linspace(0, 0.9, len(fill_height)))
     for a in range(rows):
         ax_w, ax_s = axes[a]
         for b, colour in enumerate(colours):
@@ -48,10 +57,10 @@ def simulate_profiles(mu_rel: list[float], fill_height: list[float], results,
 
 
 def simulate_fields(mu_rel: list[float], fill_height: list[float], results,
-                    max_panels: int = 6) -> plt.Figure:
+                    max_panels: int = 6) -> Figure:
     """omega(r, h)/Omega in the radial cut, for up to max_panels points."""
     shown = results[:max_panels]
-    fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.6),
+    fig, axes = _subplots(1, len(shown), figsize=(3.2 * len(shown), 3.6),
                              constrained_layout=True, squeeze=False)
     for idx, (res, ax) in enumerate(zip(shown, axes[0], strict=False)):
         a, b = divmod(idx, len(fill_height))
@@ -68,10 +77,10 @@ def simulate_fields(mu_rel: list[float], fill_height: list[float], results,
 
 
 def piv_profile(r, omega_norm, err_norm, flag, lag, source: str,
-                truth_norm=None) -> plt.Figure:
+                truth_norm=None) -> Figure:
     """omega/Omega with error bars (and the truth of a synthetic scene), the strain rate,
     and the lag used per ring."""
-    fig, (ax_w, ax_s, ax_l) = plt.subplots(
+    fig, (ax_w, ax_s, ax_l) = _subplots(
         3, 1, figsize=(7, 8), sharex=True, constrained_layout=True,
         gridspec_kw={"height_ratios": [3, 2, 1]})
     ok = flag == 0
@@ -93,10 +102,10 @@ def piv_profile(r, omega_norm, err_norm, flag, lag, source: str,
     return fig
 
 
-def piv_series(t, r, omega_norm) -> plt.Figure:
+def piv_series(t, r, omega_norm) -> Figure:
     """omega/Omega over time and radius (time-resolved PIV), and its course at a few radii
     (switching between wall zones, the paper's Fig. 5, shows there)."""
-    fig, (ax_map, ax_t) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    fig, (ax_map, ax_t) = _subplots(1, 2, figsize=(11, 4), constrained_layout=True)
     mesh = ax_map.pcolormesh(r, t, omega_norm, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax_map, label="ω/Ω")
     ax_map.set(xlabel="r (mm)", ylabel="t (s)", title="time-resolved surface profile")
@@ -124,13 +133,13 @@ def _note(ax, text: str) -> None:
 _ZONE_COLOURS = {"inner": "tab:blue", "outer": "tab:red", "bulk": "tab:green"}
 
 
-def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> plt.Figure:
+def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> Figure:
     """Per profile: omega/Omega with error bars, the Eq. 3 fit, each zone's share of the drop,
     the band model at the fitted mu_rel, residuals; the strain rate with both Eq. 3 forms."""
     from granflow.zones import strain_rate_data
 
     rows = min(len(results), max_rows)
-    fig, axes = plt.subplots(2 * rows, 2, figsize=(12, 4.6 * rows), squeeze=False,
+    fig, axes = _subplots(2 * rows, 2, figsize=(12, 4.6 * rows), squeeze=False,
                              constrained_layout=True,
                              gridspec_kw={"height_ratios": [3, 1] * rows})
     for k in range(rows):
@@ -194,13 +203,13 @@ def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> 
     return fig
 
 
-def fit_series(series) -> plt.Figure:
+def fit_series(series) -> Figure:
     """The scaling laws of a series, like the paper's Fig. 2b and Fig. 4: each material's
     points in its own colour, its laws drawn where they are determined."""
     t = series.table
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
+    fig, axes = _subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
     h = t["H_mm"]
-    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    palette = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     colours = {name: palette[k % len(palette)] for k, name in enumerate(series.laws)}
 
     def panel(ax, key, law_names, ylabel, title, log=False):
@@ -273,7 +282,7 @@ _FAMILY_COLOURS = {"outer": "#f4cccc", "inner": "#cfe2f3", "bulk": "#d9ead3",
                    "mixed_outer": "#fce5cd", "mixed_bottom": "#fff2cc", "mixed_inner": "#d9d2e9"}
 
 
-def phase_diagram(result) -> plt.Figure:
+def phase_diagram(result) -> Figure:
     """Fig. 3: a marker for each zone at each (mu_rel, H) (square outer, circle inner, star
     bulk; filled by weight), over the cheapest family of the variational minimum, with its
     boundaries mu_rel*(H) and H*, and measured profiles from fit.h5 files."""
@@ -286,7 +295,7 @@ def phase_diagram(result) -> plt.Figure:
     h = np.asarray(result.grid.fill_height)
     zones, weight = result.zones, result.zone_weight
     index, _, _ = result.winners
-    fig, ax = plt.subplots(figsize=(9, 7), constrained_layout=True)
+    fig, ax = _subplots(figsize=(9, 7), constrained_layout=True)
     cmap = ListedColormap([_FAMILY_COLOURS[f] for f in FAMILIES])
     if mu.size > 1 and h.size > 1:
         ax.pcolormesh(mu, h, index.T, cmap=cmap, vmin=-0.5, vmax=len(FAMILIES) - 0.5,
@@ -327,7 +336,7 @@ def phase_diagram(result) -> plt.Figure:
     return fig
 
 
-def zone_disagreement(result) -> plt.Figure:
+def zone_disagreement(result) -> Figure:
     """Where the Eq. 3 reading of a band-model profile differs from where its bands run:
     per zone, the share of bands (colour) and the points Eq. 3 adds (+) or misses (x)."""
     mu = np.asarray(result.grid.mu_rel)
@@ -335,7 +344,7 @@ def zone_disagreement(result) -> plt.Figure:
     routes, eq3 = result.zones_by("routes"), result.zones_by("eq3")
     fraction = result.weight_by("routes")
     mm, hh = np.meshgrid(mu, h, indexing="ij")
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6), constrained_layout=True, sharey=True)
+    fig, axes = _subplots(1, 3, figsize=(14, 4.6), constrained_layout=True, sharey=True)
     for k, (ax, z) in enumerate(zip(axes, ("inner", "outer", "bulk"), strict=True)):
         if mu.size > 1 and h.size > 1:
             mesh = ax.pcolormesh(mu, h, fraction[..., k].T, cmap="Greys", vmin=0, vmax=1,
@@ -360,17 +369,17 @@ def zone_disagreement(result) -> plt.Figure:
     return fig
 
 
-def dissipation(result) -> plt.Figure:
+def dissipation(result) -> Figure:
     """Fig. 2c: dissipation of the wide (bulk) zone and of the outer-wall zone at several
     mu_rel against H, scaled by the bulk band's largest; and R_c(H), mu_rel*(H)."""
     fine_h = np.asarray(result.grid.fill_height)
     cell = result.cell
     bulk = np.array([var.bulk.cost for var in result.families])
     ref = bulk.max()
-    fig, (ax, ax_r, ax_m) = plt.subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
+    fig, (ax, ax_r, ax_m) = _subplots(1, 3, figsize=(15, 4.5), constrained_layout=True)
     ax.plot(fine_h, bulk / ref, "k--", lw=1.6, label="wide zone (bulk band)")
-    for mu, colour in zip((0.6, 0.8, 1.0, 1.2), plt.cm.plasma(np.linspace(0.1, 0.8, 4)),
-                          strict=True):
+    plasma = matplotlib.colormaps["plasma"](np.linspace(0.1, 0.8, 4))
+    for mu, colour in zip((0.6, 0.8, 1.0, 1.2), plasma, strict=True):
         ax.plot(fine_h, [cell.outer_wall_cost(hh, mu) / ref for hh in fine_h], "-",
                 color=colour, label=f"outer wall, μ_rel = {mu:g}")
     ax.plot(fine_h, [cell.inner_route_cost(hh, 0.8) / ref for hh in fine_h], ":",
@@ -391,14 +400,14 @@ def dissipation(result) -> plt.Figure:
     return fig
 
 
-def report_profiles(profiles, r_inner: float, r_outer: float) -> plt.Figure:
+def report_profiles(profiles, r_inner: float, r_outer: float) -> Figure:
     """Fig. 1c and 2a: measured profiles at several H with the band model at the fitted
     mu_rel and the Eq. 3 fit; their strain rates with Eq. 3's. `profiles`: dicts with r,
     omega, err, eq3 (an Eq3 or None), model_r, model (or None), label."""
     from granflow.zones import strain_rate_data
 
-    fig, (ax_w, ax_s) = plt.subplots(1, 2, figsize=(13, 5), constrained_layout=True)
-    colours = plt.cm.viridis(np.linspace(0, 0.85, max(len(profiles), 1)))
+    fig, (ax_w, ax_s) = _subplots(1, 2, figsize=(13, 5), constrained_layout=True)
+    colours = matplotlib.colormaps["viridis"](np.linspace(0, 0.85, max(len(profiles), 1)))
     fine = np.linspace(r_inner, r_outer, 400)
     for p, colour in zip(profiles, colours, strict=False):
         ax_w.errorbar(p["r"], p["omega"], yerr=p["err"], fmt="o", ms=2.5, color=colour,
@@ -420,10 +429,10 @@ def report_profiles(profiles, r_inner: float, r_outer: float) -> plt.Figure:
     return fig
 
 
-def mu_identifiability(mu, h, rel_sigma, limit: float = 0.03) -> plt.Figure:
+def mu_identifiability(mu, h, rel_sigma, limit: float = 0.03) -> Figure:
     """Where mu_rel can be measured: the predicted relative error of a fitted mu_rel over
     (mu_rel, H), with the accuracy target as a contour."""
-    fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
+    fig, ax = _subplots(figsize=(7, 5.5), constrained_layout=True)
     shown = np.clip(rel_sigma, 1e-3, 1.0)
     mesh = ax.pcolormesh(mu, h, shown.T, shading="nearest", cmap="magma_r",
                          norm=matplotlib.colors.LogNorm(1e-3, 1.0))
@@ -449,14 +458,14 @@ def _strain_rate(r, omega_norm):
     return -np.gradient(omega_norm, r)
 
 
-def dynamics_summary(r, drives, plain, fractions, omega_c: float, cfg: dict,
-                     measured: bool = False) -> plt.Figure:
+def dynamics_summary(r, drives, plain, fractions, omega_c: float, cfg: Config,
+                     measured: bool = False) -> Figure:
     """Fig. 5 and its time series: (a) the profile at the fastest drive and the two
     asymmetric profiles at a slow one, strain rates inset; (b) the state against time at up
     to three drives; (c) mean dwell time and asymmetric fraction against the drive."""
     from granflow.switching import INNER, OUTER, STATE_NAMES
 
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.6), constrained_layout=True)
+    fig, axes = _subplots(1, 3, figsize=(16, 4.6), constrained_layout=True)
     ax = axes[0]
     inset = ax.inset_axes([0.55, 0.5, 0.42, 0.45])
     fast = max(drives, key=lambda s: s.omega)
@@ -519,8 +528,8 @@ def dynamics_summary(r, drives, plain, fractions, omega_c: float, cfg: dict,
     lines = ax.get_legend_handles_labels()
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], fontsize=7, loc="upper right")
-    d = cfg["dynamics"]
-    fig.suptitle(f"slow driving: μ_rel = {d['mu_rel']:g}, H = {d['fill_height']:g} mm, ageing "
-                 f"β = {d['ageing_rate']:g}, τ = {d['ageing_time']:g} s"
+    d = cfg.dynamics
+    fig.suptitle(f"slow driving: μ_rel = {d.mu_rel:g}, H = {d.fill_height:g} mm, ageing "
+                 f"β = {d.ageing_rate:g}, τ = {d.ageing_time:g} s"
                  if not measured else "slow driving: measured windows", fontsize=10)
     return fig

@@ -300,13 +300,8 @@ def linked_nxdata(f: h5py.File, name: str, signal: str, axes: list[str],
 
 
 def _write_png(fig, path: Path) -> None:
-    """Write a matplotlib figure as PNG to `path` and let it go."""
-    import matplotlib.pyplot as plt
-
-    try:
-        fig.savefig(path, format="png", dpi=120)
-    finally:
-        plt.close(fig)
+    """Write a matplotlib figure as PNG to `path` (a detached Figure: nothing to close)."""
+    fig.savefig(path, format="png", dpi=120)
 
 
 def save_figure(fig, path: Path) -> None:

@@ -9,7 +9,7 @@ iterations (r kept inside [R_i, R_o]). The free end needs no condition: meeting 
 vertically is the natural boundary condition the minimum satisfies by itself. n = 200 is
 within 0.02 mm of n = 800 in R_c.
 
-Families (physics.md section 2):
+Families (docs/physics.md section 2):
 - outer: straight up the outer wall, mu_wall R_o^2 H^2 / 2;
 - inner: along the bottom plate, then up the inner wall;
 - bulk: through the grains from the split point (R_o, 0);

@@ -12,10 +12,16 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import erf
+
+from granflow.config import SCHEMA
+
+if TYPE_CHECKING:
+    from granflow.config import Config
 
 ZONES = ("inner", "outer", "bulk")
 # the parameters of each zone (Eq3 fields), and their names in fit.h5 (the design contract)
@@ -121,20 +127,23 @@ class Selection:
 
 @dataclass(frozen=True)
 class ZoneRules:
-    """How zones are told apart (documented in docs/fit.md; config section [zones])."""
+    """How zones are told apart (documented in docs/fit.md; config section [zones], whose
+    schema gives every default)."""
 
-    criterion: str = "bic"
-    min_weight: float = 0.03
-    free_offset: bool = False
-    error_floor: float = 0.002  # omega/Omega added in quadrature to every error
-    route_fraction: float = 0.03  # share of band-model bands that makes a zone present
+    criterion: str = SCHEMA["zones"]["criterion"].default
+    min_weight: float = SCHEMA["zones"]["min_weight"].default
+    free_offset: bool = SCHEMA["zones"]["free_offset"].default
+    # omega/Omega added in quadrature to every error
+    error_floor: float = SCHEMA["zones"]["error_floor"].default
+    # share of band-model bands that makes a zone present
+    route_fraction: float = SCHEMA["zones"]["route_fraction"].default
 
     @classmethod
-    def from_config(cls, cfg: dict) -> ZoneRules:
-        z = cfg["zones"]
-        return cls(criterion=z["criterion"], min_weight=z["min_weight"],
-                   free_offset=z["free_offset"], error_floor=z["error_floor"],
-                   route_fraction=z["route_fraction"])
+    def from_config(cls, cfg: Config) -> ZoneRules:
+        z = cfg.zones
+        return cls(criterion=z.criterion, min_weight=z.min_weight,
+                   free_offset=z.free_offset, error_floor=z.error_floor,
+                   route_fraction=z.route_fraction)
 
 
 def strain_rate_data(r, omega, err):
@@ -277,8 +286,9 @@ def zone_weights(params: Eq3, zones, r_inner: float, r_outer: float) -> dict[str
 
 
 def fit_zones(r, omega, err, zones, r_inner: float, r_outer: float, *,
-              form: str = "integrated", free_offset: bool = False,
-              error_floor: float = 0.0) -> Eq3Fit:
+              form: str = SCHEMA["fit"]["form"].default,
+              free_offset: bool = SCHEMA["zones"]["free_offset"].default,
+              error_floor: float) -> Eq3Fit:
     """Least-squares fit of Eq. 3 with the given zones, multi-start, bounded.
 
     `omega` is omega/Omega at radii `r` (increasing, mm) with standard errors `err` (None:

@@ -7,7 +7,7 @@ from granflow import config
 @pytest.fixture
 def cfg():
     """The validated default config (the paper's cell)."""
-    return config.validate(config.defaults())
+    return config.load()
 
 
 @pytest.fixture

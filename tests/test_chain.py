@@ -1,8 +1,11 @@
 """The whole chain of `make all` on a reduced config: simulate a truth, render it, measure
 it, fit it, put it in a phase diagram, and report."""
 
+import re
+
 import h5py
 import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from granflow.cli import main
@@ -16,6 +19,7 @@ def run(*args):
     return result
 
 
+@pytest.mark.slow
 def test_chain_end_to_end(tmp_path):
     runs = tmp_path / "runs"
     run("simulate", "-o", runs / "truth", *COARSE, "--set", "model.mu_rel=0.6",
@@ -43,6 +47,8 @@ def test_chain_end_to_end(tmp_path):
         assert f"src='{png}'" in page, png
         assert (runs / "report" / png).stat().st_size > 0
     assert "rendered with" in page and "<td>0.6</td>" in page
+    linked = re.findall(r"src='([^']+)'", page)
+    assert linked and all((runs / "report" / png).is_file() for png in linked)
     # every file a viewer opens shows its data: valid NXdata, as silx reads it
     from silx.io import nxdata
 

@@ -5,9 +5,9 @@ from granflow.errors import InputError
 
 
 def test_defaults_describe_the_paper_cell(cfg):
-    assert cfg["cell"]["r_inner"] == 57.0 and cfg["cell"]["r_outer"] == 99.0
-    assert cfg["camera"]["mm_per_px"] == 0.07 and cfg["camera"]["center_px"] == "auto"
-    assert cfg["model"]["cell_size"] == cfg["cell"]["d_bulk"]  # 0 resolves to d_bulk
+    assert cfg.cell.r_inner == 57.0 and cfg.cell.r_outer == 99.0
+    assert cfg.camera.mm_per_px == 0.07 and cfg.camera.center_px == "auto"
+    assert cfg.model.cell_size == cfg.cell.d_bulk  # 0 resolves to d_bulk
 
 
 def test_file_then_set_layering(tmp_path):
@@ -15,10 +15,10 @@ def test_file_then_set_layering(tmp_path):
     path.write_text("[cell]\nfill_height = 40\n[model]\nmu_rel = 0.5\n")
     cfg = config.load(path, ("model.mu_rel=0.9", "sweep.fill_height=[20, 30]",
                              "camera.center_px=[503.5,503.5]"))
-    assert cfg["cell"]["fill_height"] == 40.0
-    assert cfg["model"]["mu_rel"] == 0.9
-    assert cfg["sweep"]["fill_height"] == [20.0, 30.0]
-    assert cfg["camera"]["center_px"] == [503.5, 503.5]
+    assert cfg.cell.fill_height == 40.0
+    assert cfg.model.mu_rel == 0.9
+    assert cfg.sweep.fill_height == (20.0, 30.0)
+    assert cfg.camera.center_px == (503.5, 503.5)
 
 
 def test_resolved_config_round_trips_through_toml(cfg):
@@ -26,7 +26,7 @@ def test_resolved_config_round_trips_through_toml(cfg):
 
     again = tomllib.loads(config.to_toml(cfg))
     again.pop("schema_version")
-    assert config.validate(again) == cfg
+    assert config.validate(again) == cfg.to_dict()
 
 
 @pytest.mark.parametrize(("overrides", "message"), [

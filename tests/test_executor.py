@@ -18,6 +18,9 @@ from processes import interruptible
 
 from granflow.cli import main
 
+pytestmark = pytest.mark.slow  # every test here starts a real Dask cluster
+
+
 SMALL = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.5, 0.8, 1.1]",
          "--set", "sweep.fill_height=[20, 40, 60]", "--set", "phase.precision=0.04",
          "--set", "phase.block=50", "-q"]

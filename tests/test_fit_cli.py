@@ -86,6 +86,7 @@ def band_profiles(tmp_path_factory):
     return out / "simulate.h5"
 
 
+@pytest.mark.slow
 def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
     truths = [0.5, 0.8, 1.1]
     # three walls: each profile is its own material, with a joint fit of its own

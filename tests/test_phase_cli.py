@@ -95,6 +95,7 @@ def test_same_result_for_one_and_two_threads(small, tmp_path):
             assert np.array_equal(a[key][()], b[key][()]), key
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("sig", "code", "said"), [(signal.SIGINT, 130, "interrupted"),
                                                     (signal.SIGTERM, 143, "terminated")])
 def test_interrupted_sweep_continues_without_redoing_points(small, tmp_path, sig, code, said):
@@ -197,16 +198,42 @@ def test_bad_grids_are_refused(tmp_path, setting, message):
 
 
 def test_measured_profiles_are_drawn_from_fit_files(small, tmp_path):
-    fit_dir = tmp_path / "fit"
+    # a profile of the grid (mu_rel 0.8, H 40) fitted with a coarse table, and a fit
+    # without mu_rel; the diagram is run in its own folder over a copy of the stored points
     with h5py.File(small / "phase.h5") as f:
         r, w, e = f["r"][()], f["omega_norm"][1, 1], f["omega_norm_err"][1, 1]
     csv = tmp_path / "p.csv"
     pd.DataFrame({"r_mm": r, "omega": 0.15 * w, "omega_err": 0.15 * e}).to_csv(csv,
                                                                              index=False)
-    result = CliRunner().invoke(main, ["fit", str(csv), "-o", str(fit_dir), "-q", "--set",
-                                       "fit.mu_rel=false"])
-    assert result.exit_code == 0
-    result = phase("-o", small, *SMALL, "--fit", fit_dir / "fit.h5")
-    assert result.exit_code == 0, result.output  # no mu_rel in it: nothing to draw, no error
-    result = phase("-o", small, *SMALL, "--fit", tmp_path / "missing.h5")
+    coarse = ["-q", "--set", "model.cell_size=4", "--set", "fit.slips=500", "--set",
+              "fit.mu_rel_points=6", "--set", "fit.replicas=2", "--set", "model.transient=100"]
+    fitted = CliRunner().invoke(main, ["fit", f"{csv}@H=40", "-o", str(tmp_path / "fit"),
+                                       *coarse])
+    assert fitted.exit_code == 0, fitted.output
+    bare = CliRunner().invoke(main, ["fit", str(csv), "-o", str(tmp_path / "bare"), "-q",
+                                     "--set", "fit.mu_rel=false"])
+    assert bare.exit_code == 0, bare.output
+    out = tmp_path / "phase"
+    shutil.copytree(small / "phase_points", out / "phase_points")
+    result = phase("-o", out, *SMALL, "--fit", tmp_path / "fit" / "fit.h5",
+                   "--fit", tmp_path / "bare" / "fit.h5")
+    assert result.exit_code == 0, result.output
+    with h5py.File(tmp_path / "fit" / "fit.h5") as f:
+        mu = f["mu_rel"].attrs
+        value, low, high = mu["value"], mu["ci_low"], mu["ci_high"]
+        zones = f["eq3"].attrs["zones"]
+    with h5py.File(out / "phase.h5") as f:
+        g = f["measured"]
+        # the fitted profile is drawn where its fit put it; the one without mu_rel is not
+        assert g["mu_rel"][()].tolist() == [value]
+        assert g["mu_rel_ci"][()].tolist() == [[low, high]]
+        assert g["fill_height"][()].tolist() == [40.0]
+        assert g["zones"][()].astype(str).tolist() == [zones]
+        assert g["source"][()].astype(str).tolist() == [str(tmp_path / "fit" / "fit.h5")]
+    assert 0.5 < value < 1.1  # a coarse table, but within the grid it came from
+    # a missing fit file: one line, exit 2, and the diagram already there is left whole
+    before = (out / "phase.h5").read_bytes()
+    result = phase("-o", out, *SMALL, "--fit", tmp_path / "missing.h5")
     assert result.exit_code == 2
+    assert "missing.h5" in result.output and "Traceback" not in result.output
+    assert (out / "phase.h5").read_bytes() == before

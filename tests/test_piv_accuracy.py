@@ -1,4 +1,4 @@
-"""PIV on synthetic frames with known truth (physics.md section 6; issue: accuracy)."""
+"""PIV on synthetic frames with known truth (docs/physics.md section 6; issue: accuracy)."""
 
 import h5py
 import numpy as np
@@ -7,15 +7,15 @@ from scenes import QUIET, render
 
 from granflow import config
 from granflow.errors import InputError
-from granflow.frames.truth import ring_truth
-from granflow.piv import stage
+from granflow.stages import piv as stage
+from granflow.synthetic.truth import ring_truth
 
 OMEGA = 0.15
 
 
 def measure(frames, out, *overrides):
     cfg = config.load(None, overrides)
-    stage.run(cfg, str(frames), out, QUIET)
+    stage.run(cfg, [frames], out, QUIET)
     with h5py.File(frames) as f:
         t = f["truth"]
         truth_args = (t["r"][()], t["omega"][()], t["weight"][()])
@@ -44,6 +44,7 @@ def test_default_scene_within_0_002_with_error_bars_that_cover_the_truth(default
     assert inside.mean() >= 0.85  # 2 standard errors: 95 % expected
 
 
+@pytest.mark.slow
 def test_rigid_rotation_is_measured_without_bias(tmp_path):
     frames = render(tmp_path / "rigid", 'synth.profile="eq3"', "synth.eq3=[0,1,0,1,0,80,5]",
                     "synth.frames=40")
@@ -51,6 +52,7 @@ def test_rigid_rotation_is_measured_without_bias(tmp_path):
     assert np.max(np.abs(m["omega"] / OMEGA - 1)) < 3e-4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("condition", [
     "synth.noise=10", "synth.flicker=0.1", "synth.blur=0.5", "synth.contrast=0.2",
     "synth.jitter=0.05", "synth.renew=0.2",
@@ -72,6 +74,7 @@ def test_axis_given_3_px_off_is_refined_from_the_walls(default_scene, tmp_path):
     assert np.hypot(found[0] - cx, found[1] - cy) < 0.2
 
 
+@pytest.mark.slow
 def test_auto_finds_an_off_centre_axis(tmp_path):
     frames = render(tmp_path / "off", "synth.center_offset_px=[3.2,-2.1]", "synth.frames=30")
     with h5py.File(frames) as f:
@@ -85,6 +88,7 @@ def test_auto_finds_an_off_centre_axis(tmp_path):
     assert rms(m) <= 0.003
 
 
+@pytest.mark.slow
 def test_what_cannot_be_measured_is_flagged(tmp_path):
     flat = render(tmp_path / "flat", "synth.contrast=0", "synth.frames=20")
     with pytest.raises(InputError, match="no ring could be measured"):  # never a NaN profile

@@ -18,7 +18,7 @@ from granflow import store
 from granflow.cli import main
 from granflow.errors import InputError
 from granflow.frames.readers import open_frames
-from granflow.frames.truth import ring_truth
+from granflow.synthetic.truth import ring_truth
 
 MM = 0.25
 OMEGA = 0.15
@@ -235,6 +235,7 @@ def test_rings_cut_by_the_frame_edge_are_measured_over_their_arc(tmp_path, scene
     assert math.hypot(found[0] - (cx - x0), found[1] - (cy - y0)) < 0.5
 
 
+@pytest.mark.slow
 def test_masked_sectors_and_mask_images(tmp_path, scene, frames, clean):
     stack, (cx, cy) = frames
     arm = np.zeros(stack.shape[1:], np.uint8)  # a static support arm with printed marks
@@ -263,6 +264,7 @@ def test_masked_sectors_and_mask_images(tmp_path, scene, frames, clean):
                                    f"piv.mask=\"{tmp_path / 'small.png'}\"", code=2)
 
 
+@pytest.mark.slow
 def test_background_removal_keeps_only_rings_whose_grains_travel_far(tmp_path, scene):
     slow = render(tmp_path / "slow", "camera.mm_per_px=0.25", "camera.fps=6",
                   "synth.frames=60")  # 10 s: the fast rings' grains travel tens of beads
@@ -300,6 +302,7 @@ def test_a_tilted_camera_is_measured_and_rectified_or_refused(tmp_path, scene, f
             assert result.exit_code == 2 and "more than the 10" in said
 
 
+@pytest.mark.slow
 def test_lossy_codecs_and_a_resized_video(tmp_path, scene, frames, clean):
     import imageio_ffmpeg
 

@@ -59,7 +59,7 @@ def test_standard_errors_describe_the_scatter_over_seeds():
     pulls = []
     for seed in range(40):
         omega, err = noisy(truth, 100 + seed)
-        fit = fit_zones(R, omega, err, zones, RI, RO)
+        fit = fit_zones(R, omega, err, zones, RI, RO, error_floor=0.0)
         pulls.append([(getattr(fit.params, n) - getattr(truth, n)) / fit.errors[n]
                       for n in ("a_w", "r_w", "xi")])
     spread = np.std(pulls, axis=0, ddof=1)
@@ -73,7 +73,7 @@ def test_integrated_form_is_more_precise_than_the_strain_rate_form():
     for seed in range(20):
         omega, err = noisy(truth, 200 + seed)
         for form in errs:
-            fit = fit_zones(R, omega, err, zones, RI, RO, form=form)
+            fit = fit_zones(R, omega, err, zones, RI, RO, form=form, error_floor=0.0)
             errs[form].append(fit.params.r_w - truth.r_w)
     rms = {k: np.sqrt(np.mean(np.square(v))) for k, v in errs.items()}
     assert rms["integrated"] < rms["strain_rate"]

@@ -1,5 +1,5 @@
 """The band model in real time, with ageing: the one mechanism that ties the medium's memory
-to the drive rate (physics.md section 5; docs/dynamics.md).
+to the drive rate (docs/physics.md section 5; docs/dynamics.md).
 
 The plain model has slips but no clock. Here each slip turns the rotating side by the same
 angle, `slip_angle` = d_bulk / R_o (one bead of strain across the band at the split), so at a

@@ -1,2 +1,2 @@
-"""The `granflow fit` stage: Eq. 3 zones of a profile, mu_rel from the band model, and the
-scaling laws of a series of profiles."""
+"""What `granflow fit` infers beyond Eq. 3: mu_rel from band-model tables with intervals
+(mu_rel.py) and the scaling laws of a series (series.py); the stage is granflow.stages.fit."""

@@ -21,13 +21,21 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import brentq, minimize_scalar
 
-from granflow.band import Lattice, PointResult
+from granflow.band import Lattice, PointResult, simulate_seeded
+from granflow.config import SCHEMA
+
+if TYPE_CHECKING:
+    from granflow.config import Config
+    from granflow.executor import Executor
 
 
 @dataclass
@@ -128,6 +136,27 @@ class TablePlan:
                           np.array([p.omega_norm_err for p in results]).reshape(shape),
                           results[0].slips, self.seed,
                           batches.reshape(shape[:2] + batches.shape[1:]))
+
+
+def model_tables(cfg: Config, heights, executor: Executor,
+                 advance: Callable[[int], None] | None = None) -> dict[float, ModelTable]:
+    """The mu_rel table of every fill height in `heights`, as [fit] and [model] set it:
+    fit.mu_rel_points values over fit.mu_rel_range, fit.replicas replicas of fit.slips
+    slips each; all the tables' runs share the executor's workers."""
+    f, m, c = cfg.fit, cfg.model, cfg.cell
+    mus = np.linspace(*f.mu_rel_range, f.mu_rel_points)
+    plans = [TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
+                            f.replicas, m.seed) for h in sorted(set(heights))]
+    runs = [run for plan in plans for run in plan.runs()]
+    task = functools.partial(simulate_seeded, slips=f.slips, transient=m.transient,
+                             batches=m.batches)
+    results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=advance)
+    tables, start = {}, 0
+    for plan in plans:
+        n = len(plan.runs())
+        tables[plan.fill_height] = plan.assemble(results[start:start + n])
+        start += n
+    return tables
 
 
 class Surrogate:
@@ -291,8 +320,10 @@ class _Misfit:
 DELTA_CHI2 = {68: 1.0, 95: 3.841}
 
 
-def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *, error_floor: float = 0.002,
-               grain_sampling: float = 0.08, fine: int = 2001) -> MuRelFit:
+def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
+               error_floor: float = SCHEMA["zones"]["error_floor"].default,
+               grain_sampling: float = SCHEMA["fit"]["grain_sampling"].default,
+               fine: int = 2001) -> MuRelFit:
     """Fit mu_rel to the profile omega/Omega(r) with the table.
 
     chi^2(mu) against the pooled table with the full covariance of the residual (_Misfit),

@@ -1,4 +1,4 @@
-"""The scaling laws of a series of fits of one material at several H (physics.md section 4).
+"""The scaling laws of a series of fits of one material at several H (docs/physics.md section 4).
 
 Each law is a weighted least-squares fit over the profiles that show the zone it needs;
 a law with too few such profiles says so instead of returning numbers. A law that

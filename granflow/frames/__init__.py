@@ -1,1 +1,1 @@
-"""Frames of the cell's free surface: readers for recordings, and the synthetic renderer."""
+"""Frames of the cell's free surface: readers for recordings (video, images, TIFF, HDF5)."""

@@ -1,1 +1,2 @@
-"""Angular cross-correlation PIV: calibration, polar unwrapping, correlation and the stage."""
+"""Angular cross-correlation PIV: calibration, polar unwrapping, correlation, numba kernels
+(the stage is granflow.stages.piv)."""

@@ -38,14 +38,14 @@ class DriveReading:
 
 
 class DriveCheck:
-    def __init__(self, frame_shape, cal: Calibration, cell: dict, piv: dict, lags: list[int],
+    def __init__(self, frame_shape, cal: Calibration, cell, piv, lags: list[int],
                  n_frames: int | None, hidden: np.ndarray | None = None):
-        r_lo, r_hi = 0.4 * cell["r_inner"], cell["r_inner"] - max(3.0, 2 * cell["d_bulk"])
+        r_lo, r_hi = 0.4 * cell.r_inner, cell.r_inner - max(3.0, 2 * cell.d_bulk)
         self.sampler = PolarSampler(frame_shape, cal, r_lo, r_hi, r_hi - r_lo, 0.0,
-                                    cell["d_bulk"], piv["samples_per_grain"], piv["prefilter"],
+                                    cell.d_bulk, piv.samples_per_grain, piv.prefilter,
                                     hidden=hidden,
-                                    hidden_sectors=piv["mask_sectors"],
-                                    min_visible=piv["min_visible"])
+                                    hidden_sectors=piv.mask_sectors,
+                                    min_visible=piv.min_visible)
         self.frames = min(DRIVE_FRAMES, n_frames) if n_frames else DRIVE_FRAMES
         self.lags = [lag for lag in lags if lag <= max(1, self.frames // 3)]
         self.acc = CorrelationAccumulator(self.sampler, self.lags, self.frames, 4, 0, 1)
@@ -59,8 +59,8 @@ class DriveCheck:
         p = self.piv
         if self.acc.frames < 3:
             return None
-        est = estimate_all(self.acc, p["target_shift"], p["max_shift"], p["min_peak_ratio"],
-                           p["min_contrast"])
+        est = estimate_all(self.acc, p.target_shift, p.max_shift, p.min_peak_ratio,
+                           p.min_contrast)
         if est.flag[0] or not math.isfinite(est.shift_err[0]):
             return None
         to_norm = sign * 2 * math.pi / self.sampler.n_theta * fps / drive

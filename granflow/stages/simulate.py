@@ -5,12 +5,12 @@ from __future__ import annotations
 import functools
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from granflow import config as config_mod
 from granflow import plots
 from granflow.band import (
     ZONE_ORDER,
@@ -24,9 +24,11 @@ from granflow.band import (
     zones_from_routes,
 )
 from granflow.band.lattice import BYTES_PER_NODE
+from granflow.config import Config
 from granflow.context import RunContext, check_memory
 from granflow.executor import open_executor
-from granflow.store import Provenance, linked_nxdata, put, result_set
+from granflow.stages._outputs import inputs_count, provenance, publish
+from granflow.store import linked_nxdata, put
 
 log = logging.getLogger(__name__)
 
@@ -37,14 +39,14 @@ class Sweep:
     fill_height: list[float]
 
     @classmethod
-    def from_config(cls, cfg: dict) -> Sweep:
-        return cls(cfg["sweep"]["mu_rel"] or [cfg["model"]["mu_rel"]],
-                   cfg["sweep"]["fill_height"] or [cfg["cell"]["fill_height"]])
+    def from_config(cls, cfg: Config) -> Sweep:
+        return cls(cfg.sweep.mu_rel or [cfg.model.mu_rel],
+                   cfg.sweep.fill_height or [cfg.cell.fill_height])
 
-    def lattices(self, cfg: dict) -> list[Lattice]:
+    def lattices(self, cfg: Config) -> list[Lattice]:
         """One lattice per point, mu_rel-major (index m * K + k)."""
-        c, m = cfg["cell"], cfg["model"]
-        return [Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
+        c, m = cfg.cell, cfg.model
+        return [Lattice(c.r_inner, c.r_outer, h, m.cell_size, mu, m.neighbours)
                 for mu in self.mu_rel for h in self.fill_height]
 
 
@@ -72,48 +74,50 @@ def _deterministic_result(lat: Lattice) -> PointResult:
                        slips=1)
 
 
-def run(cfg: dict, out_dir: Path, ctx: RunContext) -> Path:
-    m = cfg["model"]
+FILES = ("simulate.h5", "simulate.png", "simulate_field.png")
+
+
+def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
+        ctx: RunContext | None = None) -> Path:
+    """Band-model profiles at every point of the sweep -> simulate.h5 (no inputs)."""
+    inputs_count("simulate", inputs, 0, 0, "no input files")
+    ctx = ctx or RunContext()
+    m = cfg.model
     sweep = Sweep.from_config(cfg)
     lattices = sweep.lattices(cfg)
-    with open_executor(cfg["run"]) as executor:
-        check_memory(estimate_memory(lattices, executor.local_workers, m["field"]),
-                     cfg["run"]["memory_fraction"],
+    with open_executor(cfg.run) as executor:
+        check_memory(estimate_memory(lattices, executor.local_workers, m.field),
+                     cfg.run.memory_fraction,
                      "use a larger model.cell_size or a smaller sweep")
         n_mu, n_h = len(sweep.mu_rel), len(sweep.fill_height)
         log.info("simulate: %d x %d points, lattice %d columns, cell %.3g mm, %d neighbours, "
-                 "on %s (%d workers)", n_mu, n_h, lattices[0].n_r, m["cell_size"],
-                 m["neighbours"], executor.describe(), executor.workers)
+                 "on %s (%d workers)", n_mu, n_h, lattices[0].n_r, m.cell_size,
+                 m.neighbours, executor.describe(), executor.workers)
         start = time.monotonic()
-        if m["deterministic"]:
+        if m.deterministic:
             results = [_deterministic_result(lat) for lat in lattices]
         else:
-            per_point = (m["slips"] // m["batches"]) * m["batches"]
+            per_point = (m.slips // m.batches) * m.batches
             bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
-            task = functools.partial(simulate_seeded, slips=m["slips"],
-                                     transient=m["transient"], batches=m["batches"],
-                                     field=m["field"])
-            results = executor.map(task, [(lat, m["seed"]) for lat in lattices],
+            task = functools.partial(simulate_seeded, slips=m.slips,
+                                     transient=m.transient, batches=m.batches,
+                                     field=m.field)
+            results = executor.map(task, [(lat, m.seed) for lat in lattices],
                                    cost=lambda run: run[0].n_nodes, advance=bar.advance)
             bar.close()
         seconds = time.monotonic() - start
         log.info("simulate: %d points in %.1f s", len(results), seconds)
-        prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                          threads=executor.workers, seeds=[m["seed"]],
-                          executor=executor.kind, scheduler=executor.address)
+        prov = provenance(cfg, ctx, executor=executor, seeds=[m.seed])
 
-    out_dir = Path(out_dir)
-    path = out_dir / "simulate.h5"
-    with result_set(out_dir, ("simulate.h5", "simulate.png", "simulate_field.png")) as rs:
-        with rs.h5("simulate.h5", "simulate", prov) as f:
+    with publish(out_dir, "simulate", FILES, prov) as out:
+        with out.h5() as f:
             _write(f, cfg, sweep, results, seconds)
-        rs.figure(plots.simulate_profiles(sweep.mu_rel, sweep.fill_height, results),
+        out.figure(plots.simulate_profiles(sweep.mu_rel, sweep.fill_height, results),
                   "simulate.png")
-        if m["field"] and not m["deterministic"]:
-            rs.figure(plots.simulate_fields(sweep.mu_rel, sweep.fill_height, results),
-                      "simulate_field.png")
-    log.info("wrote %s", path)
-    return path
+        if m.field and not m.deterministic:
+            out.figure(plots.simulate_fields(sweep.mu_rel, sweep.fill_height, results),
+                       "simulate_field.png")
+    return out.path
 
 
 def _grid(results: list[PointResult], shape: tuple[int, int], attr: str) -> np.ndarray:
@@ -121,8 +125,8 @@ def _grid(results: list[PointResult], shape: tuple[int, int], attr: str) -> np.n
     return values.reshape(shape + values.shape[1:])
 
 
-def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: float) -> None:
-    m = cfg["model"]
+def _write(f, cfg: Config, sweep: Sweep, results: list[PointResult], seconds: float) -> None:
+    m = cfg.model
     shape = (len(sweep.mu_rel), len(sweep.fill_height))
     lat0 = results[0].lattice
     put(f, "mu_rel", sweep.mu_rel, "1", long_name="wall/bulk friction ratio mu_rel")
@@ -141,7 +145,7 @@ def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: floa
     put(f, "zone_fraction_err", _grid(results, shape, "zone_fraction_err"), "1",
         order=",".join(ZONE_ORDER))
     put(f, "zones", zones_from_routes(_grid(results, shape, "zone_fraction"),
-                                      cfg["zones"]["route_fraction"]), "1",
+                                      cfg.zones.route_fraction), "1",
         order=",".join(ZONE_ORDER), method="routes",
         long_name="zones present: at least zones.route_fraction of the bands end next to "
                   "the wall (or between the walls)")
@@ -153,7 +157,7 @@ def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: floa
     put(f, "bulk_centre_err", _grid(results, shape, "bulk_centre_err"), "mm")
     put(f, "n_h", [r.lattice.n_h for r in results[: shape[1]]], "1",
         long_name="lattice rows at each fill height")
-    if m["field"] and not m["deterministic"]:
+    if m.field and not m.deterministic:
         n_hmax = max(r.lattice.n_h for r in results)
         field = np.full(shape + (n_hmax, lat0.n_r), np.nan)
         heights = np.full((shape[1], n_hmax), np.nan)
@@ -165,15 +169,15 @@ def _write(f, cfg: dict, sweep: Sweep, results: list[PointResult], seconds: floa
         put(g, "omega_norm", field, "1", long_name="omega(r, h)/Omega, rows beyond H are NaN")
         put(g, "h", heights, "mm", long_name="heights of the lattice row centres per H")
     f.attrs["slips"] = results[0].slips
-    f.attrs["transient"] = 0 if m["deterministic"] else m["transient"]
-    f.attrs["batches"] = m["batches"]
-    f.attrs["cell_size_mm"] = m["cell_size"]
-    f.attrs["neighbours"] = m["neighbours"]
-    f.attrs["seed"] = m["seed"]
-    f.attrs["deterministic"] = m["deterministic"]
+    f.attrs["transient"] = 0 if m.deterministic else m.transient
+    f.attrs["batches"] = m.batches
+    f.attrs["cell_size_mm"] = m.cell_size
+    f.attrs["neighbours"] = m.neighbours
+    f.attrs["seed"] = m.seed
+    f.attrs["deterministic"] = m.deterministic
     f.attrs["error_method"] = (
-        "none: deterministic band" if m["deterministic"]
-        else f"batch means over {m['batches']} consecutive batches of slips")
+        "none: deterministic band" if m.deterministic
+        else f"batch means over {m.batches} consecutive batches of slips")
     f.attrs["omega_norm_definition"] = (
         "fraction of slips ending beyond the column, plus half of those ending in it")
     f.attrs["seconds"] = seconds

@@ -6,6 +6,7 @@ import collections
 import itertools
 import logging
 import math
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,8 +14,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from granflow import config as config_mod
 from granflow import plots
+from granflow.config import Config
 from granflow.context import RunContext, check_memory, resolve_threads
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo, open_frames
@@ -37,7 +38,8 @@ from granflow.piv.drive import DriveCheck, DriveReading
 from granflow.piv.drive import check as check_drive_rotation
 from granflow.piv.polar import Calibration, PolarSampler, check_axis
 from granflow.profiles import check_drive
-from granflow.store import Provenance, mark_nxdata, put, result_set
+from granflow.stages._outputs import Outputs, inputs_count, provenance, publish
+from granflow.store import mark_nxdata, put
 
 log = logging.getLogger(__name__)
 
@@ -56,20 +58,19 @@ BACKGROUND_FRAMES = 48
 MIN_TRAVEL_BEADS = 10.0
 
 
-def _setting(cfg, key: str, from_file):
+def _setting(cfg: Config, key: str, from_file):
     """An explicit config value wins; then what the recording says; then the default."""
-    section, name = key.split(".")
-    if key in getattr(cfg, "explicit", ()) or from_file is None:
-        return cfg[section][name]
+    if key in cfg.explicit or from_file is None:
+        return cfg.value(key)
     return from_file
 
 
-def frame_rate(cfg, info: FrameInfo) -> float:
+def frame_rate(cfg: Config, info: FrameInfo) -> float:
     """camera.fps if given, else the recording's own; refused where neither says (a rate
     assumed is a profile silently scaled by its error)."""
-    given = "camera.fps" in getattr(cfg, "explicit", ())
+    given = "camera.fps" in cfg.explicit
     if given:
-        fps = cfg["camera"]["fps"]
+        fps = cfg.camera.fps
         if info.fps is not None and abs(fps / info.fps - 1) > 0.005:
             log.warning("piv: camera.fps = %g overrides the %g fps %s records (right for a "
                         "high-speed camera whose file plays at another rate)", fps, info.fps,
@@ -100,13 +101,13 @@ def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
     return img > 0
 
 
-def _scale_source(cfg, info: FrameInfo) -> tuple[float | str, str]:
+def _scale_source(cfg: Config, info: FrameInfo) -> tuple[float | str, str]:
     """(camera.mm_per_px as claimed, who claims it): config, the recording, or nobody."""
-    if "camera.mm_per_px" in getattr(cfg, "explicit", ()):
-        return cfg["camera"]["mm_per_px"], "camera.mm_per_px"
+    if "camera.mm_per_px" in cfg.explicit:
+        return cfg.camera.mm_per_px, "camera.mm_per_px"
     if info.mm_per_px is not None:
         return info.mm_per_px, f"the recording's scale ({info.description})"
-    return cfg["camera"]["mm_per_px"], ""
+    return cfg.camera.mm_per_px, ""
 
 
 def _rectified(walls, mean: np.ndarray, c: dict):
@@ -121,11 +122,11 @@ def _rectified(walls, mean: np.ndarray, c: dict):
         trial = stretch_matrix(walls.axis_ratio, walls.major_angle_deg)
         if stretch is not None:
             trial = stretch @ trial
-        scale_now = (c["r_outer"] / walls.r_outer_px if math.isfinite(walls.r_outer_px)
-                     else c["r_inner"] / walls.r_inner_px)
+        scale_now = (c.r_outer / walls.r_outer_px if math.isfinite(walls.r_outer_px)
+                     else c.r_inner / walls.r_inner_px)
         try:
-            again = find_walls(rectify(mean, walls.center_px, trial), c["r_inner"],
-                               c["r_outer"], scale_now, walls.center_px)
+            again = find_walls(rectify(mean, walls.center_px, trial), c.r_inner,
+                               c.r_outer, scale_now, walls.center_px)
         except InputError:
             break
         if not 1 - again.axis_ratio < 0.5 * (1 - walls.axis_ratio):
@@ -153,11 +154,11 @@ def _decide_scale(claimed, claimant: str, walls, stretch, c: dict):
     """(mm_per_px, how, stretch, walls' value, its error): the walls' scale for "auto" or
     where none is given (loudly, if it differs from the default); a given one if the walls
     agree, along their major axis or, for frames stretched by their writer, their minor."""
-    measured, err = walls.scale(c["r_inner"], c["r_outer"], c["d_bulk"])
+    measured, err = walls.scale(c.r_inner, c.r_outer, c.d_bulk)
     tolerance = max(3 * err, 0.001 * measured)
     log.info("piv: walls at %.1f and %.1f px around (%.2f, %.2f) px: %.5f +- %.5f mm/px for "
              "cell radii %g and %g mm", walls.r_inner_px, walls.r_outer_px, *walls.center_px,
-             measured, err, c["r_inner"], c["r_outer"])
+             measured, err, c.r_inner, c.r_outer)
     if claimed == "auto":
         return measured, "walls", stretch, measured, err
     if stretch is not None and claimant and abs(claimed - measured) > tolerance:
@@ -173,7 +174,7 @@ def _decide_scale(claimed, claimant: str, walls, stretch, c: dict):
         off = 100 * (claimed / measured - 1)
         raise InputError(f"{claimant} = {claimed:g} mm/px disagrees with the walls, which "
                          f"measure {measured:.5f} +- {err:.5f} mm/px ({off:+.1f} %) "
-                         f"for cell.r_inner, r_outer = {c['r_inner']:g}, {c['r_outer']:g} mm; "
+                         f"for cell.r_inner, r_outer = {c.r_inner:g}, {c.r_outer:g} mm; "
                          'set camera.mm_per_px = "auto" to use the walls\' scale, or correct '
                          "the cell's radii")
     log.warning("piv: no scale given; the walls measure %.5f mm/px, used instead of the "
@@ -181,14 +182,14 @@ def _decide_scale(claimed, claimant: str, walls, stretch, c: dict):
     return measured, "walls", stretch, measured, err
 
 
-def calibrate(cfg, source, info: FrameInfo) -> Calibration:
+def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     """The scale and the axis. The scale: measured from the walls and the cell's radii with
     camera.mm_per_px = "auto"; a scale given (config or recording) is checked against the
     walls and refused when they disagree beyond their error; with none given, the walls'
     scale replaces the default, loudly. Walls that are ellipses are rectified. The axis:
     given (config or recording) and refined from the walls unless piv.refine_center is
     false (refused if they put it far from the given one), or found from them ("auto")."""
-    c = cfg["cell"]
+    c = cfg.cell
     claimed, claimant = _scale_source(cfg, info)
     centre = _setting(cfg, "camera.center_px", info.center_px)
     given = None
@@ -197,10 +198,10 @@ def calibrate(cfg, source, info: FrameInfo) -> Calibration:
         check_axis(info.shape, given)
     # with no scale at all, the search starts where the outer wall fills 90 % of the frame
     search = (claimed if claimed != "auto" else info.mm_per_px
-              or c["r_outer"] / (0.45 * min(info.shape)))
+              or c.r_outer / (0.45 * min(info.shape)))
     mean = mean_frame(iter(source), 50)
     try:
-        walls = find_walls(mean, c["r_inner"], c["r_outer"], search, given)
+        walls = find_walls(mean, c.r_inner, c.r_outer, search, given)
     except InputError as exc:
         if claimed == "auto":
             raise InputError(f'camera.mm_per_px = "auto" needs the walls, and {exc}') from None
@@ -213,11 +214,11 @@ def calibrate(cfg, source, info: FrameInfo) -> Calibration:
     mm, how, stretch, measured, err = _decide_scale(claimed, claimant, walls, stretch, c)
     axis, axis_method = walls.center_px, "auto"
     if given is not None:
-        axis_method = "config" if "camera.center_px" in getattr(cfg, "explicit", ()) else "file"
+        axis_method = "config" if "camera.center_px" in cfg.explicit else "file"
         moved = math.hypot(axis[0] - given[0], axis[1] - given[1])
-        if not cfg["piv"]["refine_center"]:
+        if not cfg.piv.refine_center:
             axis = given
-        elif moved > max(5.0, 0.02 * c["r_outer"] / mm):
+        elif moved > max(5.0, 0.02 * c.r_outer / mm):
             who = ("camera.center_px" if axis_method == "config"
                    else f"the recording's center_px ({info.description})")
             raise InputError(f"{who} = ({given[0]:.2f}, {given[1]:.2f}) px is {moved:.1f} px "
@@ -262,45 +263,50 @@ class Measurement:
         return err if self.omega_err_scale is None else np.hypot(err, self.omega_err_scale)
 
 
-def run(cfg, input_spec: str, out_dir: Path, ctx: RunContext) -> Path:
-    threads = resolve_threads(cfg["run"]["threads"])
+def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
+        ctx: RunContext | None = None) -> Path:
+    """The surface profile of one recording (`inputs` = [INPUT]) -> piv.h5."""
+    inputs_count("piv", inputs, 1, 1, "one recording")
+    ctx = ctx or RunContext()
+    threads = resolve_threads(cfg.run.threads)
+    input_spec = str(inputs[0])
     m = measure(cfg, input_spec, ctx, threads)
-    return write(cfg, m, input_spec, Path(out_dir), ctx, threads)
+    return write(cfg, m, input_spec, out_dir, ctx, threads)
 
 
-def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
-    p, c = cfg["piv"], cfg["cell"]
+def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
+    p, c = cfg.piv, cfg.cell
     source = open_frames(input_spec)
     info = source.info
     fps = frame_rate(cfg, info)
     n_frames = info.count
-    if p["max_frames"] and (n_frames is None or n_frames > p["max_frames"]):
-        n_frames = p["max_frames"]
+    if p.max_frames and (n_frames is None or n_frames > p.max_frames):
+        n_frames = p.max_frames
     if n_frames is not None and n_frames < 3:
         raise InputError(f"{info.description} has {n_frames} frame(s); the shortest lag "
                          "needs at least 3")
     cal = calibrate(cfg, source, info)
     mm = cal.mm_per_px
-    hidden = read_mask(p["mask"], info.shape)
-    sampler = PolarSampler(info.shape, cal, c["r_inner"], c["r_outer"], p["ring_width"],
-                           p["margin"], c["d_bulk"], p["samples_per_grain"], p["prefilter"],
+    hidden = read_mask(p.mask, info.shape)
+    sampler = PolarSampler(info.shape, cal, c.r_inner, c.r_outer, p.ring_width,
+                           p.margin, c.d_bulk, p.samples_per_grain, p.prefilter,
                            hidden=hidden,
-                           hidden_sectors=p["mask_sectors"],
-                           min_visible=p["min_visible"])
+                           hidden_sectors=p.mask_sectors,
+                           min_visible=p.min_visible)
     partial = int(np.count_nonzero(sampler.visible < 1))
     if partial:
         log.info("piv: %d of %d rings are measured over their visible arc (%.0f-%.0f %% of "
                  "the circle in view)", partial, sampler.n_rings, 100 * sampler.visible.min(),
                  100 * sampler.visible.max())
-    if p["background"] == "median":
+    if p.background == "median":
         sampler.set_background(_spread(source, n_frames, BACKGROUND_FRAMES))
-    lags = [lag for lag in p["lags"] if n_frames is None or lag <= max(1, n_frames // 3)]
+    lags = [lag for lag in p.lags if n_frames is None or lag <= max(1, n_frames // 3)]
     if not lags:
         raise InputError(f"{info.description} has {n_frames} frames: too few for the lags "
-                         f"{p['lags']} (a lag may be at most a third of the recording)")
+                         f"{p.lags} (a lag may be at most a third of the recording)")
     history = (max(lags) + 1 + 4 * threads) * sampler.n_rows * sampler.n_modes * 8
-    sums = (p["subsets"] + 2) * len(lags) * sampler.n_rings * sampler.n_modes * 16
-    check_memory(history + sums, cfg["run"]["memory_fraction"],
+    sums = (p.subsets + 2) * len(lags) * sampler.n_rings * sampler.n_modes * 16
+    check_memory(history + sums, cfg.run.memory_fraction,
                  "use shorter piv.lags, wider rings or fewer piv.samples_per_grain")
     log.info("piv: %s, %s frames of %d x %d px at %g fps, %g mm/px; working scale 1/%d, "
              "%d rings x %d angular samples", info.description, n_frames or "?",
@@ -309,14 +315,14 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
 
     def window_shifts(acc: CorrelationAccumulator, cross: np.ndarray,
                       pairs: np.ndarray) -> np.ndarray:
-        est = estimate_rings(acc, cross, pairs, p["target_shift"], p["max_shift"],
-                             p["min_peak_ratio"], acc.contrast(), p["min_contrast"])
+        est = estimate_rings(acc, cross, pairs, p.target_shift, p.max_shift,
+                             p.min_peak_ratio, acc.contrast(), p.min_contrast)
         return est.shift
 
-    acc = CorrelationAccumulator(sampler, lags, n_frames, p["subsets"], p["series_window"],
+    acc = CorrelationAccumulator(sampler, lags, n_frames, p.subsets, p.series_window,
                                  workers=threads, window_estimate=window_shifts)
     drive = None
-    if p["drive_check"]:
+    if p.drive_check:
         try:
             drive = DriveCheck(info.shape, cal, c, p, lags, n_frames, hidden)
         except InputError as exc:  # the top is not in view
@@ -336,8 +342,8 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
     if acc.frames < 3:
         raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
     contrast = acc.contrast()
-    est = estimate_all(acc, p["target_shift"], p["max_shift"], p["min_peak_ratio"],
-                       p["min_contrast"])
+    est = estimate_all(acc, p.target_shift, p.max_shift, p.min_peak_ratio,
+                       p.min_contrast)
     if sampler.background is not None:
         # the median keeps the texture of grains that travel few beads over the recording,
         # and taking it away biases them: only rings whose grains travel far are kept
@@ -346,7 +352,7 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
         est.flag[static] |= FLAG_STATIC
         est.shift[static] = np.nan
     to_omega = 2 * math.pi / sampler.n_theta * fps  # samples per frame -> rad/s
-    sign = _direction(p["direction"], est.shift)
+    sign = _direction(p.direction, est.shift)
     omega = sign * est.shift * to_omega
     for flag, name in FLAG_NAMES.items():
         n_bad = int(np.count_nonzero(est.flag & flag))
@@ -356,10 +362,10 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
         raise InputError(f"{info.description}: no ring could be measured (see the flags "
                          "above); check camera.mm_per_px, camera.center_px and the cell's "
                          "radii against the recording")
-    fps_from = "given" if "camera.fps" in getattr(cfg, "explicit", ()) else "the recording's"
-    reading = None if drive is None else drive.reading(fps, sign, c["omega"])
-    check_drive_rotation(reading, fps, fps_from, c["omega"], info.description)
-    omega_drive = c["omega"]
+    fps_from = "given" if "camera.fps" in cfg.explicit else "the recording's"
+    reading = None if drive is None else drive.reading(fps, sign, c.omega)
+    check_drive_rotation(reading, fps, fps_from, c.omega, info.description)
+    omega_drive = c.omega
     check_drive(sampler.ring_r, omega / omega_drive,
                 np.hypot(est.shift_err * to_omega, radius_error(sampler, omega)) / omega_drive,
                 info.description,
@@ -368,11 +374,11 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
                 "result was written")
     series = None
     if acc.series:
-        series = (np.array([(start + p["series_window"] / 2) / fps for start, _ in acc.series]),
+        series = (np.array([(start + p.series_window / 2) / fps for start, _ in acc.series]),
                   np.array([shift for _, shift in acc.series]) * sign * to_omega)
-    elif p["series_window"]:
+    elif p.series_window:
         log.warning("piv: the recording is shorter than one series window (%d frames)",
-                    p["series_window"])
+                    p.series_window)
     scale_err = None
     if cal.scale_method == "walls":  # the rings' radii are known as well as that scale
         scale_err = (_slope(sampler, omega) * sampler.ring_r
@@ -382,25 +388,21 @@ def measure(cfg, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
                        to_omega, scale_err, reading)
 
 
-def write(cfg, m: Measurement, input_spec: str, out_dir: Path, ctx: RunContext,
+def write(cfg: Config, m: Measurement, input_spec: str, out_dir: str | Path, ctx: RunContext,
           threads: int) -> Path:
     """piv.h5, profile.csv, piv.png (and piv_series.png), replaced as one set."""
-    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=threads)
     truth, realisation = _synthetic_truth(input_spec, m.sampler)
-    path = out_dir / "piv.h5"
-    with result_set(out_dir, PIV_FILES) as rs:
-        _write_piv(rs, cfg, m, truth, realisation, prov)
-    log.info("wrote %s", path)
-    return path
+    with publish(out_dir, "piv", PIV_FILES, provenance(cfg, ctx, threads=threads)) as out:
+        _write_piv(out, cfg, m, truth, realisation)
+    return out.path
 
 
-def _write_piv(rs, cfg, m: Measurement, truth, realisation, prov) -> None:
+def _write_piv(out: Outputs, cfg: Config, m: Measurement, truth, realisation) -> None:
     import pandas as pd
 
-    omega_drive = cfg["cell"]["omega"]
+    omega_drive = cfg.cell.omega
     sampler, est = m.sampler, m.rings
-    with rs.h5("piv.h5", "piv", prov) as f:
+    with out.h5() as f:
         g = f.create_group("profile")
         put(g, "r", sampler.ring_r, "mm", long_name="ring centre radius")
         put(g, "omega", m.omega, "rad/s", long_name="surface angular velocity")
@@ -465,16 +467,16 @@ def _write_piv(rs, cfg, m: Measurement, truth, realisation, prov) -> None:
             put(sg, "t", m.series[0], "s", long_name="window centre")
             put(sg, "omega", m.series[1], "rad/s", long_name="omega per window and ring")
             put(sg, "r", sampler.ring_r, "mm")
-            sg.attrs["window_frames"] = cfg["piv"]["series_window"]
+            sg.attrs["window_frames"] = cfg.piv.series_window
             mark_nxdata(sg, "omega", ["t", "r"], title="time-resolved profile")
-    rs.csv("profile.csv", pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega,
+    out.csv("profile.csv", pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega,
                                         "omega_err": m.omega_err, "flag": est.flag}))
-    rs.figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
+    out.figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
                                 m.omega_err / omega_drive, est.flag, est.lag,
                                 m.info.description,
                                 None if truth is None else truth / omega_drive), "piv.png")
     if m.series is not None:
-        rs.figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
+        out.figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
                   "piv_series.png")
 
 
@@ -522,7 +524,7 @@ def _synthetic_truth(input_spec: str, sampler: PolarSampler
                      ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The rings' true omega when the input is a `granflow synth` file (else None), and
     the standard error of the finite realisation it was rendered from, where it has one."""
-    from granflow.frames.truth import ring_truth
+    from granflow.synthetic.truth import ring_truth
 
     path = Path(str(input_spec).split(":", 1)[0])
     if path.suffix.lower() not in (".h5", ".hdf5"):

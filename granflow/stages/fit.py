@@ -4,20 +4,19 @@ mu_rel from the band model at the profile's H, and, for a series, the scaling la
 from __future__ import annotations
 
 import contextlib
-import functools
 import logging
 import re
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-from granflow import config as config_mod
 from granflow import plots
-from granflow.band import simulate_seeded
 from granflow.cell import roughness_eta
+from granflow.config import Config
 from granflow.context import RunContext, resolve_threads
 from granflow.errors import InputError
 from granflow.executor import Executor, ThreadExecutor, open_executor
@@ -27,12 +26,13 @@ from granflow.fit.mu_rel import (
     JointFit,
     ModelTable,
     MuRelFit,
-    TablePlan,
     fit_mu_rel,
     joint_mu_rel,
+    model_tables,
 )
 from granflow.profiles import Profile, check_profile, read_profile
-from granflow.store import Provenance, mark_nxdata, put, result_set
+from granflow.stages._outputs import inputs_count, provenance, publish
+from granflow.store import mark_nxdata, put
 from granflow.zones import (
     CONTRACT_NAMES,
     FORMS,
@@ -111,56 +111,46 @@ def parse_spec(spec: str) -> tuple[str, dict[str, float | str]]:
     return path, values
 
 
-def load_items(specs: list[str], cfg: dict, n_params: int) -> list[Item]:
-    c = cfg["cell"]
+def load_items(specs: list[str], cfg: Config, n_params: int) -> list[Item]:
+    c = cfg.cell
     items = []
     for spec in specs:
         path, over = parse_spec(spec)
-        omega = over.get("omega", c["omega"])
-        h = over.get("H", c["fill_height"])
-        profile = read_profile(path, omega, mu_rel=over.get("mu_rel", cfg["model"]["mu_rel"]),
+        omega = over.get("omega", c.omega)
+        h = over.get("H", c.fill_height)
+        profile = read_profile(path, omega, mu_rel=over.get("mu_rel", cfg.model.mu_rel),
                                fill_height=h)
         if "H" not in over and profile.fill_height is not None:
             h = profile.fill_height
-        check_profile(profile, c["r_inner"], c["r_outer"], n_params, omega)
-        if round(h / cfg["model"]["cell_size"]) < 2:
+        check_profile(profile, c.r_inner, c.r_outer, n_params, omega)
+        if round(h / cfg.model.cell_size) < 2:
             raise InputError(f"{spec}: H = {h:g} mm is less than two lattice cells")
-        items.append(Item(profile, h, omega, over.get("d_wall", c["d_wall"]),
-                          over.get("d_bulk", c["d_bulk"]), over.get("material", "")))
+        items.append(Item(profile, h, omega, over.get("d_wall", c.d_wall),
+                          over.get("d_bulk", c.d_bulk), over.get("material", "")))
     return items
 
 
-def _tables(items: list[Item], cfg: dict, executor: Executor, ctx: RunContext
+def _tables(items: list[Item], cfg: Config, executor: Executor, ctx: RunContext
             ) -> dict[float, ModelTable]:
     """One mu_rel table per distinct H; all their runs share the executor's workers."""
-    f, m, c = cfg["fit"], cfg["model"], cfg["cell"]
-    mus = np.linspace(*f["mu_rel_range"], f["mu_rel_points"])
-    plans = [TablePlan.make(c["r_inner"], c["r_outer"], h, m["cell_size"], m["neighbours"],
-                            mus, f["replicas"], m["seed"])
-             for h in sorted({it.fill_height for it in items})]
-    runs = [run for plan in plans for run in plan.runs()]
-    per_point = (f["slips"] // m["batches"]) * m["batches"]
-    bar = ctx.progress(per_point * len(runs), "mu_rel table", "slips")
-    task = functools.partial(simulate_seeded, slips=f["slips"], transient=m["transient"],
-                             batches=m["batches"])
-    results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=bar.advance)
+    f, m = cfg.fit, cfg.model
+    heights = {it.fill_height for it in items}
+    per_point = (f.slips // m.batches) * m.batches
+    bar = ctx.progress(per_point * f.mu_rel_points * f.replicas * len(heights),
+                       "mu_rel table", "slips")
+    tables = model_tables(cfg, heights, executor, advance=bar.advance)
     bar.close()
-    tables, start = {}, 0
-    for plan in plans:
-        n = len(plan.runs())
-        tables[plan.fill_height] = plan.assemble(results[start:start + n])
-        start += n
     return tables
 
 
-def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) -> Result:
-    p, c = item.profile, cfg["cell"]
-    form = cfg["fit"]["form"]
-    sel = select_zones(p.r, p.omega_norm, p.omega_norm_err, c["r_inner"], c["r_outer"],
+def _fit_one(item: Item, cfg: Config, rules: ZoneRules, table: ModelTable | None) -> Result:
+    p, c = item.profile, cfg.cell
+    form = cfg.fit.form
+    sel = select_zones(p.r, p.omega_norm, p.omega_norm_err, c.r_inner, c.r_outer,
                        rules, form=form)
     other = next(f for f in FORMS if f != form)
-    other_fit = fit_zones(p.r, p.omega_norm, p.omega_norm_err, sel.best.zones, c["r_inner"],
-                          c["r_outer"], form=other, free_offset=rules.free_offset,
+    other_fit = fit_zones(p.r, p.omega_norm, p.omega_norm_err, sel.best.zones, c.r_inner,
+                          c.r_outer, form=other, free_offset=rules.free_offset,
                           error_floor=rules.error_floor)
     best = sel.best
     if not best.converged:
@@ -177,7 +167,7 @@ def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) 
     if table is not None:
         mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, item.d_bulk), table,
                         error_floor=rules.error_floor,
-                        grain_sampling=cfg["fit"]["grain_sampling"])
+                        grain_sampling=cfg.fit.grain_sampling)
         if mu.identifiable:
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
                      mu.value, mu.ci_low, mu.ci_high, item.fill_height)
@@ -190,40 +180,43 @@ def _fit_one(item: Item, cfg: dict, rules: ZoneRules, table: ModelTable | None) 
     return Result(item, sel, other_fit, mu, table)
 
 
-def run(cfg: dict, specs: list[str], out_dir: Path, ctx: RunContext) -> Path:
-    if not specs:
-        raise InputError("fit needs at least one PROFILE (piv.h5, a CSV table or simulate.h5)")
+FILES = ("fit.h5", "fit.png", "series.csv", "series.png")
+
+
+def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
+        ctx: RunContext | None = None) -> Path:
+    """Eq. 3 zones and mu_rel of every profile of `inputs` (FILE or FILE@H=60,...), and the
+    series laws of several -> fit.h5."""
+    inputs_count("fit", inputs, 1, None,
+                 "at least one PROFILE (piv.h5, a CSV table or simulate.h5)")
+    ctx = ctx or RunContext()
+    specs = [str(s) for s in inputs]
     rules = ZoneRules.from_config(cfg)
     n_params = 7 + int(rules.free_offset)
     items = load_items(specs, cfg, n_params)
     start = time.monotonic()
     # only the mu_rel tables run band-model points: no cluster is opened without them
-    with (open_executor(cfg["run"]) if cfg["fit"]["mu_rel"]
-          else contextlib.nullcontext(ThreadExecutor(resolve_threads(cfg["run"]["threads"])))
+    with (open_executor(cfg.run) if cfg.fit.mu_rel
+          else contextlib.nullcontext(ThreadExecutor(resolve_threads(cfg.run.threads)))
           ) as executor:
-        tables = _tables(items, cfg, executor, ctx) if cfg["fit"]["mu_rel"] else {}
+        tables = _tables(items, cfg, executor, ctx) if cfg.fit.mu_rel else {}
     results = [_fit_one(it, cfg, rules, tables.get(it.fill_height)) for it in items]
     seconds = time.monotonic() - start
     log.info("fit: %d profile(s) in %.1f s", len(results), seconds)
     series = _series(results, cfg) if len(results) > 1 else None
 
-    out_dir = Path(out_dir)
-    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=executor.workers, seeds=[cfg["model"]["seed"]],
-                      executor=executor.kind, scheduler=executor.address)
-    path = out_dir / "fit.h5"
-    with result_set(out_dir, ("fit.h5", "fit.png", "series.csv", "series.png")) as rs:
-        with rs.h5("fit.h5", "fit", prov) as f:
+    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed])
+    with publish(out_dir, "fit", FILES, prov) as out:
+        with out.h5() as f:
             _write(f, cfg, results, series, seconds)
-        rs.figure(plots.fit_profiles(results, cfg["cell"]["r_inner"], cfg["cell"]["r_outer"]),
-                  "fit.png")
+        out.figure(plots.fit_profiles(results, cfg.cell.r_inner, cfg.cell.r_outer),
+                   "fit.png")
         if series is not None:
             import pandas as pd
 
-            rs.csv("series.csv", pd.DataFrame(series.table))
-            rs.figure(plots.fit_series(series), "series.png")
-    log.info("wrote %s", path)
-    return path
+            out.csv("series.csv", pd.DataFrame(series.table))
+            out.figure(plots.fit_series(series), "series.png")
+    return out.path
 
 
 # ------------------------------------------------------------------------------ series
@@ -246,7 +239,7 @@ def _param(fit: Eq3Fit, name: str) -> tuple[float, float]:
     return float(getattr(fit.params, field)), float(fit.errors[field])
 
 
-def _series(results: list[Result], cfg: dict) -> Series:
+def _series(results: list[Result], cfg: Config) -> Series:
     cols: dict[str, list] = {k: [] for k in ("source", "H_mm", "d_bulk_mm", "d_wall_mm", "eta",
                                               "zones")}
     for name in CONTRACT_NAMES:
@@ -274,7 +267,7 @@ def _series(results: list[Result], cfg: dict) -> Series:
         cols["mu_rel_err"].append(0.5 * (mu.ci_high - mu.ci_low) if good else np.nan)
     cols["material"] = [res.item.material for res in results]
     t = {k: np.array(v) for k, v in cols.items()}
-    r_outer = cfg["cell"]["r_outer"]
+    r_outer = cfg.cell.r_outer
     # the laws in H hold for one material each; the one with the most profiles comes first
     names, counts = np.unique(t["material"], return_counts=True)
     names = [str(n) for n in names[np.argsort(-counts, kind="stable")]]
@@ -289,12 +282,12 @@ def _series(results: list[Result], cfg: dict) -> Series:
         in_h[name] = [laws.width_law(h, *col("xi"), free=False),
                       laws.width_law(h, *col("xi"), free=True),
                       laws.centre_law(h, *col("R_w"), t["xi"][member],
-                                      cfg["cell"]["r_inner"], r_outer),
+                                      cfg.cell.r_inner, r_outer),
                       laws.outer_decay_law(h, *col("b_o")),
                       laws.inner_decay_law(h, *col("b_i"))]
         for law in in_h[name]:
             law.eta = float(t["eta"][member][0])
-    joints = [_joint(name, results) for name in names] if cfg["fit"]["mu_rel"] else []
+    joints = [_joint(name, results) for name in names] if cfg.fit.mu_rel else []
     # mu_rel against the wall roughness: each material's joint value
     eta = [float(t["eta"][t["material"] == j.material][0]) for j in joints]
     roughness = laws.roughness_law(np.array(eta), np.array([j.value for j in joints]),
@@ -329,7 +322,7 @@ def _joint(material: str, results: list[Result]) -> JointFit:
 # ------------------------------------------------------------------------------ writing
 
 
-def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: float) -> None:
+def _write(f, cfg: Config, results: list[Result], series: Series | None, seconds: float) -> None:
     def pack(values):
         """A scalar for one profile; an array (strings as HDF5 strings) for a series."""
         if len(results) == 1:
@@ -339,9 +332,9 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
         return np.asarray(values)
 
     eq3 = f.create_group("eq3")
-    eq3.attrs["form"] = cfg["fit"]["form"]
-    eq3.attrs["criterion"] = cfg["zones"]["criterion"]
-    eq3.attrs["min_weight"] = cfg["zones"]["min_weight"]
+    eq3.attrs["form"] = cfg.fit.form
+    eq3.attrs["criterion"] = cfg.zones.criterion
+    eq3.attrs["min_weight"] = cfg.zones.min_weight
     eq3.attrs["zones"] = pack([",".join(r.selection.best.zones) for r in results])
     eq3.attrs["converged"] = pack([bool(r.selection.best.converged) for r in results])
     for name in CONTRACT_NAMES:
@@ -355,7 +348,7 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
 
     g = f.create_group("mu_rel")
     g.attrs["fill_height"] = pack([r.item.fill_height for r in results])
-    if cfg["fit"]["mu_rel"]:
+    if cfg.fit.mu_rel:
         for key in ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "identifiable",
                     "message", "chi2_min", "dof", "birge"):
             g.attrs[key] = pack([getattr(r.mu_rel, key) for r in results])
@@ -363,9 +356,9 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
                                "(measurement, realisation noise of profile and table with "
                                "the band model's correlation along r, error floor) rising "
                                "by 1 and 3.84, times max(1, chi^2/dof)")
-        f_cfg = cfg["fit"]
-        g.attrs["table_points"] = f_cfg["mu_rel_points"]
-        g.attrs["replicas"] = f_cfg["replicas"]
+        f_cfg = cfg.fit
+        g.attrs["table_points"] = f_cfg.mu_rel_points
+        g.attrs["replicas"] = f_cfg.replicas
         g.attrs["slips_per_run"] = results[0].table.slips
     else:
         for key in ("value", "ci_low", "ci_high"):
@@ -381,8 +374,8 @@ def _write(f, cfg: dict, results: list[Result], series: Series | None, seconds: 
         _write_series(f.create_group("series"), series)
 
 
-def _write_profile(g, cfg: dict, res: Result) -> None:
-    c = cfg["cell"]
+def _write_profile(g, cfg: Config, res: Result) -> None:
+    c = cfg.cell
     p, best = res.item.profile, res.selection.best
     g.attrs["source"] = p.source
     g.attrs["fill_height"] = res.item.fill_height
@@ -393,7 +386,7 @@ def _write_profile(g, cfg: dict, res: Result) -> None:
     if p.omega_norm_err is not None:
         put(data, "omega_norm_err", p.omega_norm_err, "1")
     if best.converged:
-        put(data, "eq3", best.params.omega(p.r, c["r_inner"], c["r_outer"], best.omega_inner),
+        put(data, "eq3", best.params.omega(p.r, c.r_inner, c.r_outer, best.omega_inner),
             "1", long_name=f"Eq. 3 fit ({best.form} form), zones {'+'.join(best.zones)}")
     mark_nxdata(data, "omega_norm", ["r"], title=p.source)
     for form_fit in (best, res.other_form):

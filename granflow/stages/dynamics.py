@@ -10,26 +10,27 @@ fraction and Omega_c follow. With INPUT = a piv.h5 holding a time series
 
 from __future__ import annotations
 
-import copy
 import functools
 import logging
 import math
 import time
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from granflow import config as config_mod
 from granflow import plots
 from granflow import switching as sw
 from granflow.band import Lattice, profile_from_counts
 from granflow.band.ageing import Ageing, TimeRun, slip_angle
+from granflow.config import Config
 from granflow.context import RunContext
 from granflow.errors import InputError
 from granflow.executor import open_executor
-from granflow.store import Provenance, linked_nxdata, open_result, put, result_set
+from granflow.stages._outputs import inputs_count, provenance, publish
+from granflow.store import linked_nxdata, open_result, put
 
 log = logging.getLogger(__name__)
 
@@ -53,57 +54,57 @@ class Series:
     seconds: float  # real time covered
 
 
-def thresholds(cfg: dict) -> sw.Thresholds:
-    d = cfg["dynamics"]
-    return sw.Thresholds(edge=d["edge"] * cfg["cell"]["d_bulk"], min_zone=d["min_zone"])
+def thresholds(cfg: Config) -> sw.Thresholds:
+    d = cfg.dynamics
+    return sw.Thresholds(edge=d.edge * cfg.cell.d_bulk, min_zone=d.min_zone)
 
 
-def classify_windows(r: np.ndarray, omega_norm: np.ndarray, cfg: dict):
+def classify_windows(r: np.ndarray, omega_norm: np.ndarray, cfg: Config):
     """(inner weight, outer weight, state) of each window, by [dynamics]' thresholds."""
-    c = cfg["cell"]
+    c = cfg.cell
     th = thresholds(cfg)
-    inner, outer = sw.zone_weights(r, omega_norm, c["r_inner"], c["r_outer"], th.edge)
+    inner, outer = sw.zone_weights(r, omega_norm, c.r_inner, c.r_outer, th.edge)
     return inner, outer, sw.classify(inner, outer, th.min_zone)
 
 
 def analyse(omega: float, t: np.ndarray, r: np.ndarray, omega_norm: np.ndarray,
-            mean_omega_norm: np.ndarray, seconds: float, cfg: dict,
+            mean_omega_norm: np.ndarray, seconds: float, cfg: Config,
             persist_windows: int) -> Series:
     """Classify windows and gather their switching statistics: the one path for model and
     measurement. A switch must hold for `persist_windows` of these windows."""
-    d = cfg["dynamics"]
+    d = cfg.dynamics
     inner, outer, state = classify_windows(r, omega_norm, cfg)
     times = sw.switch_times(t, state, persist_windows)
     return Series(omega, t, omega_norm, inner, outer, state, times,
-                  sw.dwell_statistics(times, d["seed"]), mean_omega_norm, seconds)
+                  sw.dwell_statistics(times, d.seed), mean_omega_norm, seconds)
 
 
-def _lattice(cfg: dict) -> Lattice:
-    c, m, d = cfg["cell"], cfg["model"], cfg["dynamics"]
-    return Lattice(c["r_inner"], c["r_outer"], d["fill_height"], m["cell_size"], d["mu_rel"],
-                   m["neighbours"])
+def _lattice(cfg: Config) -> Lattice:
+    c, m, d = cfg.cell, cfg.model, cfg.dynamics
+    return Lattice(c.r_inner, c.r_outer, d.fill_height, m.cell_size, d.mu_rel,
+                   m.neighbours)
 
 
-def _slip_angle(cfg: dict) -> float:
-    return slip_angle(cfg["cell"]["d_bulk"], cfg["cell"]["r_outer"])
+def _slip_angle(cfg: Config) -> float:
+    return slip_angle(cfg.cell.d_bulk, cfg.cell.r_outer)
 
 
-def window_slips(cfg: dict) -> int:
+def window_slips(cfg: Config) -> int:
     """Slips per window: dynamics.window radians of drive rotation."""
-    return max(1, round(cfg["dynamics"]["window"] / _slip_angle(cfg)))
+    return max(1, round(cfg.dynamics.window / _slip_angle(cfg)))
 
 
-def run_drive(item: tuple[float, float, int], on_progress=None, *, cfg: dict) -> np.ndarray:
+def run_drive(item: tuple[float, float, int], on_progress=None, *, cfg: Config) -> np.ndarray:
     """Surface columns of every slip at one drive (ageing rate, drive, seed), until
     dynamics.switches switches are seen after dynamics.turns, or dynamics.max_turns."""
     rate, omega, seed = item
-    d = cfg["dynamics"]
+    d = cfg.dynamics
     angle = _slip_angle(cfg)
-    run = TimeRun(_lattice(cfg), omega=omega, ageing=Ageing(rate, d["ageing_time"]),
-                  slip_angle=angle, seed=seed, transient=cfg["model"]["transient"])
+    run = TimeRun(_lattice(cfg), omega=omega, ageing=Ageing(rate, d.ageing_time),
+                  slip_angle=angle, seed=seed, transient=cfg.model.transient)
     per_window = window_slips(cfg)
-    min_windows = math.ceil(d["turns"] * 2 * math.pi / angle / per_window)
-    max_windows = math.ceil(d["max_turns"] * 2 * math.pi / angle / per_window)
+    min_windows = math.ceil(d.turns * 2 * math.pi / angle / per_window)
+    max_windows = math.ceil(d.max_turns * 2 * math.pi / angle / per_window)
     chunks = []
     done = 0
     while done < max_windows:
@@ -118,7 +119,7 @@ def run_drive(item: tuple[float, float, int], on_progress=None, *, cfg: dict) ->
             break  # the plain model: one run of dynamics.turns
         profiles = _window_profiles(np.concatenate(chunks), per_window, run.lattice.n_r)
         _, _, state = classify_windows(run.lattice.r, profiles, cfg)
-        if sw.switch_times(np.arange(state.size), state, d["persist"]).size >= d["switches"]:
+        if sw.switch_times(np.arange(state.size), state, d.persist).size >= d.switches:
             break
     return np.concatenate(chunks)
 
@@ -133,13 +134,13 @@ def _window_profiles(ends: np.ndarray, per_window: int, n_r: int) -> np.ndarray:
 
 
 def _model_series(ends: np.ndarray, omega: float, slip_seconds: float, per_window: int,
-                  cfg: dict) -> Series:
+                  cfg: Config) -> Series:
     lat = _lattice(cfg)
     profiles = _window_profiles(ends, per_window, lat.n_r)
     t = (np.arange(profiles.shape[0]) + 0.5) * per_window * slip_seconds
     total = np.bincount(ends.astype(np.int64), minlength=lat.n_r)
     return analyse(omega, t, lat.r, profiles, profile_from_counts(total),
-                   ends.size * slip_seconds, cfg, cfg["dynamics"]["persist"])
+                   ends.size * slip_seconds, cfg, cfg.dynamics.persist)
 
 
 def _seed(base: int, k: int) -> int:
@@ -147,20 +148,20 @@ def _seed(base: int, k: int) -> int:
     return int(np.random.SeedSequence([base, k]).generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
-def simulate_drives(cfg: dict, ctx: RunContext) -> tuple[list[Series], Series, dict]:
+def simulate_drives(cfg: Config, ctx: RunContext) -> tuple[list[Series], Series, dict]:
     """The model at every drive of dynamics.omega, and the plain model (last)."""
-    d = cfg["dynamics"]
-    drives = list(d["omega"])
+    d = cfg.dynamics
+    drives = list(d.omega)
     per_window = window_slips(cfg)
     angle = _slip_angle(cfg)
-    items = [(d["ageing_rate"], w, _seed(d["seed"], k)) for k, w in enumerate(drives)]
+    items = [(d.ageing_rate, w, _seed(d.seed, k)) for k, w in enumerate(drives)]
     # the plain model is rate-independent: one run at the fastest drive gives its clock
-    items.append((0.0, max(drives), _seed(d["seed"], len(drives))))
+    items.append((0.0, max(drives), _seed(d.seed, len(drives))))
     lat = _lattice(cfg)
-    with open_executor(cfg["run"]) as executor:
+    with open_executor(cfg.run) as executor:
         log.info("dynamics: %d drives and the plain model, lattice %d x %d (mu_rel %g, H %g "
                  "mm), windows of %d slips (%g rad), on %s", len(drives), lat.n_r, lat.n_h,
-                 d["mu_rel"], d["fill_height"], per_window, d["window"], executor.describe())
+                 d.mu_rel, d.fill_height, per_window, d.window, executor.describe())
         bar = ctx.progress(len(items), "dynamics", "drives")
         start = time.monotonic()
         task = functools.partial(run_drive, cfg=cfg)
@@ -168,8 +169,7 @@ def simulate_drives(cfg: dict, ctx: RunContext) -> tuple[list[Series], Series, d
                             on_result=lambda k, res: bar.advance(1))
         bar.close()
         seconds = time.monotonic() - start
-        info = {"executor": executor.kind, "scheduler": executor.address,
-                "threads": executor.workers, "seconds": seconds,
+        info = {"executor": executor, "seconds": seconds,
                 "seeds": [it[2] for it in items]}
     series = [_model_series(e, it[1], angle / it[1], per_window, cfg)
               for e, it in zip(ends, items, strict=True)]
@@ -177,9 +177,10 @@ def simulate_drives(cfg: dict, ctx: RunContext) -> tuple[list[Series], Series, d
     return series[:-1], series[-1], info
 
 
-def measured_series(path: Path, cfg: dict) -> tuple[Series, np.ndarray, dict]:
+def measured_series(path: Path, cfg: Config) -> tuple[Series, np.ndarray, dict, Config]:
     """The windows of a piv.h5 time series, classified as the model's are. The cell's radii
-    and bead size are the recording's (set into cfg, with a warning where they differ)."""
+    and bead size are the recording's (in the config returned, with a warning where they
+    differ from this one's)."""
     with open_result(path, "piv") as f:
         if "series" not in f:
             raise InputError(f"{path} holds no time series: run granflow piv with "
@@ -195,41 +196,50 @@ def measured_series(path: Path, cfg: dict) -> tuple[Series, np.ndarray, dict]:
         window_frames = int(f["series"].attrs["window_frames"])
     if t.size < 2:
         raise InputError(f"{path}: a time series of {t.size} window cannot show switching")
+    differ = {}
     for key in ("r_inner", "r_outer", "d_bulk"):
-        if not math.isclose(recorded["cell"][key], cfg["cell"][key]):
+        here = getattr(cfg.cell, key)
+        if not math.isclose(recorded["cell"][key], here):
             log.warning("dynamics: cell.%s is %g here but %g in %s; using the recording's",
-                        key, cfg["cell"][key], recorded["cell"][key], path)
-            cfg["cell"][key] = recorded["cell"][key]
+                        key, here, recorded["cell"][key], path)
+            differ[f"cell.{key}"] = recorded["cell"][key]
+    if differ:
+        cfg = cfg.updated(differ)
     seconds = frames / fps if frames else float(t[-1] + t[0])
     # dynamics.persist is a time, persist windows' length; PIV windows overlap (their
     # centres a fraction of a window apart), so that time spans more of them
     spacing = float(np.median(np.diff(t)))
-    persist = round((cfg["dynamics"]["persist"] - 1) * window_frames / fps / spacing) + 1
+    persist = round((cfg.dynamics.persist - 1) * window_frames / fps / spacing) + 1
     series = analyse(omega, t, r, series_omega / omega, mean, seconds, cfg, persist)
-    return series, r, {"omega": omega}
+    return series, r, {"omega": omega}, cfg
 
 
-def run(cfg: dict, out_dir: Path, ctx: RunContext, input_path: Path | None = None) -> Path:
-    d = cfg["dynamics"]
+def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
+        ctx: RunContext | None = None) -> Path:
+    """The band model with ageing at every drive -> dynamics.h5; with one input, a piv.h5
+    holding a time series, its measured windows instead."""
+    inputs_count("dynamics", inputs, 0, 1, "at most one input (a piv.h5 time series)")
+    ctx = ctx or RunContext()
+    input_path = Path(inputs[0]) if inputs else None
+    d = cfg.dynamics
     turn_rad = 2 * math.pi
     if input_path is None:
-        if d["window"] > d["turns"] * turn_rad:
-            raise InputError(f"dynamics.window ({d['window']:g} rad) is longer than the run "
-                             f"(dynamics.turns = {d['turns']:g} turns = "
-                             f"{d['turns'] * turn_rad:.3g} rad)")
-        if d["max_turns"] < d["turns"]:
-            raise InputError(f"dynamics.max_turns ({d['max_turns']:g}) is less than "
-                             f"dynamics.turns ({d['turns']:g})")
+        if d.window > d.turns * turn_rad:
+            raise InputError(f"dynamics.window ({d.window:g} rad) is longer than the run "
+                             f"(dynamics.turns = {d.turns:g} turns = "
+                             f"{d.turns * turn_rad:.3g} rad)")
+        if d.max_turns < d.turns:
+            raise InputError(f"dynamics.max_turns ({d.max_turns:g}) is less than "
+                             f"dynamics.turns ({d.turns:g})")
         drives, plain, info = simulate_drives(cfg, ctx)
         r = _lattice(cfg).r
         fractions = np.array([sw.asymmetric_fraction(s.state) for s in drives])
         plain_fraction = sw.asymmetric_fraction(plain.state)
-        omega_c = sw.critical_drive(np.array(d["omega"]), fractions, plain_fraction)
+        omega_c = sw.critical_drive(np.array(d.omega), fractions, plain_fraction)
         log.info("dynamics: plain model asymmetric in %.0f %% of windows; Omega_c = %.3g rad/s",
                  100 * plain_fraction, omega_c)
     else:
-        cfg = copy.deepcopy(cfg)  # the recording's cell replaces this config's
-        series, r, info = measured_series(Path(input_path), cfg)
+        series, r, info, cfg = measured_series(input_path, cfg)
         drives, plain = [series], None
         fractions = np.array([sw.asymmetric_fraction(series.state)])
         omega_c = math.nan
@@ -237,22 +247,18 @@ def run(cfg: dict, out_dir: Path, ctx: RunContext, input_path: Path | None = Non
         log.info("dynamics: Omega = %.3g rad/s: %d windows, asymmetric %.0f %%, %d switches, "
                  "mean dwell %s", s.omega, s.t.size, 100 * frac, s.stats.switches,
                  "-" if math.isnan(s.stats.mean) else f"{s.stats.mean:.3g} ± {s.stats.err:.2g} s")
-    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=info.get("threads", 1), seeds=info.get("seeds", []),
-                      executor=info.get("executor", ""), scheduler=info.get("scheduler", ""))
-    out_dir = Path(out_dir)
-    with result_set(out_dir, FILES) as rs:
-        with rs.h5("dynamics.h5", "dynamics", prov) as f:
+    prov = provenance(cfg, ctx, executor=info.get("executor"), seeds=info.get("seeds", []))
+    with publish(out_dir, "dynamics", FILES, prov) as out:
+        with out.h5() as f:
             _write(f, cfg, drives, plain, r, fractions, omega_c, info, input_path)
-        rs.figure(plots.dynamics_summary(r, drives, plain, fractions, omega_c, cfg,
-                                         measured=input_path is not None), "dynamics.png")
-    log.info("wrote %s", out_dir / "dynamics.h5")
-    return out_dir / "dynamics.h5"
+        out.figure(plots.dynamics_summary(r, drives, plain, fractions, omega_c, cfg,
+                                          measured=input_path is not None), "dynamics.png")
+    return out.path
 
 
 def _write(f, cfg, drives: list[Series], plain: Series | None, r, fractions, omega_c, info,
            input_path) -> None:
-    d = cfg["dynamics"]
+    d = cfg.dynamics
     put(f, "omega_drive", [s.omega for s in drives], "rad/s", long_name="drive Omega")
     put(f, "asymmetric_fraction", fractions, "1",
         long_name="share of the classified windows with one wall zone only")
@@ -281,10 +287,10 @@ def _write(f, cfg, drives: list[Series], plain: Series | None, r, fractions, ome
                                  "between its plain-model value and 1 (log-linear)")
     f.attrs["source"] = "measurement: " + str(input_path) if input_path else "band model"
     f.attrs["state_codes"] = "0 both walls, 1 inner only, 2 outer only, 3 other"
-    f.attrs["thresholds"] = (f"a wall zone is active when it carries >= {d['min_zone']:g} "
-                             f"of the drop in omega/Omega, read {d['edge']:g} d_bulk from "
-                             f"its wall; a switch holds for {d['persist']} windows")
-    f.attrs["window_rad"] = d["window"]
+    f.attrs["thresholds"] = (f"a wall zone is active when it carries >= {d.min_zone:g} "
+                             f"of the drop in omega/Omega, read {d.edge:g} d_bulk from "
+                             f"its wall; a switch holds for {d.persist} windows")
+    f.attrs["window_rad"] = d.window
     g = f.create_group("series")
     for k, s in enumerate(drives):
         sg = g.create_group(str(k))

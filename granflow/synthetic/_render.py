@@ -1,4 +1,4 @@
-"""Numba kernel that draws discs into a frame. Private: used by granflow.frames.synth."""
+"""Numba kernel that draws discs into a frame. Private: used by granflow.synthetic.scene."""
 
 import numpy as np
 from numba import njit

@@ -1,4 +1,4 @@
-"""`granflow synth`: top-view frames of the cell whose true omega(r) is known.
+"""Synthetic recordings: the scene of top-view frames whose true omega(r) is known.
 
 The scene: polydisperse beads (d_bulk, 15 %) in rings across the gap, each carried rigidly
 around the axis at omega of its centre radius; the top of the inner cylinder (with marks)
@@ -11,28 +11,30 @@ Ground truth. A grain moves rigidly, so what an ideal measurement sees at radius
 average of omega over the grains whose image covers r, weighted by what each adds to the
 curvature of a correlation peak there: the gradient energy of its shaded image along the
 circle of radius r, at the resolution of an ideal measurement. `/truth` stores that weight
-density and the weighted omega on a fine radial grid; granflow.frames.truth.ring_truth()
+density and the weighted omega on a fine radial grid; granflow.synthetic.truth.ring_truth()
 averages them over any ring, the number a PIV ring should return. Near a steep gradient it
 differs from the continuum omega(r), also stored.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.special import erfc
 
 from granflow.context import check_memory
 from granflow.errors import InputError
-from granflow.frames import _render
 from granflow.profiles import read_profile
+from granflow.synthetic import _render
 from granflow.zones import Eq3
+
+if TYPE_CHECKING:
+    from granflow.config import Config
 
 log = logging.getLogger(__name__)
 
@@ -67,49 +69,49 @@ def _is_dynamics(path: str) -> bool:
         return f.attrs.get("stage") == "dynamics"
 
 
-def schedule(cfg: dict) -> Schedule | None:
+def schedule(cfg: Config) -> Schedule | None:
     """The time series a scene follows when [synth].profile is a dynamics.h5: the drive
     equal to cell.omega, over the windows the recording spans."""
     from granflow.store import open_result
 
-    s, c = cfg["synth"], cfg["cell"]
-    if s["profile"] in ("erf", "eq3") or not _is_dynamics(s["profile"]):
+    s, c = cfg.synth, cfg.cell
+    if s.profile in ("erf", "eq3") or not _is_dynamics(s.profile):
         return None
-    with open_result(s["profile"], "dynamics") as f:
+    with open_result(s.profile, "dynamics") as f:
         drives = f["omega_drive"][()]
-        match = np.flatnonzero(np.isclose(drives, c["omega"], rtol=1e-6, atol=0))
+        match = np.flatnonzero(np.isclose(drives, c.omega, rtol=1e-6, atol=0))
         if match.size == 0:
-            raise InputError(f"{s['profile']} has no series at cell.omega = {c['omega']:g} "
+            raise InputError(f"{s.profile} has no series at cell.omega = {c.omega:g} "
                              f"rad/s; its drives: {', '.join(f'{w:g}' for w in drives)}")
         g = f[f"series/{match[0]}"]
         t = g["t"][()]
         window = float(t[1] - t[0]) if t.size > 1 else 2.0 * float(t[0])
-        fps = float(cfg["camera"]["fps"])
-        span = s["frames"] / fps
+        fps = float(cfg.camera.fps)
+        span = s.frames / fps
         if span > t.size * window:
-            raise InputError(f"{s['frames']} frames at {fps:g} fps span {span:.4g} s, "
-                             f"longer than the series in {s['profile']} ({t.size * window:.4g} s)")
+            raise InputError(f"{s.frames} frames at {fps:g} fps span {span:.4g} s, "
+                             f"longer than the series in {s.profile} ({t.size * window:.4g} s)")
         n = min(t.size, int(math.ceil(span / window)) + 1)
         return Schedule(window, f["r"][()], g["omega_norm"][:n])
 
 
-def source_profile(cfg: dict):
+def source_profile(cfg: Config):
     """The Profile a scene follows when [synth].profile names a file, else None."""
-    s, c = cfg["synth"], cfg["cell"]
-    if s["profile"] in ("erf", "eq3") or _is_dynamics(s["profile"]):
+    s, c = cfg.synth, cfg.cell
+    if s.profile in ("erf", "eq3") or _is_dynamics(s.profile):
         return None
-    return read_profile(s["profile"], c["omega"], cfg["model"]["mu_rel"], c["fill_height"])
+    return read_profile(s.profile, c.omega, cfg.model.mu_rel, c.fill_height)
 
 
-def omega_norm_function(cfg: dict, sched: Schedule | None):
+def omega_norm_function(cfg: Config, sched: Schedule | None):
     """omega/Omega as a function of r (mm), from [synth].profile (`sched`: its schedule(),
     read once by the caller)."""
-    s, c = cfg["synth"], cfg["cell"]
-    ri, ro = c["r_inner"], c["r_outer"]
-    if s["profile"] == "erf":
-        return lambda r: 0.5 * erfc((np.asarray(r) - s["r_w"]) / s["xi"])
-    if s["profile"] == "eq3":
-        eq = Eq3.from_list(s["eq3"])
+    s, c = cfg.synth, cfg.cell
+    ri, ro = c.r_inner, c.r_outer
+    if s.profile == "erf":
+        return lambda r: 0.5 * erfc((np.asarray(r) - s.r_w) / s.xi)
+    if s.profile == "eq3":
+        eq = Eq3.from_list(s.eq3)
         return lambda r: eq.omega(r, ri, ro)
     if sched is not None:  # the truth of a changing flow: its mean over the recording
         mean = sched.mean()
@@ -158,13 +160,13 @@ class Scene:
 
 
 def _grain_rings(cfg, rng, omega_norm):
-    c, s = cfg["cell"], cfg["synth"]
-    d = c["d_bulk"]
-    spacing = d * s["packing"]
+    c, s = cfg.cell, cfg.synth
+    d = c.d_bulk
+    spacing = d * s.packing
     radial = 0.87 * spacing
-    n_rings = max(1, int((c["r_outer"] - c["r_inner"] - d) / radial) + 1)
-    span = (c["r_outer"] - c["r_inner"] - d)
-    ring_r = c["r_inner"] + d / 2 + (np.arange(n_rings) * (span / max(n_rings - 1, 1)))
+    n_rings = max(1, int((c.r_outer - c.r_inner - d) / radial) + 1)
+    span = (c.r_outer - c.r_inner - d)
+    ring_r = c.r_inner + d / 2 + (np.arange(n_rings) * (span / max(n_rings - 1, 1)))
     rs, thetas = [], []
     for rr in ring_r:
         n = max(1, int(2 * np.pi * rr / spacing))
@@ -175,9 +177,9 @@ def _grain_rings(cfg, rng, omega_norm):
     theta = np.concatenate(thetas)
     diam = d * np.clip(1.0 + 0.15 * rng.standard_normal(r.size), 0.6, 1.4)
     # a bead never pokes through a wall
-    r = np.clip(r, c["r_inner"] + diam / 2, c["r_outer"] - diam / 2)
-    value = BEAD_LEVEL + s["contrast"] * (rng.uniform(0.6, 1.0, r.size) - BEAD_LEVEL)
-    return r, theta, diam / 2, value, omega_norm(r) * c["omega"]
+    r = np.clip(r, c.r_inner + diam / 2, c.r_outer - diam / 2)
+    value = BEAD_LEVEL + s.contrast * (rng.uniform(0.6, 1.0, r.size) - BEAD_LEVEL)
+    return r, theta, diam / 2, value, omega_norm(r) * c.omega
 
 
 def _marks(rng, n, r_lo, r_hi, size_lo, size_hi, value_lo, value_hi, omega):
@@ -206,80 +208,81 @@ def _grain_weight(x: np.ndarray, radius: float, value: float, sigma: float,
 
 
 def _truth(cfg, r, radius, value, omega, omega_norm):
-    c = cfg["cell"]
-    d = c["d_bulk"]
+    c = cfg.cell
+    d = c.d_bulk
     step = d / 40
-    grid = np.arange(c["r_inner"], c["r_outer"] + step / 2, step)
+    grid = np.arange(c.r_inner, c.r_outer + step / 2, step)
     num = np.zeros_like(grid)
     den = np.zeros_like(grid)
-    # the resolution of an ideal measurement: a quarter bead, and the camera's pixels
-    sigma = math.hypot(d / 18, 0.5 * cfg["camera"]["mm_per_px"])
+    # the resolution of an ideal measurement: wavelengths down to a third of a bead, the
+    # PIV's shortest (a Gaussian of sigma d/18 halves the amplitude at d/3.4), and the pixels
+    sigma = math.hypot(d / 18, 0.5 * cfg.camera.mm_per_px)
     reach = radius + 4 * sigma
     for g in range(r.size):
         lo, hi = np.searchsorted(grid, [r[g] - reach[g], r[g] + reach[g]])
         w = _grain_weight(grid[lo:hi] - r[g], radius[g], value[g], sigma,
-                          cfg["synth"]["contrast"])
+                          cfg.synth.contrast)
         num[lo:hi] += w * omega[g]
         den[lo:hi] += w
     with np.errstate(invalid="ignore", divide="ignore"):
         truth = np.where(den > 0, num / den, np.nan)
-    return grid, truth, den, omega_norm(grid) * c["omega"]
+    return grid, truth, den, omega_norm(grid) * c.omega
 
 
-def build_scene(cfg: dict) -> Scene:
-    c, s, cam = cfg["cell"], cfg["synth"], cfg["camera"]
-    mm = cam["mm_per_px"]
+def build_scene(cfg: Config) -> Scene:
+    c, s, cam = cfg.cell, cfg.synth, cfg.camera
+    mm = cam.mm_per_px
     if mm == "auto":
         raise InputError('synth draws at a scale it is given: camera.mm_per_px = "auto" is '
                          "for measuring recordings")
-    offset = s["center_offset_px"]
+    offset = s.center_offset_px
     rim = 6.0  # mm of the outer rim shown
-    size = s["size_px"] or int(math.ceil(2 * (c["r_outer"] + rim) / mm + 2 * max(map(abs, offset))))
+    size = s.size_px or int(math.ceil(2 * (c.r_outer + rim) / mm + 2 * max(map(abs, offset))))
     if size > MAX_SIZE_PX:
         raise InputError(f"at camera.mm_per_px = {mm:g} the cell is {size} px across, more than "
                          f"the {MAX_SIZE_PX} px synth draws; use a larger scale")
     # a frame's working arrays: background, illumination, radius, coordinates, the image
-    check_memory(12 * 4 * size * size, cfg["run"]["memory_fraction"],
+    check_memory(12 * 4 * size * size, cfg.run.memory_fraction,
                  "use a larger camera.mm_per_px or a smaller synth.size_px")
     centre = ((size - 1) / 2 + offset[0], (size - 1) / 2 + offset[1])
-    if (c["r_outer"] / mm > min(centre[0], centre[1], size - 1 - centre[0], size - 1 - centre[1])):
-        raise InputError(f"the cell (R_o = {c['r_outer'] / mm:.0f} px) does not fit into a "
+    if (c.r_outer / mm > min(centre[0], centre[1], size - 1 - centre[0], size - 1 - centre[1])):
+        raise InputError(f"the cell (R_o = {c.r_outer / mm:.0f} px) does not fit into a "
                          f"{size} px frame with the axis at ({centre[0]:.1f}, {centre[1]:.1f})")
-    if c["d_bulk"] / mm < 2.0:
+    if c.d_bulk / mm < 2.0:
         log.warning("beads are only %.1f px across at %g mm/px: the texture is undersampled",
-                    c["d_bulk"] / mm, mm)
-    rng = np.random.default_rng(s["seed"])
+                    c.d_bulk / mm, mm)
+    rng = np.random.default_rng(s.seed)
     sched = schedule(cfg)
     omega_norm = omega_norm_function(cfg, sched)
     g_r, g_t, g_rad, g_val, g_om = _grain_rings(cfg, rng, omega_norm)
     truth = _truth(cfg, g_r, g_rad, g_val, g_om, omega_norm)
-    n_inner = int(c["r_inner"] ** 2 / 40)
-    i_r, i_t, i_om, i_rad, i_val = _marks(rng, n_inner, 2.0, c["r_inner"] - 3.0, 0.4, 2.0,
-                                          0.05, 0.3, c["omega"])
+    n_inner = int(c.r_inner ** 2 / 40)
+    i_r, i_t, i_om, i_rad, i_val = _marks(rng, n_inner, 2.0, c.r_inner - 3.0, 0.4, 2.0,
+                                          0.05, 0.3, c.omega)
     far = math.hypot(size, size) * mm
-    n_rim = int((far**2 - c["r_outer"] ** 2) / 30)
-    o_r, o_t, o_om, o_rad, o_val = _marks(rng, n_rim, c["r_outer"] + 2.5, far, 0.4, 1.6, 0.12,
+    n_rim = int((far**2 - c.r_outer ** 2) / 30)
+    o_r, o_t, o_om, o_rad, o_val = _marks(rng, n_rim, c.r_outer + 2.5, far, 0.4, 1.6, 0.12,
                                           0.5, 0.0)
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
     rho = np.hypot(xx - centre[0], yy - centre[1]) * mm
     background = np.full((size, size), BACKGROUND["rim"], np.float32)
-    background[rho < c["r_outer"]] = _contrast_levels(s["contrast"])[0]
-    background[rho < c["r_inner"]] = BACKGROUND["inner_top"]
-    wall = ((rho >= c["r_inner"] - 1.0) & (rho < c["r_inner"])) | (
-        (rho >= c["r_outer"]) & (rho < c["r_outer"] + 1.5))
+    background[rho < c.r_outer] = _contrast_levels(s.contrast)[0]
+    background[rho < c.r_inner] = BACKGROUND["inner_top"]
+    wall = ((rho >= c.r_inner - 1.0) & (rho < c.r_inner)) | (
+        (rho >= c.r_outer) & (rho < c.r_outer + 1.5))
     background[wall] = BACKGROUND["wall"]
-    a = s["illumination"]
-    illumination = ((1 + a * (xx - centre[0]) * mm / c["r_outer"])
-                    * (1 - 0.3 * a * (rho / c["r_outer"]) ** 2)).astype(np.float32)
+    a = s.illumination
+    illumination = ((1 + a * (xx - centre[0]) * mm / c.r_outer)
+                    * (1 - 0.3 * a * (rho / c.r_outer) ** 2)).astype(np.float32)
     n_g = g_r.size
     cat = np.concatenate
     timing = {}
     if sched is not None:
         n_w = sched.omega_norm.shape[0]
         check_memory(2 * 8 * n_w * (g_r.size + i_r.size + o_r.size),
-                     cfg["run"]["memory_fraction"], "render fewer frames")
+                     cfg.run.memory_fraction, "render fewer frames")
         rates = np.concatenate([np.array([np.interp(g_r, sched.r, row) for row in
-                                          sched.omega_norm]) * c["omega"],
+                                          sched.omega_norm]) * c.omega,
                                 np.broadcast_to(cat([i_om, o_om]), (n_w, i_r.size + o_r.size))],
                                axis=1)
         start = np.zeros_like(rates)
@@ -287,7 +290,7 @@ def build_scene(cfg: dict) -> Scene:
         timing = {"window_seconds": sched.window_seconds, "window_omega": rates,
                   "window_start_angle": start}
     return Scene(
-        size=size, centre=centre, mm_per_px=mm, fps=cam["fps"],
+        size=size, centre=centre, mm_per_px=mm, fps=cam.fps,
         r=cat([g_r, i_r, o_r]), theta0=cat([g_t, i_t, o_t]), omega=cat([g_om, i_om, o_om]),
         radius=cat([g_rad, i_rad, o_rad]), value=cat([g_val, i_val, o_val]),
         shaded=cat([np.ones(n_g, bool), np.zeros(i_r.size + o_r.size, bool)]),
@@ -300,20 +303,20 @@ def build_scene(cfg: dict) -> Scene:
 class Renderer:
     """Draws frame after frame of a scene, with the camera effects of [synth]."""
 
-    def __init__(self, scene: Scene, cfg: dict):
+    def __init__(self, scene: Scene, cfg: Config):
         self.scene = scene
-        self.s = cfg["synth"]
-        self.rng = np.random.default_rng([self.s["seed"], 1])
+        self.s = cfg.synth
+        self.rng = np.random.default_rng([self.s.seed, 1])
         self.theta0 = scene.theta0.copy()
         self.value = scene.value.copy()
-        self.d_bulk = cfg["cell"]["d_bulk"]
+        self.d_bulk = cfg.cell.d_bulk
         self.grains = np.flatnonzero(scene.is_grain)
         rates = scene.omega if scene.window_omega is None else scene.window_omega
         max_px = np.max(np.abs(rates) * scene.r) / scene.mm_per_px / scene.fps
-        self.substeps = 1 if self.s["blur"] == 0 else int(np.clip(
-            np.ceil(self.s["blur"] * max_px / 0.5), 2, 16))
+        self.substeps = 1 if self.s.blur == 0 else int(np.clip(
+            np.ceil(self.s.blur * max_px / 0.5), 2, 16))
         self.radius_px = (scene.radius / scene.mm_per_px).astype(np.float64)
-        self.shade_depth = _contrast_levels(self.s["contrast"])[1]
+        self.shade_depth = _contrast_levels(self.s.contrast)[1]
 
     def _draw(self, t: float, jitter_x, jitter_y) -> np.ndarray:
         sc = self.scene
@@ -327,113 +330,27 @@ class Renderer:
     def frame(self, k: int) -> np.ndarray:
         sc, s = self.scene, self.s
         t = k / sc.fps
-        if s["renew"] > 0 and k > 0:
+        if s.renew > 0 and k > 0:
             # a bead sinks and another surfaces in its place: new brightness, a slightly
             # different seat; the slot's radius, and so its omega, stays
-            hit = self.grains[self.rng.random(self.grains.size) < s["renew"]]
-            self.value[hit] = BEAD_LEVEL + s["contrast"] * (
+            hit = self.grains[self.rng.random(self.grains.size) < s.renew]
+            self.value[hit] = BEAD_LEVEL + s.contrast * (
                 self.rng.uniform(0.6, 1.0, hit.size) - BEAD_LEVEL)
             self.theta0[hit] += 0.1 * self.d_bulk * self.rng.standard_normal(hit.size) / sc.r[hit]
         jx = np.zeros(sc.r.size)
         jy = np.zeros(sc.r.size)
-        if s["jitter"] > 0:
-            sigma = s["jitter"] / sc.mm_per_px
+        if s.jitter > 0:
+            sigma = s.jitter / sc.mm_per_px
             jx[self.grains] = sigma * self.rng.standard_normal(self.grains.size)
             jy[self.grains] = sigma * self.rng.standard_normal(self.grains.size)
         if self.substeps == 1:
             img = self._draw(t, jx, jy)
         else:
-            exposure = s["blur"] / sc.fps
+            exposure = s.blur / sc.fps
             times = t + exposure * ((np.arange(self.substeps) + 0.5) / self.substeps - 0.5)
             img = sum(self._draw(tt, jx, jy) for tt in times) / self.substeps
-        gain = 1.0 + s["flicker"] * self.rng.standard_normal()
+        gain = 1.0 + s.flicker * self.rng.standard_normal()
         img = img * sc.illumination * (230.0 * gain)
-        if s["noise"] > 0:
-            img += s["noise"] * self.rng.standard_normal(img.shape).astype(np.float32)
+        if s.noise > 0:
+            img += s.noise * self.rng.standard_normal(img.shape).astype(np.float32)
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-
-
-def run(cfg: dict, out_dir: Path, ctx) -> Path:
-    import cv2
-
-    from granflow import config as config_mod
-    from granflow.store import Provenance, atomic_path, linked_nxdata, put, write_result
-
-    s = cfg["synth"]
-    scene = build_scene(cfg)
-    renderer = Renderer(scene, cfg)
-    n_frames = s["frames"]
-    log.info("synth: %d frames of %d x %d px, %d beads, axis at (%.1f, %.1f) px%s", n_frames,
-             scene.size, scene.size, int(scene.is_grain.sum()), *scene.centre,
-             f", {renderer.substeps} blur substeps" if renderer.substeps > 1 else "")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                      threads=1, seeds=[s["seed"]])
-    path = out_dir / "frames.h5"
-    bar = ctx.progress(n_frames, "synth", "frames")
-    with contextlib.ExitStack() as stack:
-        f = stack.enter_context(write_result(path, "synth", prov))
-        frames = f.create_dataset("frames", shape=(n_frames, scene.size, scene.size),
-                                  dtype=np.uint8, chunks=(1, scene.size, scene.size),
-                                  compression="gzip", compression_opts=1)
-        frames.attrs["units"] = "counts"
-        for key, value in (("fps", scene.fps), ("mm_per_px", scene.mm_per_px),
-                           ("center_px", np.array(scene.centre))):
-            frames.attrs[key] = value
-            f.attrs[key] = value
-        f.attrs["r_inner_mm"] = cfg["cell"]["r_inner"]
-        f.attrs["r_outer_mm"] = cfg["cell"]["r_outer"]
-        video = png_dir = None
-        if s["video"]:
-            video_tmp = stack.enter_context(atomic_path(out_dir / "frames.mkv"))
-            video = cv2.VideoWriter(str(video_tmp),
-                                    cv2.VideoWriter_fourcc(*"FFV1"), scene.fps,
-                                    (scene.size, scene.size), isColor=False)
-            if not video.isOpened():
-                raise InputError("OpenCV cannot write FFV1 video on this machine")
-        if s["png"]:
-            png_dir = out_dir / ".frames_png.tmp"
-            shutil.rmtree(png_dir, ignore_errors=True)
-            png_dir.mkdir()
-        for k in range(n_frames):
-            img = renderer.frame(k)
-            frames[k] = img
-            if video is not None:
-                video.write(img)
-            if png_dir is not None:
-                cv2.imwrite(str(png_dir / f"frame_{k:05d}.png"), img)
-            bar.advance()
-        bar.close()
-        # viewers open the recording as an image stack (frame, y, x)
-        linked_nxdata(f, "movie", "frames", [".", ".", "."], title="rendered frames")
-        g = f.create_group("truth")
-        g.attrs["definition"] = ("omega averaged over the grains covering r, weighted by "
-                                 "each grain's gradient energy along the circle r; average "
-                                 "over a ring with weight (granflow.frames.truth.ring_truth)")
-        put(g, "r", scene.truth_r, "mm")
-        put(g, "omega", scene.truth_omega, "rad/s", long_name="grain-weighted true omega")
-        put(g, "weight", scene.truth_weight, "mm", long_name="grain weight density")
-        put(g, "omega_continuum", scene.truth_omega_continuum, "rad/s",
-            long_name="the prescribed omega(r) at r itself")
-        source = source_profile(cfg)
-        if source is not None and source.omega_norm_err is not None:
-            # the flow drawn is one finite realisation (a band-model profile of so many
-            # slips): its noise is in the recording but no time subset of it can show it
-            order = np.argsort(source.r)
-            put(g, "omega_err_realisation", np.interp(
-                scene.truth_r, source.r[order], source.omega_norm_err[order])
-                * cfg["cell"]["omega"],
-                "rad/s", long_name="standard error of the realisation the recording follows "
-                                   f"({source.source})")
-        if video is not None:
-            video.release()
-    if png_dir is not None:
-        final = out_dir / "frames_png"
-        if final.exists():
-            log.warning("replacing the earlier %s", final)
-            shutil.rmtree(final)
-        png_dir.rename(final)
-    log.info("wrote %s", path)
-    return path
-

@@ -9,18 +9,23 @@ import logging
 import shlex
 import shutil
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from granflow import plots
+from granflow.config import Config
+from granflow.context import RunContext
 from granflow.errors import InputError
+from granflow.stages._outputs import inputs_count
 from granflow.store import atomic_path, open_result, save_figure
 from granflow.zones import Eq3
 
 log = logging.getLogger(__name__)
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "results"
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+QUICK_BENCH = "bench-quick"  # in the runs directory: the quick charts make all draws
 
 
 @dataclass
@@ -42,12 +47,12 @@ def _truth(piv_path: Path) -> str:
         if not frames.exists():  # FILE.h5:DATASET
             frames = Path(source.rsplit(":", 1)[0])
         with open_result(frames, "synth") as f:
-            cfg = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
+            stored = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
     except (InputError, OSError, KeyError, tomllib.TOMLDecodeError):
         return ""
-    if not str(cfg["synth"]["profile"]).endswith(".h5"):
+    if not str(stored["synth"]["profile"]).endswith(".h5"):
         return ""
-    return f"{cfg['model']['mu_rel']:g}"
+    return f"{stored['model']['mu_rel']:g}"
 
 
 def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
@@ -136,11 +141,11 @@ def _joint_table(path: Path) -> str:
 
 
 def _radii(f) -> tuple[float, float]:
-    cfg = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
-    return cfg["cell"]["r_inner"], cfg["cell"]["r_outer"]
+    stored = tomllib.loads(str(f["provenance"].attrs["config_toml"]))
+    return stored["cell"]["r_inner"], stored["cell"]["r_outer"]
 
 
-def _identifiability(phase_h5: Path, out: Path, cfg: dict, noise: float = 0.003
+def _identifiability(phase_h5: Path, out: Path, cfg: Config, noise: float = 0.003
                      ) -> Figure | None:
     """The relative error a fit of mu_rel would have at each grid point, from how the
     model's profile changes with mu_rel there (smoothing splines along mu_rel per column):
@@ -156,7 +161,7 @@ def _identifiability(phase_h5: Path, out: Path, cfg: dict, noise: float = 0.003
         r = f["r"][()]
     if mu.size < 4:
         return None
-    table_slips = cfg["fit"]["replicas"] * cfg["fit"]["slips"]
+    table_slips = cfg.fit.replicas * cfg.fit.slips
     model_var = err**2 * (slips / table_slips)[..., None]
     meas_var = noise**2 / max(r[1] - r[0], 1.0)
     rel = np.zeros((mu.size, h.size))
@@ -172,14 +177,17 @@ def _identifiability(phase_h5: Path, out: Path, cfg: dict, noise: float = 0.003
                   "Where μ_rel stops being identifiable: the predicted relative error of a "
                   "fitted μ_rel from the sensitivity of the phase grid's profiles to μ_rel, "
                   f"for a PIV profile of 1 mm rings with {noise:g} Ω error each and the "
-                  f"default table ({cfg['fit']['replicas']} × {cfg['fit']['slips']} slips per "
+                  f"default table ({cfg.fit.replicas} × {cfg.fit.slips} slips per "
                   "point). Errors taken as independent along r (true for PIV rings, "
                   "optimistic for the model's cumulative profile). Inside the 3 % contour the "
                   "target is reachable.")
 
 
-def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
-    runs = Path(runs_dir)
+def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/report",
+        ctx: RunContext | None = None) -> Path:
+    """The HTML page of a run directory (`inputs` = [RUNS]) -> index.html."""
+    inputs_count("report", inputs, 1, 1, "one run directory")
+    runs = Path(inputs[0])
     if not runs.is_dir():
         raise InputError(f"no such run directory: {runs}")
     out = Path(out_dir)
@@ -279,14 +287,23 @@ def run(cfg: dict, runs_dir: Path, out_dir: Path, ctx) -> Path:
                             f"paper: about 5 × 10⁻³). Run: <code>{html.escape(command)}</code>"
                             ".")], ""))
 
-    bench = []
+    # the full charts of make bench where they exist, else the quick ones make all draws
+    bench, quick = [], []
     for name, caption in BENCH_FIGURES:
-        if (BENCH / name).exists():
-            shutil.copy(BENCH / name, out / name)
-            bench.append(Figure(name, caption))
-    note = "" if bench else "<p>Run <code>make bench</code> to add these charts.</p>"
-    sections.append(("Speed against accuracy, and where methods fail (make bench)", bench,
-                     note))
+        for folder, tag in ((BENCH, ""), (runs / QUICK_BENCH, " (Quick version, drawn by "
+                                          "<code>make all</code>; <code>make bench</code> "
+                                          "draws the full one.)")):
+            if (folder / name).exists():
+                shutil.copy(folder / name, out / name)
+                bench.append(Figure(name, caption + tag))
+                if tag:
+                    quick.append(name)
+                break
+    missing = len(BENCH_FIGURES) - len(bench)
+    note = (f"<p>{len(quick)} of these charts are the quick versions of <code>make all"
+            f"</code>; {missing} more come with <code>make bench</code>.</p>"
+            if quick or missing else "")
+    sections.append(("Speed against accuracy, and where methods fail", bench, note))
 
     path = out / "index.html"
     with atomic_path(path) as tmp:

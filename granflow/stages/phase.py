@@ -17,6 +17,7 @@ import logging
 import math
 import time
 import tomllib
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
@@ -24,23 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow import config as config_mod
 from granflow import plots
 from granflow.band import Lattice, PointResult, simulate_to_precision, zones_from_routes
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
+from granflow.config import Config, to_toml
 from granflow.context import RunContext, check_memory
 from granflow.errors import InputError
 from granflow.executor import Executor, open_executor
+from granflow.stages._outputs import provenance, publish
 from granflow.store import (
-    Provenance,
     atomic_path,
     linked_nxdata,
     locked,
     open_result,
     put,
     remove_dead_temporaries,
-    result_set,
 )
 from granflow.variational import FAMILIES, Variational, cheapest
 from granflow.zones import ZONES, ZoneRules, select_zones
@@ -62,11 +62,11 @@ class Grid:
     fill_height: list[float]
 
     @classmethod
-    def from_config(cls, cfg: dict) -> Grid:
-        s, p = cfg["sweep"], cfg["phase"]
-        mu = s["mu_rel"] or np.linspace(*p["mu_rel_range"], p["mu_rel_points"]).tolist()
-        h = s["fill_height"] or np.linspace(*p["fill_height_range"],
-                                            p["fill_height_points"]).tolist()
+    def from_config(cls, cfg: Config) -> Grid:
+        s, p = cfg.sweep, cfg.phase
+        mu = s.mu_rel or np.linspace(*p.mu_rel_range, p.mu_rel_points).tolist()
+        h = s.fill_height or np.linspace(*p.fill_height_range,
+                                            p.fill_height_points).tolist()
         for name, values in (("mu_rel", mu), ("fill_height", h)):
             if sorted(values) != list(values):
                 raise InputError(f"sweep.{name} must be increasing for a phase diagram, "
@@ -77,12 +77,12 @@ class Grid:
         return [(mu, h) for mu in self.mu_rel for h in self.fill_height]
 
 
-def fingerprint(cfg: dict) -> dict:
+def fingerprint(cfg: Config) -> dict:
     """What a stored point depends on: a stored sweep with another fingerprint is refused."""
-    c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
-    return {"cell": {k: c[k] for k in ("r_inner", "r_outer")},
-            "model": {k: m[k] for k in ("cell_size", "neighbours", "seed", "transient")},
-            "phase": {k: p[k] for k in ("precision", "block", "min_blocks", "max_slips")}}
+    c, m, p = cfg.cell, cfg.model, cfg.phase
+    return {"cell": {k: getattr(c, k) for k in ("r_inner", "r_outer")},
+            "model": {k: getattr(m, k) for k in ("cell_size", "neighbours", "seed", "transient")},
+            "phase": {k: getattr(p, k) for k in ("precision", "block", "min_blocks", "max_slips")}}
 
 
 def _point_name(mu: float, h: float) -> str:
@@ -111,11 +111,11 @@ class PointStore:
     cannot be read whole (a truncated or empty file, another layout) is run again.
     """
 
-    def __init__(self, directory: Path, cfg: dict):
+    def __init__(self, directory: Path, cfg: Config):
         self.dir = directory
         self.fp = fingerprint(cfg)
-        self.n_r = round((cfg["cell"]["r_outer"] - cfg["cell"]["r_inner"])
-                         / cfg["model"]["cell_size"])
+        self.n_r = round((cfg.cell.r_outer - cfg.cell.r_inner)
+                         / cfg.model.cell_size)
         stamp = directory / "sweep.toml"
         if stamp.exists():
             try:
@@ -138,7 +138,7 @@ class PointStore:
             stamp = self.dir / "sweep.toml"
             if not stamp.exists():
                 with atomic_path(stamp) as tmp:
-                    tmp.write_text(config_mod.to_toml(self.fp))
+                    tmp.write_text(to_toml(self.fp))
             yield self
 
     def load(self, mu: float, h: float) -> dict | None:
@@ -172,37 +172,37 @@ class PointStore:
             np.savez(fh, **point)
 
 
-def run_point(point: tuple[float, float], on_progress, *, cfg: dict, cell: Cell,
+def run_point(point: tuple[float, float], on_progress, *, cfg: Config, cell: Cell,
               rules: ZoneRules) -> tuple[dict, dict[str, tuple]]:
     """One grid point to the precision, and its zones: the task an executor runs."""
     mu, h = point
-    c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
-    lat = Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
+    c, m, p = cfg.cell, cfg.model, cfg.phase
+    lat = Lattice(c.r_inner, c.r_outer, h, m.cell_size, mu, m.neighbours)
     t0 = time.monotonic()
-    res = simulate_to_precision(lat, precision=p["precision"], block=p["block"],
-                                min_blocks=p["min_blocks"], max_slips=p["max_slips"],
-                                transient=m["transient"], seed=m["seed"],
+    res = simulate_to_precision(lat, precision=p.precision, block=p.block,
+                                min_blocks=p.min_blocks, max_slips=p.max_slips,
+                                transient=m.transient, seed=m.seed,
                                 on_progress=on_progress)
     data = point_data(res, time.monotonic() - t0)
     return data, _classify(data, cell, rules)
 
 
-def estimate(cfg: dict, grid: Grid, workers: int, local_workers: int) -> tuple[float, int]:
+def estimate(cfg: Config, grid: Grid, workers: int, local_workers: int) -> tuple[float, int]:
     """Estimates of the sweep's wall time on `workers` (s; every point at the slips the
     precision needs where the profile is least certain) and of the memory it takes on this
     machine, where `local_workers` of them run (bytes)."""
-    c, m, p = cfg["cell"], cfg["model"], cfg["phase"]
-    need = min(p["max_slips"], max(p["block"] * p["min_blocks"],
-                                   math.ceil((ERROR_PER_SLIP / p["precision"]) ** 2)))
+    c, m, p = cfg.cell, cfg.model, cfg.phase
+    need = min(p.max_slips, max(p.block * p.min_blocks,
+                                   math.ceil((ERROR_PER_SLIP / p.precision) ** 2)))
     seconds, biggest = 0.0, 0
     for mu, h in grid.points():
-        lat = Lattice(c["r_inner"], c["r_outer"], h, m["cell_size"], mu, m["neighbours"])
-        seconds += ((need + m["transient"]) * lat.n_nodes * m["neighbours"]
+        lat = Lattice(c.r_inner, c.r_outer, h, m.cell_size, mu, m.neighbours)
+        seconds += ((need + m.transient) * lat.n_nodes * m.neighbours
                     * SECONDS_PER_NODE_STEP + CLASSIFY_SECONDS)
         biggest = max(biggest, lat.n_nodes)
-    n_r = round((c["r_outer"] - c["r_inner"]) / m["cell_size"])
+    n_r = round((c.r_outer - c.r_inner) / m.cell_size)
     memory = (local_workers * biggest * BYTES_PER_NODE
-              + len(grid.points()) * (n_r * 8 * 4 + 8 * (p["max_slips"] // p["block"]) * n_r))
+              + len(grid.points()) * (n_r * 8 * 4 + 8 * (p.max_slips // p.block) * n_r))
     return seconds / max(workers, 1), memory
 
 
@@ -240,48 +240,50 @@ def _measured(paths: list[str]) -> list[dict]:
     return [p for p in out if math.isfinite(p["mu_rel"])]
 
 
-def run(cfg: dict, out_dir: Path, ctx: RunContext, fit_files: list[str],
-        force: bool = False) -> Path:
+FILES = ("phase.h5", "phase.png", "dissipation.png", "zones_eq3_vs_routes.png")
+
+
+def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
+        ctx: RunContext | None = None) -> Path:
+    """The phase diagram over the grid -> phase.h5; `inputs` are fit.h5 files whose
+    measured profiles are drawn in it. A sweep estimated beyond phase.max_seconds or the
+    memory limit is refused unless ctx.force."""
+    ctx = ctx or RunContext()
     grid = Grid.from_config(cfg)
-    p = cfg["phase"]
+    p = cfg.phase
     cell = Cell.from_config(cfg)
     rules = ZoneRules.from_config(cfg)
-    measured = _measured(fit_files)
+    measured = _measured([str(f) for f in inputs])
     out_dir = Path(out_dir)
     store = PointStore(out_dir / POINTS_DIR, cfg)
-    with open_executor(cfg["run"]) as executor:
+    with open_executor(cfg.run) as executor:
         seconds_est, memory_est = estimate(cfg, grid, executor.workers, executor.local_workers)
-        if not force:
-            if seconds_est > p["max_seconds"]:
+        if not ctx.force:
+            if seconds_est > p.max_seconds:
                 raise InputError(
                     f"this sweep of {len(grid.points())} points is estimated to take about "
                     f"{seconds_est / 60:.0f} min on {executor.workers} workers, more than "
-                    f"phase.max_seconds = {p['max_seconds']:g} s; coarsen the grid or "
+                    f"phase.max_seconds = {p.max_seconds:g} s; coarsen the grid or "
                     "phase.precision, or pass --force")
-            check_memory(memory_est, cfg["run"]["memory_fraction"],
+            check_memory(memory_est, cfg.run.memory_fraction,
                          "coarsen the grid, or pass --force")
         with store.opened():
             result, seconds = _sweep(cfg, grid, cell, rules, store, executor, ctx,
                                      seconds_est)
         result.measured = measured
-        prov = Provenance(command_line=ctx.command_line, config_toml=config_mod.to_toml(cfg),
-                          threads=executor.workers, seeds=[cfg["model"]["seed"]],
-                          executor=executor.kind, scheduler=executor.address)
-    path = out_dir / "phase.h5"
-    with result_set(out_dir, ("phase.h5", "phase.png", "dissipation.png",
-                              "zones_eq3_vs_routes.png")) as rs:
-        with rs.h5("phase.h5", "phase", prov) as f:
+        prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed])
+    with publish(out_dir, "phase", FILES, prov) as out:
+        with out.h5() as f:
             _write(f, cfg, result, seconds)
-        rs.figure(plots.phase_diagram(result), "phase.png")
-        rs.figure(plots.dissipation(result), "dissipation.png")
-        rs.figure(plots.zone_disagreement(result), "zones_eq3_vs_routes.png")
+        out.figure(plots.phase_diagram(result), "phase.png")
+        out.figure(plots.dissipation(result), "dissipation.png")
+        out.figure(plots.zone_disagreement(result), "zones_eq3_vs_routes.png")
     log.info("phase: the Eq. 3 reading differs from the bands' routes at %.1f %% of the "
              "points", 100 * result.disagreement.any(axis=-1).mean())
-    log.info("wrote %s", path)
-    return path
+    return out.path
 
 
-def _sweep(cfg: dict, grid: Grid, cell: Cell, rules: ZoneRules, store: PointStore,
+def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointStore,
            executor: Executor, ctx: RunContext, seconds_est: float
            ) -> tuple[PhaseResult, float]:
     """Every point of the grid, from the store or run on the executor (and stored as it
@@ -324,7 +326,7 @@ def _sweep(cfg: dict, grid: Grid, cell: Cell, rules: ZoneRules, store: PointStor
         families = variational.result()
     seconds = time.monotonic() - start
     log.info("phase: %d points in %.1f s", len(todo), seconds)
-    return PhaseResult(grid, points, classified, families, [], cell, cfg["phase"]["zones"],
+    return PhaseResult(grid, points, classified, families, [], cell, cfg.phase.zones,
                        rules.route_fraction), seconds
 
 
@@ -336,8 +338,8 @@ class PhaseResult:
     families: list[Variational]  # one per fill height
     measured: list[dict]
     cell: Cell
-    method: str = "routes"  # the classification /zones holds (phase.zones)
-    route_fraction: float = 0.03  # zones.route_fraction the routes were read with
+    method: str  # the classification /zones holds (phase.zones)
+    route_fraction: float  # zones.route_fraction the routes were read with
 
     def array(self, key: str) -> np.ndarray:
         return np.array([[self.points[(mu, h)][key] for h in self.grid.fill_height]
@@ -382,7 +384,7 @@ class PhaseResult:
         return index, r_c, costs
 
 
-def _write(f, cfg: dict, res: PhaseResult, seconds: float) -> None:
+def _write(f, cfg: Config, res: PhaseResult, seconds: float) -> None:
     order = ",".join(ZONES)
     put(f, "mu_rel", res.grid.mu_rel, "1", long_name="wall/bulk friction ratio mu_rel")
     put(f, "fill_height", res.grid.fill_height, "mm", long_name="filling height H")
@@ -415,11 +417,11 @@ def _write(f, cfg: dict, res: PhaseResult, seconds: float) -> None:
     put(f, "point_seconds", res.array("seconds"), "s", long_name="wall time of each point")
     put(f, "dissipation", res.array("dissipation"), "mu_bulk*mm^4",
         long_name="mean band cost per slip")
-    f.attrs["precision"] = cfg["phase"]["precision"]
+    f.attrs["precision"] = cfg.phase.precision
     f.attrs["seconds"] = seconds
-    f.attrs["criterion"] = cfg["zones"]["criterion"]
-    f.attrs["min_weight"] = cfg["zones"]["min_weight"]
-    f.attrs["route_fraction"] = cfg["zones"]["route_fraction"]
+    f.attrs["criterion"] = cfg.zones.criterion
+    f.attrs["min_weight"] = cfg.zones.min_weight
+    f.attrs["route_fraction"] = cfg.zones.route_fraction
     # the third dimension (inner, outer, bulk) has no axis: "." keeps the NXdata valid
     linked_nxdata(f, "zone_map", "zone_weight", ["mu_rel", "fill_height", "."],
                   title="zone weights over (mu_rel, H), order inner, outer, bulk")

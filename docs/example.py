@@ -1,0 +1,46 @@
+"""granflow from Python (a notebook cell per step): render a recording with a known flow,
+measure it by PIV, simulate the band model at the same point, and fit both profiles.
+
+Run it as `python docs/example.py [OUT]` (about a minute on 2 cores); tests/test_api.py runs
+it. Nothing here touches matplotlib's backend: in a notebook the figures the stages write
+are PNG files, and any figure of granflow.plots shows inline as a Figure.
+"""
+
+import sys
+from pathlib import Path
+
+import h5py
+
+import granflow
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/example")
+
+# one config for every step: the paper's cell, a small and quick scene, a coarse model
+cfg = granflow.load_config(
+    cell={"fill_height": 60.0},
+    camera={"mm_per_px": 0.2},
+    synth={"frames": 40},
+    model={"mu_rel": 0.8, "slips": 4000},
+    fit={"mu_rel": False},
+)
+print("granflow", granflow.__version__, "| H =", cfg.cell.fill_height, "mm")
+
+# a synthetic recording, then its surface profile by angular cross-correlation PIV
+frames = granflow.synth(out / "synth", cfg, progress=False)
+piv_h5 = granflow.measure(frames, out / "piv", cfg, progress=False)
+measured = granflow.read_profile(piv_h5)
+print(f"PIV: {measured.r.size} rings, omega/Omega from {measured.omega_norm.max():.3f} "
+      f"to {measured.omega_norm.min():.3f}")
+
+# the band model at the same point, and Eq. 3 fitted to both profiles
+sim_h5 = granflow.simulate(out / "simulate", cfg, progress=False)
+fit_h5 = granflow.fit([piv_h5, sim_h5], out / "fit", cfg, progress=False)
+with h5py.File(fit_h5) as f:
+    for source, zones in zip(f["eq3"].attrs["source"], f["eq3"].attrs["zones"], strict=True):
+        print(f"zones of {Path(str(source)).parent.name}: {zones}")
+
+# a changed copy of the config; bad values are a ValueError
+try:
+    cfg.updated({"cell.fill_height": -1})
+except ValueError as exc:
+    print("refused:", exc)

@@ -1,0 +1,67 @@
+"""granflow: slow granular flow in a split-bottom Couette cell (Moosavi et al., PRL 2013).
+
+The library behind the `granflow` command. One function per stage, each writing the files
+its command writes and returning the path of its HDF5 result::
+
+    import granflow
+
+    cfg = granflow.load_config("configs/quick.toml", cell={"fill_height": 60})
+    frames = granflow.synth("runs/nb/synth", cfg)
+    piv_h5 = granflow.measure(frames, "runs/nb/piv", cfg)
+    profile = granflow.read_profile(piv_h5)          # r (mm), omega/Omega, errors
+    fit_h5 = granflow.fit([f"{piv_h5}@H=60"], "runs/nb/fit", cfg)
+
+Also `simulate`, `phase_diagram`, `dynamics`, `report`, `open_result` (a result file, with
+one clear error if it is not one) and `Config` (typed, frozen sections: cfg.cell.omega;
+`cfg.updated({"cell.omega": 0.1})` for a changed copy). Bad input raises `InputError`, a
+`ValueError`. Importing granflow compiles nothing and leaves matplotlib's backend alone;
+figures are drawn on detached `matplotlib.figure.Figure`s (granflow.plots).
+"""
+
+from importlib.metadata import version as _version
+
+from granflow.api import (
+    dynamics,
+    fit,
+    load_config,
+    measure,
+    phase_diagram,
+    report,
+    simulate,
+    synth,
+)
+from granflow.config import Config
+from granflow.errors import InputError
+
+__version__ = _version("granflow")
+
+
+def read_profile(path, omega: float | None = None, mu_rel: float = 0.8,
+                 fill_height: float = 60.0):
+    """A profile as arrays (`granflow.profiles.Profile`: r in mm, omega/Omega, its error),
+    from a piv.h5, a simulate.h5 (the point nearest mu_rel, fill_height) or a CSV
+    r_mm,omega[,omega_err] in rad/s. `omega`, the drive it is normalised by, defaults to
+    the cell.omega the result file was made with (a CSV needs it given)."""
+    import tomllib
+    from pathlib import Path
+
+    from granflow.profiles import read_profile as _read
+
+    if omega is None:
+        if Path(path).suffix.lower() in (".csv", ".txt", ".tsv"):
+            raise InputError(f"{path}: a table does not say its drive; pass omega (rad/s)")
+        with open_result(path) as f:
+            omega = tomllib.loads(str(f["provenance"].attrs["config_toml"]))["cell"]["omega"]
+    return _read(path, omega, mu_rel, fill_height)
+
+
+def open_result(path, stage: str | None = None):
+    """An HDF5 result of granflow opened for reading (h5py.File); one clear InputError if
+    the file is missing, corrupt, or another stage's."""
+    from granflow.store import open_result as _open
+
+    return _open(path, stage)
+
+
+__all__ = ["Config", "InputError", "__version__", "dynamics", "fit", "load_config", "measure",
+           "open_result", "phase_diagram", "read_profile", "report", "simulate", "synth"]

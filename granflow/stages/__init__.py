@@ -1,0 +1,19 @@
+"""The stages of the pipeline, one module each, all called the same way:
+
+    run(cfg, inputs, out_dir, ctx=None) -> Path of the stage's HDF5 result
+
+`cfg` is a resolved `granflow.config.Config`, `inputs` the stage's input files (none for
+synth, simulate; one recording for piv; profiles for fit; fit.h5 files to draw for phase;
+an optional piv.h5 series for dynamics; the runs directory for report), `ctx` the
+`RunContext` (command line for the provenance, progress, --force). Each stage ends in the
+same writing tail (`granflow.stages._outputs.publish`): provenance, then every result file
+written beside its final name and renamed into place together.
+
+    synth       granflow.synthetic's scene -> frames.h5 (+ frames.mkv, frames_png/)
+    piv         a recording -> piv.h5, profile.csv, piv.png
+    simulate    the band model over a sweep -> simulate.h5
+    fit         Eq. 3 zones, mu_rel and the series laws of profiles -> fit.h5
+    phase       the phase diagram over (mu_rel, H) -> phase.h5
+    dynamics    slow driving and switching -> dynamics.h5
+    report      the HTML page of a run directory -> index.html
+"""
