@@ -5,6 +5,9 @@
    (0.2 mm/px) and at the paper's 2830 x 2830 px (70 um/px); a pair is one (frame, lag)
    cross-spectrum, and each frame also counts once as a pair with its predecessor
    ("frames/s").
+   The fixed cost of a recording (calibration from the walls, the drive check of the
+   first DRIVE_FRAMES frames, estimation) is told apart from the cost per further frame by
+   measuring two lengths (100 and 200 frames at 1 Mpx, 80 and 120 at 2830^2).
 2. Memory: peak RSS growth from 100 to 1000 frames (it must stay flat).
 3. OpenPIV (extended_search_area_piv, 32 px windows, 50 % overlap, lag 4, vectors averaged
    over all pairs, then binned into the same rings) against granflow on the same frames:
@@ -15,6 +18,7 @@ Results: benchmarks/results/piv.json.
 from __future__ import annotations
 
 import json
+import math
 import resource
 import tempfile
 import time
@@ -105,8 +109,9 @@ def openpiv_profile(scene, frames, edges, lag=4, window=32, pairs=30):
 def memory_flat(cfg, scene, frames):
     p, c = cfg.piv, cfg.cell
     sampler = PolarSampler(frames[0].shape, Calibration(scene.centre, scene.mm_per_px, "bench"),
-                           c.r_inner, c.r_outer, p.ring_width, p.margin,
-                           c.d_bulk, p.samples_per_grain, p.prefilter)
+                           r_inner=c.r_inner, r_outer=c.r_outer, ring_width=p.ring_width,
+                           margin=p.margin, d_bulk=c.d_bulk,
+                           samples_per_grain=p.samples_per_grain, prefilter=p.prefilter)
     out = {}
     for n in (100, 1000):
         acc = CorrelationAccumulator(sampler, p.lags, n, p.subsets, 200, 2,
@@ -118,20 +123,48 @@ def memory_flat(cfg, scene, frames):
     return {"peak_rss_mb_after_100": out[100], "peak_rss_mb_after_1000": out[1000]}
 
 
+def throughput(cfg, scene, frames, short: int) -> dict:
+    """The shipped measurement of all `frames` and of the first `short`: its wall time, and
+    from the difference the cost per further frame against the fixed cost of a recording
+    (reading set-up, calibration from the walls, drive check, estimation). Fastest of
+    three: the difference of two times is sensitive to the shared machine's noise."""
+    times = {}
+    for n in (short, len(frames)):
+        best = math.inf
+        for _ in range(3):
+            sampler, omega, seconds, pairs = granflow_piv(cfg, scene, frames[:n])
+            best = min(best, seconds)
+        times[n] = (best, pairs)
+    n = len(frames)
+    rate = (n - short) / (times[n][0] - times[short][0])
+    err, flagged = rms_against_truth(scene, sampler.ring_edges, omega)
+    return {"frames": n, "shape": frames[0].shape, "seconds": times[n][0],
+            "frames_per_s": n / times[n][0], "pairs_per_s": times[n][1] / times[n][0],
+            "marginal_frames_per_s": rate, "fixed_seconds": times[n][0] - n / rate,
+            "rms": err, "flagged": flagged, "working_scale": sampler.scale,
+            "ring_edges": sampler.ring_edges}
+
+
+def report(name: str, r: dict) -> None:
+    print(f"granflow {name}: {r['frames']} frames in {r['seconds']:.2f} s "
+          f"({r['frames_per_s']:.0f} frames/s, {r['pairs_per_s']:.0f} pairs/s); "
+          f"{r['marginal_frames_per_s']:.0f} frames/s beyond a fixed "
+          f"{r['fixed_seconds']:.2f} s; RMS {r['rms']:.4f} (working scale 1/"
+          f"{r['working_scale']})", flush=True)
+
+
 def main():
     OUT.mkdir(exist_ok=True)
     results = {}
-    cfg, scene, frames = scene_frames(0.2, 100)
+    # both lengths beyond the drive check's first DRIVE_FRAMES frames: the difference is
+    # the steady cost per frame
+    cfg, scene, frames = scene_frames(0.2, 200)
     granflow_piv(cfg, scene, frames[:5])  # compile / load the kernels' cache
-    sampler, omega, seconds, pairs = granflow_piv(cfg, scene, frames)
-    err, flagged = rms_against_truth(scene, sampler.ring_edges, omega)
-    results["1Mpx"] = {"frames": len(frames), "shape": frames[0].shape, "seconds": seconds,
-                       "frames_per_s": len(frames) / seconds, "pairs_per_s": pairs / seconds,
-                       "rms": err, "flagged": flagged}
-    print(f"granflow 1 Mpx: {len(frames) / seconds:6.0f} frames/s, {pairs / seconds:6.0f} "
-          f"pairs/s, RMS {err:.4f}")
-    op, op_seconds, op_pairs = openpiv_profile(scene, frames, sampler.ring_edges)
-    op_err, op_missing = rms_against_truth(scene, sampler.ring_edges, op)
+    results["1Mpx"] = throughput(cfg, scene, frames, 100)
+    report("1 Mpx", results["1Mpx"])
+    edges = results["1Mpx"].pop("ring_edges")
+    op, op_seconds, op_pairs = openpiv_profile(scene, frames[:100], edges)
+    op_err, op_missing = rms_against_truth(scene, edges, op)
     results["openpiv_1Mpx"] = {"pairs": op_pairs, "seconds": op_seconds,
                                "pairs_per_s": op_pairs / op_seconds, "rms": op_err,
                                "rings_without_vectors": op_missing}
@@ -141,15 +174,10 @@ def main():
     print("peak RSS (MB) after 100 / 1000 frames: {peak_rss_mb_after_100:.0f} / "
           "{peak_rss_mb_after_1000:.0f}".format(**results["memory"]))
     del frames
-    cfg, scene, frames = scene_frames(0.07, 40, size_px=2830)
-    granflow_piv(cfg, scene, frames[:5])
-    sampler, omega, seconds, pairs = granflow_piv(cfg, scene, frames)
-    err, flagged = rms_against_truth(scene, sampler.ring_edges, omega)
-    results["2830px"] = {"frames": len(frames), "shape": frames[0].shape, "seconds": seconds,
-                         "frames_per_s": len(frames) / seconds, "pairs_per_s": pairs / seconds,
-                         "rms": err, "flagged": flagged, "working_scale": sampler.scale}
-    print(f"granflow 2830^2: {len(frames) / seconds:6.0f} frames/s, {pairs / seconds:6.0f} "
-          f"pairs/s, RMS {err:.4f} (40 frames, working scale 1/{sampler.scale})")
+    cfg, scene, frames = scene_frames(0.07, 120, size_px=2830)
+    results["2830px"] = throughput(cfg, scene, frames, 80)
+    results["2830px"].pop("ring_edges")
+    report("2830^2", results["2830px"])
     (OUT / "piv.json").write_text(json.dumps(results, indent=1, default=str))
 
 

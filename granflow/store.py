@@ -195,14 +195,6 @@ def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
     g.attrs["h5py"] = h5py.__version__
 
 
-@contextlib.contextmanager
-def write_result(path: Path, stage: str, prov: Provenance) -> Iterator[h5py.File]:
-    """Open a new result file for writing; it is renamed into place when the block ends."""
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
-        _write_provenance(f, stage, prov)
-        yield f
-
-
 class ResultSet:
     """The files of one result (HDF5, CSV, figures), each written to a temporary beside its
     final name and all renamed into place together once every one is complete: an

@@ -107,8 +107,9 @@ def test_piv_memory_is_flat_in_the_recording_length(rng):
     from granflow.piv.correlation import CorrelationAccumulator
     from granflow.piv.polar import Calibration, PolarSampler
 
-    sampler = PolarSampler((420, 420), Calibration((209.5, 209.5), 0.5, "test"), 57.0, 99.0,
-                           2.0, 0.0, 2.0, 8.0)
+    sampler = PolarSampler((420, 420), Calibration((209.5, 209.5), 0.5, "test"), r_inner=57.0,
+                           r_outer=99.0, ring_width=2.0, margin=0.0, d_bulk=2.0,
+                           samples_per_grain=8.0)
     frame = (rng.random((420, 420)) * 255).astype(np.float32)
     peaks = []
     for n in (40, 400):

@@ -6,20 +6,24 @@ import pytest
 
 from granflow.errors import InputError
 from granflow.executor import Cancelled, ThreadExecutor
-from granflow.store import Provenance, open_result, put, write_result
+from granflow.stages._outputs import publish
+from granflow.store import Provenance, open_result, put
 
 PROV = Provenance(command_line="granflow test", config_toml="", threads=1)
 
 
 def test_a_failed_write_leaves_no_file_and_keeps_the_previous_one(tmp_path):
     path = tmp_path / "x.h5"
-    with write_result(path, "simulate", PROV) as f:
+    with publish(tmp_path, "simulate", ("x.h5",), PROV) as out, out.h5() as f:
         put(f, "a", [1, 2], "1")
-    with pytest.raises(RuntimeError), write_result(path, "simulate", PROV) as f:
+    assert out.path == path
+    with (pytest.raises(RuntimeError), publish(tmp_path, "simulate", ("x.h5",), PROV) as out,
+          out.h5() as f):
         put(f, "a", [3, 4, 5], "1")
         raise RuntimeError("crash mid-write")
     with h5py.File(path) as f:
         assert list(f["a"][()]) == [1, 2]
+        assert f.attrs["stage"] == "simulate" and "provenance" in f
     assert [p.name for p in tmp_path.iterdir()] == ["x.h5"]  # no temporary left behind
 
 
@@ -33,7 +37,7 @@ def test_open_result_refuses_what_is_not_a_granflow_result(tmp_path):
         f["x"] = 1
     with pytest.raises(InputError, match="not a granflow result"):
         open_result(tmp_path / "plain.h5")
-    with write_result(tmp_path / "s.h5", "simulate", PROV):
+    with publish(tmp_path, "simulate", ("s.h5",), PROV) as out, out.h5():
         pass
     with pytest.raises(InputError, match="expected 'phase'"):
         open_result(tmp_path / "s.h5", "phase")

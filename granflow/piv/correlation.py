@@ -218,17 +218,31 @@ class RingEstimate:
     subset_shift: np.ndarray | None = None  # (subsets, rings) at the chosen lag, NaN if none
 
 
-def estimate_all(acc: CorrelationAccumulator, target_shift: float, max_shift: float,
-                 min_ratio: float, min_contrast: float) -> RingEstimate:
+@dataclass(frozen=True)
+class PeakRules:
+    """What a ring's displacement must satisfy (config section [piv]): the displacement per
+    frame a lag may reach (target_shift), the first lag's search range (max_shift), the
+    peak's ratio to the next (min_ratio) and the texture's contrast (min_contrast)."""
+
+    target_shift: float
+    max_shift: float
+    min_ratio: float
+    min_contrast: float
+
+    @classmethod
+    def from_config(cls, piv) -> PeakRules:
+        """From a Config's [piv] section."""
+        return cls(piv.target_shift, piv.max_shift, piv.min_peak_ratio, piv.min_contrast)
+
+
+def estimate_all(acc: CorrelationAccumulator, rules: PeakRules) -> RingEstimate:
     """estimate_rings over everything the accumulator summed, with its subsets' errors."""
-    return estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), target_shift,
-                          max_shift, min_ratio, acc.contrast(), min_contrast, acc.cross,
-                          acc.pairs)
+    return estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), rules,
+                          acc.contrast(), subset_cross=acc.cross, subset_pairs=acc.pairs)
 
 
 def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.ndarray,
-                   target_shift: float, max_shift: float, min_ratio: float,
-                   contrast: np.ndarray, min_contrast: float,
+                   rules: PeakRules, contrast: np.ndarray, *,
                    subset_cross: np.ndarray | None = None,
                    subset_pairs: np.ndarray | None = None) -> RingEstimate:
     """Each ring's displacement per frame, from cross-spectrum sums cross[lag, ring, mode].
@@ -239,6 +253,8 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
     error from the subsets is within twice the smallest is kept, so that a texture that
     decorrelates (beads renewed at the surface, jitter) keeps the ring on short lags.
     """
+    target_shift, max_shift = rules.target_shift, rules.max_shift
+    min_ratio, min_contrast = rules.min_ratio, rules.min_contrast
     s = acc.sampler
     n = s.n_rings
     out = RingEstimate(np.full(n, np.nan), np.full(n, np.nan), np.zeros(n, int),

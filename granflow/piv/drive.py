@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from granflow.errors import InputError
-from granflow.piv.correlation import CorrelationAccumulator, estimate_all
+from granflow.piv.correlation import CorrelationAccumulator, PeakRules, estimate_all
 from granflow.piv.polar import Calibration, PolarSampler
 
 log = logging.getLogger(__name__)
@@ -41,9 +41,10 @@ class DriveCheck:
     def __init__(self, frame_shape, cal: Calibration, cell, piv, lags: list[int],
                  n_frames: int | None, hidden: np.ndarray | None = None):
         r_lo, r_hi = 0.4 * cell.r_inner, cell.r_inner - max(3.0, 2 * cell.d_bulk)
-        self.sampler = PolarSampler(frame_shape, cal, r_lo, r_hi, r_hi - r_lo, 0.0,
-                                    cell.d_bulk, piv.samples_per_grain, piv.prefilter,
-                                    hidden=hidden,
+        self.sampler = PolarSampler(frame_shape, cal, r_inner=r_lo, r_outer=r_hi,
+                                    ring_width=r_hi - r_lo, margin=0.0, d_bulk=cell.d_bulk,
+                                    samples_per_grain=piv.samples_per_grain,
+                                    prefilter=piv.prefilter, hidden=hidden,
                                     hidden_sectors=piv.mask_sectors,
                                     min_visible=piv.min_visible)
         self.frames = min(DRIVE_FRAMES, n_frames) if n_frames else DRIVE_FRAMES
@@ -59,8 +60,7 @@ class DriveCheck:
         p = self.piv
         if self.acc.frames < 3:
             return None
-        est = estimate_all(self.acc, p.target_shift, p.max_shift, p.min_peak_ratio,
-                           p.min_contrast)
+        est = estimate_all(self.acc, PeakRules.from_config(p))
         if est.flag[0] or not math.isfinite(est.shift_err[0]):
             return None
         to_norm = sign * 2 * math.pi / self.sampler.n_theta * fps / drive

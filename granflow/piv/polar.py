@@ -62,9 +62,9 @@ def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float]) -> Non
 
 
 class PolarSampler:
-    def __init__(self, frame_shape: tuple[int, int], cal: Calibration, r_inner: float,
+    def __init__(self, frame_shape: tuple[int, int], cal: Calibration, *, r_inner: float,
                  r_outer: float, ring_width: float, margin: float, d_bulk: float,
-                 samples_per_grain: float, prefilter: float = 1.0, *,
+                 samples_per_grain: float, prefilter: float = 1.0,
                  hidden: np.ndarray | None = None,
                  hidden_sectors: Sequence[Sequence[float]] = (), min_visible: float = 0.1):
         """`hidden`: a bool image of the frame's shape, True where the view is blocked;

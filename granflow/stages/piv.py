@@ -30,6 +30,7 @@ from granflow.piv.correlation import (
     FLAG_NAMES,
     FLAG_STATIC,
     CorrelationAccumulator,
+    PeakRules,
     RingEstimate,
     estimate_all,
     estimate_rings,
@@ -288,10 +289,10 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
     cal = calibrate(cfg, source, info)
     mm = cal.mm_per_px
     hidden = read_mask(p.mask, info.shape)
-    sampler = PolarSampler(info.shape, cal, c.r_inner, c.r_outer, p.ring_width,
-                           p.margin, c.d_bulk, p.samples_per_grain, p.prefilter,
-                           hidden=hidden,
-                           hidden_sectors=p.mask_sectors,
+    sampler = PolarSampler(info.shape, cal, r_inner=c.r_inner, r_outer=c.r_outer,
+                           ring_width=p.ring_width, margin=p.margin, d_bulk=c.d_bulk,
+                           samples_per_grain=p.samples_per_grain, prefilter=p.prefilter,
+                           hidden=hidden, hidden_sectors=p.mask_sectors,
                            min_visible=p.min_visible)
     partial = int(np.count_nonzero(sampler.visible < 1))
     if partial:
@@ -313,10 +314,11 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
              info.shape[1], info.shape[0], fps, mm, sampler.scale, sampler.n_rings,
              sampler.n_theta)
 
+    rules = PeakRules.from_config(p)
+
     def window_shifts(acc: CorrelationAccumulator, cross: np.ndarray,
                       pairs: np.ndarray) -> np.ndarray:
-        est = estimate_rings(acc, cross, pairs, p.target_shift, p.max_shift,
-                             p.min_peak_ratio, acc.contrast(), p.min_contrast)
+        est = estimate_rings(acc, cross, pairs, rules, acc.contrast())
         return est.shift
 
     acc = CorrelationAccumulator(sampler, lags, n_frames, p.subsets, p.series_window,
@@ -342,8 +344,7 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
     if acc.frames < 3:
         raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
     contrast = acc.contrast()
-    est = estimate_all(acc, p.target_shift, p.max_shift, p.min_peak_ratio,
-                       p.min_contrast)
+    est = estimate_all(acc, rules)
     if sampler.background is not None:
         # the median keeps the texture of grains that travel few beads over the recording,
         # and taking it away biases them: only rings whose grains travel far are kept
