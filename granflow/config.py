@@ -399,9 +399,8 @@ def _section_class(section: str, keys: dict[str, Key]) -> type:
               for name, spec in keys.items()]
     doc = f"[{section}] of the config:\n\n" + "\n".join(
         f"    {name} ({spec.unit or '-'}): {spec.help}" for name, spec in keys.items())
-    cls = dataclasses.make_dataclass(f"{section.title()}Section", fields, frozen=True,
-                                     namespace={"__doc__": doc, "__module__": __name__})
-    return cls
+    return dataclasses.make_dataclass(f"{section.title()}Section", fields, frozen=True,
+                                      namespace={"__doc__": doc, "__module__": __name__})
 
 
 SECTIONS: dict[str, type] = {sec: _section_class(sec, keys) for sec, keys in SCHEMA.items()}
@@ -425,6 +424,8 @@ class _ConfigBase:
         """A new, validated config with the dotted keys of `values` changed, e.g.
         `cfg.updated({"cell.fill_height": 60, "sweep.mu_rel": [0.5, 0.8]})`."""
         raw = self.to_dict()
+        if "model.cell_size" not in self.explicit:  # it follows cell.d_bulk unless set
+            raw["model"]["cell_size"] = SCHEMA["model"]["cell_size"].default
         for dotted, value in values.items():
             section, name = _split_dotted(dotted)
             raw[section][name] = value

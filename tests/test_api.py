@@ -53,6 +53,10 @@ def test_config_sections_are_typed_frozen_and_defaulted_by_the_schema():
         cfg.cell.fill_height = 10
     changed = cfg.updated({"cell.omega": 0.1})
     assert changed.cell.omega == 0.1 and cfg.cell.omega == 0.15
+    # a lattice cell left at its default follows the bead size, one set stays
+    assert cfg.updated({"cell.d_bulk": 3.0}).model.cell_size == 3.0
+    assert cfg.updated({"model.cell_size": 1.0}).updated({"cell.d_bulk": 3.0}) \
+        .model.cell_size == 1.0
     for section, keys in config.SCHEMA.items():
         fields = {f.name: f for f in dataclasses.fields(config.SECTIONS[section])}
         assert set(fields) == set(keys)
