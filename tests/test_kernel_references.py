@@ -1,4 +1,5 @@
-"""The PIV's compiled kernels against slow numpy references (as the band kernels are)."""
+"""The compiled kernels of the PIV and of the synthetic renderer against slow numpy references
+(as the band kernels are)."""
 
 import numpy as np
 import pytest
@@ -58,3 +59,36 @@ def test_accumulate_power_matches_numpy(seed):
     assert np.allclose(p_fast, p_slow, rtol=1e-6, atol=0)
     assert np.allclose(m_fast, m_slow, rtol=1e-6, atol=1e-6)
     assert p_fast[2].tolist() == power[2].tolist() and m_fast[2] == mean[2]
+
+
+def reference_discs(image, xs, ys, radii, values, shaded, shade_depth):
+    """The renderer's compositing, one disc at a time over the whole image in numpy."""
+    ny, nx = image.shape
+    jj, ii = np.meshgrid(np.arange(nx), np.arange(ny))
+    for x0, y0, rad, val, sh in zip(xs, ys, radii, values, shaded, strict=True):
+        rho2 = (jj - x0) ** 2 + (ii - y0) ** 2
+        alpha = np.clip(rad + 0.5 - np.sqrt(rho2), 0.0, 1.0)
+        if sh:
+            q = np.clip(1.0 - rho2 / rad**2, 0.0, None)
+            level = val * (1.0 - shade_depth * (1.0 - np.sqrt(q)))
+        else:
+            level = np.full(image.shape, val)
+        image[:] = np.where(alpha > 0, image * (1.0 - alpha) + alpha * level, image)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_draw_discs_matches_numpy(seed):
+    from granflow.synthetic import _render
+
+    rng = np.random.default_rng(seed)
+    n = 40
+    # discs inside, across the edges and outside the frame, overlapping each other
+    xs, ys = rng.uniform(-5, 69, n), rng.uniform(-5, 53, n)
+    radii, values = rng.uniform(0.6, 6.0, n), rng.uniform(0.1, 1.0, n)
+    shaded = rng.random(n) < 0.6
+    start = rng.random((48, 64)).astype(np.float32)
+    fast, slow = start.copy(), start.astype(np.float64)
+    _render.draw_discs(fast, xs, ys, radii, values, shaded, 0.4)
+    reference_discs(slow, xs, ys, radii, values, shaded, 0.4)
+    assert np.abs(fast - slow).max() < 1e-5  # float32 image, float64 arithmetic
+    assert not np.array_equal(fast, start)
