@@ -14,7 +14,8 @@ binomial error of that share), the median relative half-width, and both against 
 and the table's cost (band-model class of 20 000 slips fitted with cheaper tables).
 Targets (issue 10): 68 % coverage in 61-75 %, 95 % coverage >= 92 %, median half-width
 <= 3 % wherever the profile constrains mu_rel. Results: benchmarks/results/coverage.json
-and coverage.png. `python benchmarks/mu_rel_coverage.py --quick` runs a fifth of it.
+and coverage.png. `python benchmarks/mu_rel_coverage.py --quick` runs a fifth of it;
+`--more N` adds N 20 000-slip pseudo-experiments per stored table of the last full run.
 """
 
 from __future__ import annotations
@@ -183,7 +184,45 @@ def chart(rows, costs):
     fig.savefig(OUT / "coverage.png", dpi=110)
 
 
+def more_band_cases(per_table: int) -> None:
+    """`--more N`: N more 20 000-slip pseudo-experiments per stored default table (the
+    tables of the last full run, coverage_cases.pkl), on new streams (900 000 +), fitted
+    and summed up with that run's: the class's coverage from three times the cases."""
+    with open(OUT / "coverage_cases.pkl", "rb") as fh:
+        cases, _ = pickle.load(fh)
+    tables = {}
+    for c in cases:
+        own = tables.setdefault(c["H"], [])
+        if all(c["tables"][20_000] is not t for t in own):
+            own.append(c["tables"][20_000])
+    rng = np.random.default_rng(77)
+    more = []
+    for h, own in tables.items():
+        for q, table in enumerate(own):
+            mus = rng.uniform(0.4, 1.1, per_table)
+            runs = [(Lattice(57.0, 99.0, h, 2.0, float(mu), 16),
+                     900_000 + 1000 * int(h) + 100 * q + k) for k, mu in enumerate(mus)]
+            for mu, p in zip(mus, band_runs(runs, 20_000), strict=True):
+                more.append({"class": "band 20k", "mu_rel": float(mu), "H": h,
+                             "tables": {20_000: table}, "r": p.lattice.r,
+                             "omega": p.omega_norm,
+                             "noise": DataNoise(realisation=p.omega_norm_err)})
+    new = fit_all(more)
+    old = [r for r in fit_all([c for c in cases if c["class"] == "band 20k"])
+           if r["table_slips"] == 20_000]
+    result = {"more": summary(new), "first run": summary(old), "pooled": summary(old + new),
+              "rows": new}
+    for name, s in result.items():
+        if name != "rows":
+            print(f"band 20k, {name}: n {s['n']}, 68 % coverage {100 * s['coverage68']:.1f} "
+                  f"± {100 * s['coverage68_err']:.1f} %, 95 % {100 * s['coverage95']:.1f} %, "
+                  f"median half-width {100 * s['median_half_width']:.2f} %")
+    (OUT / "coverage_more.json").write_text(json.dumps(result, indent=1))
+
+
 def main() -> None:
+    if "--more" in sys.argv:
+        return more_band_cases(int(sys.argv[sys.argv.index("--more") + 1]))
     quick = "--quick" in sys.argv
     OUT.mkdir(exist_ok=True)
     heights = [50.0, 90.0] if quick else [30.0, 50.0, 70.0, 90.0, 110.0]
