@@ -36,12 +36,13 @@ from granflow.errors import InputError
 __version__ = _version("granflow")
 
 
-def read_profile(path, omega: float | None = None, mu_rel: float = 0.8,
-                 fill_height: float = 60.0):
+def read_profile(path, omega: float | None = None, mu_rel: float | None = None,
+                 fill_height: float | None = None):
     """A profile as arrays (`granflow.profiles.Profile`: r in mm, omega/Omega, its error),
     from a piv.h5, a simulate.h5 (the point nearest mu_rel, fill_height) or a CSV
     r_mm,omega[,omega_err] in rad/s. `omega`, the drive it is normalised by, defaults to
-    the cell.omega the result file was made with (a CSV needs it given)."""
+    the cell.omega the result file was made with (a CSV needs it given); mu_rel and
+    fill_height default to the config's defaults."""
     import tomllib
     from pathlib import Path
 
@@ -52,7 +53,9 @@ def read_profile(path, omega: float | None = None, mu_rel: float = 0.8,
             raise InputError(f"{path}: a table does not say its drive; pass omega (rad/s)")
         with open_result(path) as f:
             omega = tomllib.loads(str(f["provenance"].attrs["config_toml"]))["cell"]["omega"]
-    return _read(path, omega, mu_rel, fill_height)
+    where = {k: v for k, v in (("mu_rel", mu_rel), ("fill_height", fill_height))
+             if v is not None}
+    return _read(path, omega, **where)
 
 
 def open_result(path, stage: str | None = None):

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from granflow.config import SCHEMA
+
 if TYPE_CHECKING:
     from granflow.config import Config
 
@@ -24,9 +26,9 @@ def roughness_eta(d_wall: float, d_bulk: float) -> float:
 class Cell:
     r_inner: float
     r_outer: float
-    d_bulk: float = 2.0
-    d_wall: float = 2.0
-    omega: float = 0.15
+    d_bulk: float = SCHEMA["cell"]["d_bulk"].default
+    d_wall: float = SCHEMA["cell"]["d_wall"].default
+    omega: float = SCHEMA["cell"]["omega"].default
 
     @classmethod
     def from_config(cls, cfg: Config) -> Cell:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from granflow.config import SCHEMA
 from granflow.errors import InputError
 from granflow.store import open_result
 
@@ -104,8 +105,9 @@ def _from_simulate(f, path: Path, mu_rel: float, fill_height: float) -> Profile:
                    fill_height=float(f["fill_height"][b]), err_kind="realisation")
 
 
-def read_profile(path: str | Path, omega: float, mu_rel: float = 0.8,
-                 fill_height: float = 60.0) -> Profile:
+def read_profile(path: str | Path, omega: float,
+                 mu_rel: float = SCHEMA["model"]["mu_rel"].default,
+                 fill_height: float = SCHEMA["cell"]["fill_height"].default) -> Profile:
     """The profile in `path`; for a simulate.h5, the point nearest (mu_rel, fill_height)."""
     path = Path(path)
     if not path.is_file():

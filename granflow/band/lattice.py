@@ -15,6 +15,7 @@ from functools import cached_property
 
 import numpy as np
 
+from granflow.config import SCHEMA
 from granflow.errors import InputError
 
 # (di, dj) steps: the 8 nearest cells, plus the 8 knight moves for the 16-neighbour lattice
@@ -31,7 +32,7 @@ class Lattice:
     fill_height: float
     cell_size: float
     mu_rel: float
-    neighbours: int = 16
+    neighbours: int = SCHEMA["model"]["neighbours"].default
 
     def __post_init__(self):
         if not self.r_inner < self.r_outer:
