@@ -209,8 +209,9 @@ def report(runs_dir):
     """Gather the figures of RUNS (the directory `make all` writes: piv-*, fit, phase,
     simulate) into OUT/index.html: the analogues of the paper's Fig. 1c, 2a-c, 3 and 4, with
     a caption saying what was run, a table of the fitted μ_rel against the μ_rel each
-    synthetic recording was rendered with, the identifiability map of μ_rel, and the charts
-    of `make bench` where they exist.
+    synthetic recording was rendered with, the identifiability map of μ_rel, and the
+    speed-against-accuracy and stability charts: those of `make bench` where they exist,
+    else the quick ones `make all` draws into RUNS/bench-quick.
     """
     return (runs_dir,)
 

@@ -1,6 +1,7 @@
 """`granflow report`: one HTML page with the analogues of the paper's figures from a run
 directory of the chain (`make all`), each with a caption saying what was run, and the
-speed-against-accuracy and stability charts of `make bench` where they exist."""
+speed-against-accuracy and stability charts: those of `make bench` where they exist, else
+the quick versions `make all` draws into RUNS/bench-quick."""
 
 from __future__ import annotations
 
