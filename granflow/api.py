@@ -30,17 +30,12 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = (),
 
 def _run(stage_name: str, cfg: Config | None, inputs: Sequence, out_dir: str | Path,
          progress: bool, force: bool = False, call: str = "") -> Path:
-    import importlib
+    from granflow.stages import run_stage
 
-    from granflow.store import check_output_dir
-
-    cfg = cfg if cfg is not None else load_config()
-    out = Path(out_dir)
-    check_output_dir(out)
     ctx = RunContext(command_line=f"granflow.{call or stage_name}(...) [python]",
                      show_progress=progress, force=force)
-    stage = importlib.import_module(f"granflow.stages.{stage_name}")
-    return stage.run(cfg, list(inputs), out, ctx)
+    return run_stage(stage_name, cfg if cfg is not None else load_config(), inputs, out_dir,
+                     ctx)
 
 
 def synth(out_dir: str | Path, config: Config | None = None, *, progress: bool = True) -> Path:

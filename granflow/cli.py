@@ -9,14 +9,12 @@ anything.
 from __future__ import annotations
 
 import functools
-import importlib
 import logging
 import os
 import shlex
 import signal
 import sys
 import threading
-from pathlib import Path
 
 import click
 
@@ -75,11 +73,9 @@ def stage_command(help_short: str, name: str | None = None):
             before = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
             try:
                 cfg = config.load(config_path, overrides)
-                from granflow.store import check_output_dir
+                from granflow.stages import run_stage
 
-                check_output_dir(Path(out_dir))
-                stage = importlib.import_module(f"granflow.stages.{fn.__name__}")
-                stage.run(cfg, fn(**kwargs), Path(out_dir), ctx)
+                run_stage(fn.__name__, cfg, fn(**kwargs), out_dir, ctx)
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)
                 sys.exit(2)

@@ -32,7 +32,7 @@ def simulate_profiles(mu_rel: list[float], fill_height: list[float], results,
     strain rate; colour codes H."""
     rows = min(len(mu_rel), max_rows)
     fig, axes = _subplots(rows, 2, figsize=(11, 3.2 * rows + 0.4), squeeze=False,
-                             constrained_layout=True)
+                          constrained_layout=True)
     colours = matplotlib.colormaps["viridis"](np.linspace(0, 0.9, len(fill_height)))
     for a in range(rows):
         ax_w, ax_s = axes[a]
@@ -61,7 +61,7 @@ def simulate_fields(mu_rel: list[float], fill_height: list[float], results,
     """omega(r, h)/Omega in the radial cut, for up to max_panels points."""
     shown = results[:max_panels]
     fig, axes = _subplots(1, len(shown), figsize=(3.2 * len(shown), 3.6),
-                             constrained_layout=True, squeeze=False)
+                          constrained_layout=True, squeeze=False)
     for idx, (res, ax) in enumerate(zip(shown, axes[0], strict=False)):
         a, b = divmod(idx, len(fill_height))
         lat = res.lattice
@@ -140,8 +140,8 @@ def fit_profiles(results, r_inner: float, r_outer: float, max_rows: int = 6) -> 
 
     rows = min(len(results), max_rows)
     fig, axes = _subplots(2 * rows, 2, figsize=(12, 4.6 * rows), squeeze=False,
-                             constrained_layout=True,
-                             gridspec_kw={"height_ratios": [3, 1] * rows})
+                          constrained_layout=True,
+                          gridspec_kw={"height_ratios": [3, 1] * rows})
     for k in range(rows):
         res = results[k]
         p, best = res.item.profile, res.selection.best

@@ -12,11 +12,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from granflow.config import SCHEMA
 from granflow.errors import InputError
+
+if TYPE_CHECKING:
+    from granflow.config import Config
 
 # (di, dj) steps: the 8 nearest cells, plus the 8 knight moves for the 16-neighbour lattice
 _STEPS_8 = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
@@ -33,6 +37,12 @@ class Lattice:
     cell_size: float
     mu_rel: float
     neighbours: int = SCHEMA["model"]["neighbours"].default
+
+    @classmethod
+    def of(cls, cfg: Config, fill_height: float, mu_rel: float) -> Lattice:
+        """The lattice a config's cell and [model] give at one (H, mu_rel)."""
+        c, m = cfg.cell, cfg.model
+        return cls(c.r_inner, c.r_outer, fill_height, m.cell_size, mu_rel, m.neighbours)
 
     def __post_init__(self):
         if not self.r_inner < self.r_outer:

@@ -5,7 +5,8 @@
 `cfg` is a resolved `granflow.config.Config`, `inputs` the stage's input files (none for
 synth, simulate; one recording for piv; profiles for fit; fit.h5 files to draw for phase;
 an optional piv.h5 series for dynamics; the runs directory for report), `ctx` the
-`RunContext` (command line for the provenance, progress, --force). Each stage ends in the
+`RunContext` (command line for the provenance, progress, --force); `run_stage` runs one by
+name, for the CLI and granflow.api alike. Each stage ends in the
 same writing tail (`granflow.stages._outputs.publish`): provenance, then every result file
 written beside its final name and renamed into place together.
 
@@ -17,3 +18,17 @@ written beside its final name and renamed into place together.
     dynamics    slow driving and switching -> dynamics.h5
     report      the HTML page of a run directory -> index.html
 """
+
+
+def run_stage(name: str, cfg, inputs, out_dir, ctx):
+    """Run stage `name` (a module of this package) as the CLI and the library both do: the
+    output folder checked before any work, the stage imported only now (nothing compiles
+    before a stage is asked for)."""
+    import importlib
+    from pathlib import Path
+
+    from granflow.store import check_output_dir
+
+    out = Path(out_dir)
+    check_output_dir(out)
+    return importlib.import_module(f"granflow.stages.{name}").run(cfg, list(inputs), out, ctx)

@@ -80,9 +80,7 @@ def analyse(omega: float, t: np.ndarray, r: np.ndarray, omega_norm: np.ndarray,
 
 
 def _lattice(cfg: Config) -> Lattice:
-    c, m, d = cfg.cell, cfg.model, cfg.dynamics
-    return Lattice(c.r_inner, c.r_outer, d.fill_height, m.cell_size, d.mu_rel,
-                   m.neighbours)
+    return Lattice.of(cfg, cfg.dynamics.fill_height, cfg.dynamics.mu_rel)
 
 
 def _slip_angle(cfg: Config) -> float:

@@ -66,7 +66,7 @@ class Grid:
         s, p = cfg.sweep, cfg.phase
         mu = s.mu_rel or np.linspace(*p.mu_rel_range, p.mu_rel_points).tolist()
         h = s.fill_height or np.linspace(*p.fill_height_range,
-                                            p.fill_height_points).tolist()
+                                         p.fill_height_points).tolist()
         for name, values in (("mu_rel", mu), ("fill_height", h)):
             if sorted(values) != list(values):
                 raise InputError(f"sweep.{name} must be increasing for a phase diagram, "
@@ -176,8 +176,8 @@ def run_point(point: tuple[float, float], on_progress, *, cfg: Config, cell: Cel
               rules: ZoneRules) -> tuple[dict, dict[str, tuple]]:
     """One grid point to the precision, and its zones: the task an executor runs."""
     mu, h = point
-    c, m, p = cfg.cell, cfg.model, cfg.phase
-    lat = Lattice(c.r_inner, c.r_outer, h, m.cell_size, mu, m.neighbours)
+    m, p = cfg.model, cfg.phase
+    lat = Lattice.of(cfg, h, mu)
     t0 = time.monotonic()
     res = simulate_to_precision(lat, precision=p.precision, block=p.block,
                                 min_blocks=p.min_blocks, max_slips=p.max_slips,
@@ -193,10 +193,10 @@ def estimate(cfg: Config, grid: Grid, workers: int, local_workers: int) -> tuple
     machine, where `local_workers` of them run (bytes)."""
     c, m, p = cfg.cell, cfg.model, cfg.phase
     need = min(p.max_slips, max(p.block * p.min_blocks,
-                                   math.ceil((ERROR_PER_SLIP / p.precision) ** 2)))
+                                math.ceil((ERROR_PER_SLIP / p.precision) ** 2)))
     seconds, biggest = 0.0, 0
     for mu, h in grid.points():
-        lat = Lattice(c.r_inner, c.r_outer, h, m.cell_size, mu, m.neighbours)
+        lat = Lattice.of(cfg, h, mu)
         seconds += ((need + m.transient) * lat.n_nodes * m.neighbours
                     * SECONDS_PER_NODE_STEP + CLASSIFY_SECONDS)
         biggest = max(biggest, lat.n_nodes)

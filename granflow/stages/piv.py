@@ -473,12 +473,12 @@ def _write_piv(out: Outputs, cfg: Config, m: Measurement, truth, realisation) ->
     out.csv("profile.csv", pd.DataFrame({"r_mm": sampler.ring_r, "omega": m.omega,
                                         "omega_err": m.omega_err, "flag": est.flag}))
     out.figure(plots.piv_profile(sampler.ring_r, m.omega / omega_drive,
-                                m.omega_err / omega_drive, est.flag, est.lag,
-                                m.info.description,
-                                None if truth is None else truth / omega_drive), "piv.png")
+                                 m.omega_err / omega_drive, est.flag, est.lag,
+                                 m.info.description,
+                                 None if truth is None else truth / omega_drive), "piv.png")
     if m.series is not None:
         out.figure(plots.piv_series(m.series[0], sampler.ring_r, m.series[1] / omega_drive),
-                  "piv_series.png")
+                   "piv_series.png")
 
 
 def _spread(source, n_frames: int | None, count: int) -> list[np.ndarray]:

@@ -45,9 +45,7 @@ class Sweep:
 
     def lattices(self, cfg: Config) -> list[Lattice]:
         """One lattice per point, mu_rel-major (index m * K + k)."""
-        c, m = cfg.cell, cfg.model
-        return [Lattice(c.r_inner, c.r_outer, h, m.cell_size, mu, m.neighbours)
-                for mu in self.mu_rel for h in self.fill_height]
+        return [Lattice.of(cfg, h, mu) for mu in self.mu_rel for h in self.fill_height]
 
 
 def estimate_memory(lattices: list[Lattice], threads: int, field: bool) -> int:
@@ -113,7 +111,7 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
         with out.h5() as f:
             _write(f, cfg, sweep, results, seconds)
         out.figure(plots.simulate_profiles(sweep.mu_rel, sweep.fill_height, results),
-                  "simulate.png")
+                   "simulate.png")
         if m.field and not m.deterministic:
             out.figure(plots.simulate_fields(sweep.mu_rel, sweep.fill_height, results),
                        "simulate_field.png")
