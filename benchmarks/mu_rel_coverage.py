@@ -15,7 +15,8 @@ and the table's cost (band-model class of 20 000 slips fitted with cheaper table
 Targets (issue 10): 68 % coverage in 61-75 %, 95 % coverage >= 92 %, median half-width
 <= 3 % wherever the profile constrains mu_rel. Results: benchmarks/results/coverage.json
 and coverage.png. `python benchmarks/mu_rel_coverage.py --quick` runs a fifth of it;
-`--more N` adds N 20 000-slip pseudo-experiments per stored table of the last full run.
+`--more N` adds N 20 000-slip pseudo-experiments per stored table of the last full run;
+`--refit` fits the last full run's pseudo-experiments again with the present tables.
 """
 
 from __future__ import annotations
@@ -220,9 +221,33 @@ def more_band_cases(per_table: int) -> None:
     (OUT / "coverage_more.json").write_text(json.dumps(result, indent=1))
 
 
+def refit_cases() -> None:
+    """`--refit`: the stored pseudo-experiments of the last full run (coverage_cases.pkl)
+    fitted again with the table the fit builds now at each H (one per H, the default
+    seed): the coverage of a changed table or likelihood without simulating the cases
+    again. Per class, and below mu_rel = 0.75 where the profile moves fastest."""
+    with open(OUT / "coverage_cases.pkl", "rb") as fh:
+        cases, _ = pickle.load(fh)
+    tables = {h: make_table(h, 20_000, 20130923)[0] for h in sorted({c["H"] for c in cases})}
+    rows = fit_all([{**c, "tables": {20_000: tables[c["H"]]}} for c in cases])
+    result = {"table_points": {str(h): int(t.mu_rel.size) for h, t in tables.items()},
+              "classes": {}, "rows": rows}
+    for cls in ("band 20k", "band 100k", "rendered"):
+        for region, keep in (("all", lambda r: True), ("mu_rel < 0.75",
+                                                      lambda r: r["mu_rel"] < 0.75)):
+            s = summary([r for r in rows if r["class"] == cls and keep(r)])
+            result["classes"][f"{cls}, {region}"] = s
+            print(f"{cls:9s} {region:13s}: n {s['n']:3d}, 68 % coverage "
+                  f"{100 * s['coverage68']:.0f} %, 95 % {100 * s['coverage95']:.0f} %, median "
+                  f"half-width {100 * s['median_half_width']:.2f} %", flush=True)
+    (OUT / "coverage_refit.json").write_text(json.dumps(result, indent=1))
+
+
 def main() -> None:
     if "--more" in sys.argv:
         return more_band_cases(int(sys.argv[sys.argv.index("--more") + 1]))
+    if "--refit" in sys.argv:
+        return refit_cases()
     quick = "--quick" in sys.argv
     OUT.mkdir(exist_ok=True)
     heights = [50.0, 90.0] if quick else [30.0, 50.0, 70.0, 90.0, 110.0]

@@ -7,15 +7,15 @@
   reference run (l = 2 mm, 16 neighbours, 400 000 slips) over slips, 8 or 16 neighbours,
   and the lattice cell l (l = 1 and 4 mm against the l = 2 reference: the bias a coarser or
   finer lattice brings, interpolated onto the reference's columns).
-- mu_rel fit at H = 80 mm: the largest relative error over three band-model profiles with
-  known mu_rel (0.5, 0.8, 1.1; 100 000 slips, their own stream) over table points and slips
-  per table run.
+- mu_rel fit at H = 80 mm: the largest relative error over four band-model profiles with
+  known mu_rel (0.4, 0.5, 0.8, 1.1; 100 000 slips, their own stream) over table points,
+  their refinement (fit.mu_rel_step; 0: the uniform grid) and slips per table run.
 
 Each chart: error against seconds, the target as a line, the default as a red star.
 Writes pareto_{piv,band,mu_rel}.png and pareto.json into benchmarks/results (or --out).
 With --quick (make all's report, about a minute): 40 frames and one timing per PIV setting;
 an 80 000-slip band reference and fewer variants; the mu_rel fit on the 4 mm lattice with
-the default table and one of 7 points of 5 000 slips, against three 40 000-slip profiles.
+the default table and one of 7 points of 5 000 slips, against four 40 000-slip profiles.
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def band_rows(quick: bool):
 def mu_rows(quick: bool):
     h = 80.0
     ell = 4.0 if quick else 2.0
-    truths = (0.5, 0.8, 1.1)
+    truths = (0.4, 0.5, 0.8, 1.1)
     profiles = []
     for mu in truths:
         lat = Lattice(57.0, 99.0, h, ell, mu, 16)
@@ -133,23 +133,29 @@ def mu_rows(quick: bool):
                            batches=20, seed=99)
         profiles.append((lat.r, p.omega_norm, p.omega_norm_err))
     rows = []
-    settings = ([(14, 20000, True), (7, 5000, False)]
+    step = config.SCHEMA["fit"]["mu_rel_step"].default
+    settings = ([(14, 20000, step, True), (14, 20000, 0.0, False), (7, 5000, step, False)]
                 if quick else
-                [(14, 20000, True), (7, 20000, False), (28, 20000, False), (14, 5000, False),
-                 (14, 10000, False), (14, 40000, False)])
-    for points, slips, is_default in settings:
+                [(14, 20000, step, True), (14, 20000, 0.0, False), (28, 20000, 0.0, False),
+                 (7, 20000, step, False), (14, 20000, 0.04, False),
+                 (14, 5000, step, False), (14, 10000, step, False), (14, 40000, step, False)])
+    for points, slips, refine, is_default in settings:
         cfg = config.load(None, (f"fit.mu_rel_points={points}", f"fit.slips={slips}",
-                                 f"model.cell_size={ell}"))
+                                 f"fit.mu_rel_step={refine}", f"model.cell_size={ell}"))
         t = time.perf_counter()
         table = model_tables(cfg, [h], ThreadExecutor(2))[h]
         errs = [abs(fit_mu_rel(r, w, DataNoise(realisation=e), table).value / mu - 1)
                 for (r, w, e), mu in zip(profiles, truths, strict=True)]
         seconds = time.perf_counter() - t
-        rows.append({"label": f"{points} pts, {slips // 1000}k", "group":
-                     "table points" if slips == 20000 else "slips per run",
-                     "seconds": seconds, "error": max(errs), "default": is_default})
-        print(f"mu_rel table {points} x {slips}: {seconds:.1f} s, worst error "
-              f"{100 * max(errs):.2f} %", flush=True)
+        label = (f"{points}{'+' if refine else ''} pts → {table.mu_rel.size}"
+                 f"{f' (step {refine:g})' if refine and refine != step else ''}, "
+                 f"{slips // 1000}k")
+        group = ("slips per run" if slips != 20000 else
+                 "refined table points" if refine else "uniform table points")
+        rows.append({"label": label, "group": group, "seconds": seconds,
+                     "error": max(errs), "errors": errs, "default": is_default})
+        print(f"mu_rel table {label}: {seconds:.1f} s, errors "
+              + ", ".join(f"{100 * x:.2f} %" for x in errs), flush=True)
     return rows
 
 
@@ -168,7 +174,7 @@ def main() -> None:
           floor=result["band"][0]["reference_2sigma"])
     chart(args.out, "mu_rel", "μ_rel fit at H = 80 mm" + (" (quick: ℓ = 4 mm)" if quick else ""),
           result["mu_rel"], 0.03, "seconds (table and fits, 2 threads)",
-          "worst relative error of μ_rel (3 profiles)")
+          "worst relative error of μ_rel (4 profiles)")
 
 
 if __name__ == "__main__":

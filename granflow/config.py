@@ -177,6 +177,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             low=0.0, low_open=True, high=100.0),
         "mu_rel_points": Key("int", 14, "1", "mu_rel values in the table (the smoothing "
                               "splines need 5)", low=5, high=200),
+        "mu_rel_step": Key("float", 0.08, "1", "refine the table: a mu_rel value is added "
+                           "midway wherever the profile (omega/Omega, at any radius) changes "
+                           "by more than this between neighbouring values, up to 3 times "
+                           "(0: the grid as given)", low=0.0, high=1.0),
         "replicas": Key("int", 4, "1", "independent replicas of the table (pooled; their "
                         "batches give the band model's correlation along r)", low=1, high=32),
         "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),

@@ -33,6 +33,13 @@ class Progress:
             if self.enabled:
                 self._draw(final=False)
 
+    def extend(self, n: int) -> None:
+        """More work than the total said (a refinement decided on the way)."""
+        with self._lock:
+            if self.total is not None:
+                self.total += int(n)
+                self._last_decile = int(10 * self.done / self.total)
+
     def close(self) -> None:
         with self._lock:
             if self.enabled:

@@ -88,7 +88,12 @@ def test_fit_table_on_a_dask_cluster_is_the_threads_table(cluster, profile_csv, 
         assert result.exit_code == 0, result.output
     with h5py.File(outs["threads"] / "fit.h5") as a, h5py.File(outs["dask"] / "fit.h5") as b:
         table = "profiles/000/mu_rel/table/omega_norm"
-        assert a[table].shape == (2, 5, b["profiles/000/mu_rel/table/r"].shape[0])
+        # 5 values to start, refined where the profile moves (the refinement runs on the
+        # cluster too)
+        mus = a["profiles/000/mu_rel/table/mu_rel"][()]
+        assert mus.size > 5
+        assert a[table].shape == (2, mus.size, b["profiles/000/mu_rel/table/r"].shape[0])
+        assert np.array_equal(mus, b["profiles/000/mu_rel/table/mu_rel"][()])
         assert np.array_equal(a[table][()], b[table][()])
         assert a["mu_rel"].attrs["value"] == b["mu_rel"].attrs["value"]
 

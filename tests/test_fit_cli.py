@@ -99,7 +99,10 @@ def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
         assert g["identifiable"].all()
         assert np.all(g["ci95_low"] < low) and np.all(g["ci95_high"] > high)
         assert f["profiles/000/mu_rel"].attrs["ci95_low"] == g["ci95_low"][0]
-        assert f["profiles/000/mu_rel/table/omega_norm"].shape == (4, 14, 21)
+        mus = f["profiles/000/mu_rel/table/mu_rel"][()]
+        assert set(np.round(np.linspace(0.3, 1.6, 14), 9)) <= set(np.round(mus, 9))
+        assert f["profiles/000/mu_rel/table/omega_norm"].shape == (4, mus.size, 21)
+        assert f["mu_rel"].attrs["table_points"].tolist() == [mus.size] * 3
         joint = f["mu_rel_joint"]
         assert sorted(joint) == ["m0.5", "m0.8", "m1.1"]
         for mu, v in zip(truths, value, strict=True):

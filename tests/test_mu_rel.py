@@ -10,9 +10,18 @@ import numpy as np
 import pytest
 from scipy.stats import binom
 
+from granflow import config
 from granflow.band import Lattice, simulate_seeded
 from granflow.executor import ThreadExecutor
-from granflow.fit.mu_rel import DataNoise, TablePlan, fit_mu_rel, joint_mu_rel, shrunk_correlation
+from granflow.fit.mu_rel import (
+    DataNoise,
+    ModelTable,
+    fit_mu_rel,
+    joint_mu_rel,
+    model_tables,
+    refinement_points,
+    shrunk_correlation,
+)
 
 CELL, SLIPS = 4.0, 4000
 
@@ -24,8 +33,10 @@ def runs(items, slips):
 
 @functools.cache
 def table(h: float):
-    plan = TablePlan.make(57.0, 99.0, h, CELL, 16, np.linspace(0.3, 1.6, 14), 4, 20130923)
-    return plan.assemble(runs(plan.runs(), SLIPS))
+    """The table `granflow fit` builds (refined where the profile moves fast)."""
+    cfg = config.load(None, (f"model.cell_size={CELL}", f"fit.slips={SLIPS}",
+                             "model.transient=200"))
+    return model_tables(cfg, [h], ThreadExecutor(2))[h]
 
 
 def pseudo(mus, h, slips, first_seed):
@@ -46,7 +57,7 @@ def test_intervals_hold_the_truth_as_often_as_they_claim():
     n = 48
     hits68 = hits95 = 0
     for h in (40.0, 80.0):
-        mus = rng.uniform(0.45, 1.05, n // 2)
+        mus = rng.uniform(0.4, 1.1, n // 2)
         for mu, p in zip(mus, pseudo(mus, h, 2 * SLIPS, 7000 + int(h)), strict=True):
             f = fit(p, h)
             hits68 += f.ci_low <= mu <= f.ci_high
@@ -94,3 +105,40 @@ def test_shrunk_correlation_keeps_what_the_subsets_show_and_drops_what_they_cann
     sample = np.corrcoef(common.T)[off]
     # shrunk towards 0, never past it, and a strong correlation stays strong
     assert np.all(rho[off] <= sample + 1e-12) and rho[off].mean() > 0.5
+
+
+def front_table(mus, err):
+    """A table whose profile is an edge moving outwards as mu_rel falls, fast below 0.6."""
+    r = np.arange(58.0, 99.0, 2.0)
+    edge = 60.0 + 30.0 * np.exp(-(np.asarray(mus) - 0.3) / 0.15)
+    omega = 0.5 * (1 - np.tanh((r[None, :] - edge[:, None]) / 3.0))
+    shape = (1, len(mus), r.size)
+    return ModelTable(80.0, np.asarray(mus, float), r, 2.0, omega.reshape(shape),
+                      np.full(shape, err), 1000, 0, np.zeros(shape[:2] + (2, r.size)))
+
+
+def test_the_table_is_refined_where_the_profile_moves_and_only_there():
+    mus = np.linspace(0.3, 1.6, 14)
+    t = front_table(mus, 1e-4)
+    mean = t.omega_norm[0]
+    jump = np.abs(np.diff(mean, axis=0)).max(axis=1)
+    new = refinement_points(t, 0.08)
+    assert np.allclose(new, 0.5 * (mus[:-1] + mus[1:])[jump > 0.08])
+    assert 0 < new.size < mus.size - 1 and new.max() < 0.9  # the fast end only
+    assert refinement_points(t, 0.0).size == 0
+    # a jump within 3 standard errors of the table's noise is not refined for it
+    noisy = jump.max() / (3 * np.sqrt(2)) * 1.01
+    assert refinement_points(front_table(mus, noisy), 0.08).size == 0
+    assert refinement_points(front_table(mus, 0.9 * noisy), 0.08).size > 0
+
+
+def test_refined_tables_leave_no_jump_above_the_step_but_at_the_finest_gap():
+    t = table(60.0)
+    start = np.linspace(0.3, 1.6, 14)
+    assert set(np.round(start, 9)) <= set(np.round(t.mu_rel, 9))
+    assert t.mu_rel.size > start.size and np.all(np.diff(t.mu_rel) > 0)
+    mean, err = t.pooled()
+    jump = np.abs(np.diff(mean, axis=0))
+    wide = ((jump > 0.08) & (jump > 3 * np.hypot(err[1:], err[:-1]))).any(axis=1)
+    finest = (start[1] - start[0]) / 8
+    assert np.allclose(np.diff(t.mu_rel)[wide], finest)

@@ -138,25 +138,66 @@ class TablePlan:
                           batches.reshape(shape[:2] + batches.shape[1:]))
 
 
+# rounds of refinement: a gap of the starting grid is halved at most this often (to an
+# eighth)
+REFINE_ROUNDS = 3
+
+
 def model_tables(cfg: Config, heights, executor: Executor,
-                 advance: Callable[[int], None] | None = None) -> dict[float, ModelTable]:
+                 advance: Callable[[int], None] | None = None,
+                 more_work: Callable[[int], None] | None = None) -> dict[float, ModelTable]:
     """The mu_rel table of every fill height in `heights`, as [fit] and [model] set it:
     fit.mu_rel_points values over fit.mu_rel_range, fit.replicas replicas of fit.slips
-    slips each; all the tables' runs share the executor's workers."""
+    slips each, refined where the profile moves fast (refinement_points); all the
+    tables' runs share the executor's workers. `more_work(slips)` is told of each
+    refinement's runs before they start (a progress bar's total grows by them)."""
     f, m, c = cfg.fit, cfg.model, cfg.cell
-    mus = np.linspace(*f.mu_rel_range, f.mu_rel_points)
-    plans = [TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
-                            f.replicas, m.seed) for h in sorted(set(heights))]
-    runs = [run for plan in plans for run in plan.runs()]
     task = functools.partial(simulate_seeded, slips=f.slips, transient=m.transient,
                              batches=m.batches)
-    results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=advance)
-    tables, start = {}, 0
-    for plan in plans:
-        n = len(plan.runs())
-        tables[plan.fill_height] = plan.assemble(results[start:start + n])
-        start += n
+    done: dict[float, dict[float, list[PointResult]]] = {h: {} for h in sorted(set(heights))}
+    pending = {h: np.linspace(*f.mu_rel_range, f.mu_rel_points) for h in done}
+    for round_ in range(REFINE_ROUNDS + 1):
+        plans = [TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
+                                f.replicas, m.seed) for h, mus in pending.items() if mus.size]
+        if not plans:
+            break
+        runs = [run for plan in plans for run in plan.runs()]  # one pass over the workers
+        if round_ and more_work is not None:
+            more_work(len(runs) * (f.slips // m.batches) * m.batches)
+        results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=advance)
+        start = 0
+        for plan in plans:
+            for mu in plan.mu_rel * plan.replicas:  # the order of runs(): replica-major
+                done[plan.fill_height].setdefault(mu, []).append(results[start])
+                start += 1
+        tables = {h: _assemble(h, by_mu, f.replicas, c, m) for h, by_mu in done.items()}
+        if round_ == REFINE_ROUNDS:
+            break
+        pending = {h: refinement_points(t, f.mu_rel_step) for h, t in tables.items()}
     return tables
+
+
+def _assemble(h: float, by_mu: dict[float, list[PointResult]], replicas: int, c, m
+              ) -> ModelTable:
+    mus = sorted(by_mu)
+    plan = TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
+                          replicas, m.seed)
+    return plan.assemble([by_mu[mu][q] for q in range(replicas) for mu in mus])
+
+
+def refinement_points(table: ModelTable, step: float) -> np.ndarray:
+    """Midpoints of the table's gaps across which the pooled profile changes by more
+    than `step` (omega/Omega) at some column, and by more than 3 standard errors there
+    (a noisy table is not refined for its noise); 0: none. The surrogate interpolates in
+    mu_rel at fixed r, so where a zone's edge moves by more than that between two table
+    values it blurs the edge, and the fitted mu_rel is biased (docs/fit.md)."""
+    if step <= 0:
+        return np.empty(0)
+    mean, err = table.pooled()
+    jump = np.abs(np.diff(mean, axis=0))
+    noise = np.hypot(err[1:], err[:-1])
+    wide = np.flatnonzero(((jump > step) & (jump > 3 * noise)).any(axis=1))
+    return 0.5 * (table.mu_rel[wide] + table.mu_rel[wide + 1])
 
 
 class Surrogate:

@@ -138,7 +138,7 @@ def _tables(items: list[Item], cfg: Config, executor: Executor, ctx: RunContext
     per_point = (f.slips // m.batches) * m.batches
     bar = ctx.progress(per_point * f.mu_rel_points * f.replicas * len(heights),
                        "mu_rel table", "slips")
-    tables = model_tables(cfg, heights, executor, advance=bar.advance)
+    tables = model_tables(cfg, heights, executor, advance=bar.advance, more_work=bar.extend)
     bar.close()
     return tables
 
@@ -357,7 +357,8 @@ def _write(f, cfg: Config, results: list[Result], series: Series | None, seconds
                                "the band model's correlation along r, error floor) rising "
                                "by 1 and 3.84, times max(1, chi^2/dof)")
         f_cfg = cfg.fit
-        g.attrs["table_points"] = f_cfg.mu_rel_points
+        g.attrs["table_points"] = pack([r.table.mu_rel.size for r in results])
+        g.attrs["table_step"] = f_cfg.mu_rel_step
         g.attrs["replicas"] = f_cfg.replicas
         g.attrs["slips_per_run"] = results[0].table.slips
     else:
