@@ -11,9 +11,9 @@ STAMP := $(VENV)/.installed
 # the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from); the
 # recordings are rendered and measured two at a time (synth runs on one core)
 SERIES := 0.45:20:2:truth 0.45:35:2:truth 0.45:50:2:truth 0.45:65:2:truth \
-	0.45:80:2:truth 0.45:100:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials \
-	0.95:35:5:truth-bulk 0.95:50:5:truth-bulk 0.95:65:5:truth-bulk 0.95:80:5:truth-bulk \
-	0.95:100:5:truth-bulk
+	0.45:80:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials \
+	0.95:20:5:truth-bulk 0.95:35:5:truth-bulk 0.95:50:5:truth-bulk 0.95:65:5:truth-bulk \
+	0.95:80:5:truth-bulk
 PHASE_CONFIG ?= configs/phase-quick.toml
 
 all: $(STAMP)

@@ -134,7 +134,7 @@ def mu_rows(quick: bool):
         profiles.append((lat.r, p.omega_norm, p.omega_norm_err))
     rows = []
     step = config.SCHEMA["fit"]["mu_rel_step"].default
-    settings = ([(14, 20000, step, True), (14, 20000, 0.0, False), (7, 5000, step, False)]
+    settings = ([(14, 20000, step, True), (7, 5000, step, False)]
                 if quick else
                 [(14, 20000, step, True), (14, 20000, 0.0, False), (28, 20000, 0.0, False),
                  (7, 20000, step, False), (14, 20000, 0.04, False),
