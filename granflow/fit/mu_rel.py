@@ -5,7 +5,8 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
 1. a table: the band model at `points` values of mu_rel across a range, in replicas on
    independent streams; within a replica every mu_rel has the same stream (common random
    numbers: neighbouring mu_rel see the same strengths, so the table's noise is smooth in
-   mu_rel rather than jumping from value to value);
+   mu_rel rather than jumping from value to value), refined where the profile moves by
+   more than fit.mu_rel_step between neighbouring values (refinement_points);
 2. a surrogate: at every lattice column a smoothing spline through the pooled table in
    mu_rel (penalty chosen by generalised cross-validation), weighted by the table's errors;
 3. the misfit chi^2(mu) = r^T C^-1 r of the residual between the measured profile
