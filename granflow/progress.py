@@ -34,11 +34,11 @@ class Progress:
                 self._draw(final=False)
 
     def extend(self, n: int) -> None:
-        """More work than the total said (a refinement decided on the way)."""
+        """n more to do than the total said (an unknown total becomes n): work that is
+        decided on the way, as a table's refinement."""
         with self._lock:
-            if self.total is not None:
-                self.total += int(n)
-                self._last_decile = int(10 * self.done / self.total)
+            self.total = (self.total or 0) + int(n)
+            self._last_decile = int(10 * self.done / self.total) if self.total else -1
 
     def close(self) -> None:
         with self._lock:

@@ -9,6 +9,7 @@ from granflow.band.model import (
     deterministic_band,
     minimum_band,
     profile_from_counts,
+    recorded_slips,
     simulate_point,
     simulate_seeded,
     simulate_to_precision,
@@ -19,7 +20,7 @@ from granflow.band.model import (
 
 __all__ = [
     "ZONE_ORDER", "Band", "Lattice", "PointResult", "bulk_centres", "deterministic_band",
-    "minimum_band", "profile_from_counts", "simulate_point", "simulate_seeded",
+    "minimum_band", "profile_from_counts", "recorded_slips", "simulate_point", "simulate_seeded",
     "simulate_to_precision",
     "stream_state", "zone_fractions_from_counts", "zones_from_routes",
 ]

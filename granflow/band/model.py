@@ -232,6 +232,12 @@ def _summarise(lattice: Lattice, counts: np.ndarray, cost_per_slip: np.ndarray, 
         field=field, batch_profiles=batch_profiles)
 
 
+def recorded_slips(slips: int, batches: int) -> int:
+    """The slips a run of `slips` in `batches` records (whole batches): what its
+    on_progress calls add up to."""
+    return (slips // batches) * batches
+
+
 def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int, seed: int,
                    field: bool = False,
                    on_progress: Callable[[int], None] | None = None,
@@ -259,7 +265,7 @@ def simulate_point(lattice: Lattice, *, slips: int, transient: int, batches: int
             ws.run(n_chunk, counts[b], cost[b], field_sum, True, field)
             if on_progress is not None:
                 on_progress(n_chunk)
-    recorded = per_batch * batches
+    recorded = recorded_slips(slips, batches)
     return _summarise(lattice, counts, cost[:, 0] / per_batch, recorded,
                       (field_sum / recorded).reshape(lattice.n_h, n_r) if field else None)
 

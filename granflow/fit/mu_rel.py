@@ -31,7 +31,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import brentq, minimize_scalar
 
-from granflow.band import Lattice, PointResult, simulate_seeded
+from granflow.band import Lattice, PointResult, recorded_slips, simulate_seeded
 from granflow.config import SCHEMA
 
 if TYPE_CHECKING:
@@ -151,30 +151,33 @@ def model_tables(cfg: Config, heights, executor: Executor,
     fit.mu_rel_points values over fit.mu_rel_range, fit.replicas replicas of fit.slips
     slips each, refined where the profile moves fast (refinement_points); all the
     tables' runs share the executor's workers. `more_work(slips)` is told of each
-    refinement's runs before they start (a progress bar's total grows by them)."""
+    round's runs before they start (a progress bar's total grows by them)."""
     f, m, c = cfg.fit, cfg.model, cfg.cell
     task = functools.partial(simulate_seeded, slips=f.slips, transient=m.transient,
                              batches=m.batches)
     done: dict[float, dict[float, list[PointResult]]] = {h: {} for h in sorted(set(heights))}
     pending = {h: np.linspace(*f.mu_rel_range, f.mu_rel_points) for h in done}
+    tables: dict[float, ModelTable] = {}
     for round_ in range(REFINE_ROUNDS + 1):
         plans = [TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
                                 f.replicas, m.seed) for h, mus in pending.items() if mus.size]
         if not plans:
             break
         runs = [run for plan in plans for run in plan.runs()]  # one pass over the workers
-        if round_ and more_work is not None:
-            more_work(len(runs) * (f.slips // m.batches) * m.batches)
+        if more_work is not None:
+            more_work(len(runs) * recorded_slips(f.slips, m.batches))
         results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=advance)
         start = 0
         for plan in plans:
+            by_mu = done[plan.fill_height]
             for mu in plan.mu_rel * plan.replicas:  # the order of runs(): replica-major
-                done[plan.fill_height].setdefault(mu, []).append(results[start])
+                by_mu.setdefault(mu, []).append(results[start])
                 start += 1
-        tables = {h: _assemble(h, by_mu, f.replicas, c, m) for h, by_mu in done.items()}
+            tables[plan.fill_height] = _assemble(plan.fill_height, by_mu, f.replicas, c, m)
         if round_ == REFINE_ROUNDS:
             break
-        pending = {h: refinement_points(t, f.mu_rel_step) for h, t in tables.items()}
+        pending = {plan.fill_height: refinement_points(tables[plan.fill_height],
+                                                       f.mu_rel_step) for plan in plans}
     return tables
 
 

@@ -133,11 +133,8 @@ def load_items(specs: list[str], cfg: Config, n_params: int) -> list[Item]:
 def _tables(items: list[Item], cfg: Config, executor: Executor, ctx: RunContext
             ) -> dict[float, ModelTable]:
     """One mu_rel table per distinct H; all their runs share the executor's workers."""
-    f, m = cfg.fit, cfg.model
     heights = {it.fill_height for it in items}
-    per_point = (f.slips // m.batches) * m.batches
-    bar = ctx.progress(per_point * f.mu_rel_points * f.replicas * len(heights),
-                       "mu_rel table", "slips")
+    bar = ctx.progress(None, "mu_rel table", "slips")  # the table tells its work (extend)
     tables = model_tables(cfg, heights, executor, advance=bar.advance, more_work=bar.extend)
     bar.close()
     return tables

@@ -19,6 +19,7 @@ from granflow.band import (
     bulk_centres,
     deterministic_band,
     profile_from_counts,
+    recorded_slips,
     simulate_seeded,
     zone_fractions_from_counts,
     zones_from_routes,
@@ -95,8 +96,8 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
         if m.deterministic:
             results = [_deterministic_result(lat) for lat in lattices]
         else:
-            per_point = (m.slips // m.batches) * m.batches
-            bar = ctx.progress(per_point * len(lattices), "simulate", "slips")
+            bar = ctx.progress(recorded_slips(m.slips, m.batches) * len(lattices), "simulate",
+                               "slips")
             task = functools.partial(simulate_seeded, slips=m.slips,
                                      transient=m.transient, batches=m.batches,
                                      field=m.field)
