@@ -212,5 +212,56 @@ def report(runs_dir):
     return (runs_dir,)
 
 
+@main.command("cache", short_help="Where the band-model result cache is, its size; --clear")
+@click.option("-c", "--config", "config_path", type=click.Path(dir_okay=False),
+              help="TOML config file whose run.cache names the cache.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Override one config key (e.g. run.cache=/scratch/cache); repeatable.")
+@click.option("--clear", is_flag=True, help="Remove every entry of the cache.")
+@click.option("-v", "--verbose", count=True, help="Also list each entry and its key.")
+def cache(config_path, overrides, clear, verbose):
+    """Show where the band-model result cache is (run.cache: "" is $XDG_CACHE_HOME/granflow,
+    by default ~/.cache/granflow; "off" is none), how many entries it holds and their size;
+    with -v each entry's file and the point it holds.
+
+    Every band-model point that simulate, fit (its mu_rel tables) and phase-diagram run is
+    kept there under a hash of everything its result depends on, and read back instead of
+    run again. --clear removes the entries (granflow's files only, nothing else in the
+    folder).
+    """
+    _setup_logging(False, verbose)
+    from granflow import config
+    from granflow.band.cache import ResultCache
+
+    try:
+        cfg = config.load(config_path, overrides)
+    except InputError as exc:
+        click.echo(f"granflow: error: {exc}", err=True)
+        sys.exit(2)
+    store = ResultCache.from_config(cfg.run)
+    if store.folder is None:
+        click.echo('cache: off (run.cache = "off"): band-model results are not kept')
+        return
+    entries = store.entries()
+    size = sum(p.stat().st_size for p in entries)
+    if clear:
+        removed, freed = store.clear()
+        click.echo(f"cache: {store.folder}: removed {removed} entries ({_size(freed)})")
+        return
+    click.echo(f"cache: {store.folder}")
+    click.echo(f"entries: {len(entries)} ({_size(size)})")
+    if verbose:
+        for path in entries:
+            click.echo(f"{path.name}  {store.key_of(path)}")
+
+
+def _size(n: int) -> str:
+    for unit in ("bytes", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n} {unit}" if unit == "bytes" else f"{n:.1f} {unit}"
+        n /= 1000
+    raise AssertionError
+
+
 if __name__ == "__main__":
     main()

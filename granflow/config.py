@@ -25,7 +25,8 @@ SCHEDULER_ADDRESS = re.compile(r"^([a-z][a-z0-9+]*://)?(\[[0-9a-fA-F:]+\]|[\w.\-
 
 @dataclasses.dataclass(frozen=True)
 class Key:
-    kind: str  # "float", "int", "bool", "str", "float_list", "pairs", "center", "scale"
+    kind: str  # "float", "int", "bool", "str", "float_list", "pairs", "center", "scale",
+    # "cache" (a folder or "off")
     default: Any
     unit: str
     help: str
@@ -254,6 +255,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          'Dask scheduler address "tcp://host:8786"'),
         "connect_timeout": Key("float", 10.0, "s", "how long to wait for the Dask scheduler "
                                "and its first worker", low=0.0, low_open=True, high=3600.0),
+        "cache": Key("cache", "", "", 'where band-model results are kept for later runs '
+                     '(granflow.band.cache): "" the user\'s cache folder ($XDG_CACHE_HOME/'
+                     'granflow, by default ~/.cache/granflow), a folder, or "off"'),
     },
 }
 
@@ -316,6 +320,12 @@ def _coerce(name: str, value: Any, spec: Key) -> Any:
             raise InputError(f"{name} must be a string, got {value!r}")
         if spec.choices is not None and value not in spec.choices:
             raise InputError(f"{name} must be one of {list(spec.choices)}, got {value!r}")
+        return value
+    if spec.kind == "cache":
+        if not isinstance(value, str):
+            shown = str(value).lower() if isinstance(value, bool) else repr(value)
+            raise InputError(f'{name} must be "" (the user\'s cache folder), a folder path or '
+                             f'"off", got {shown}')
         return value
     if spec.kind == "float_list":
         if isinstance(value, int | float) and not isinstance(value, bool):
@@ -380,7 +390,7 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     return section, name, value
 
 
-_FIELD_TYPES = {"float": float, "int": int, "bool": bool, "str": str,
+_FIELD_TYPES = {"float": float, "int": int, "bool": bool, "str": str, "cache": str,
                 "float_list": tuple[float, ...], "pairs": tuple[tuple[float, float], ...],
                 "center": str | tuple[float, float], "scale": str | float}
 

@@ -45,6 +45,9 @@ class Provenance:
     seeds: list[int] = field(default_factory=list)
     executor: str = "threads"  # "threads", "local" (a Dask LocalCluster) or "dask"
     scheduler: str = ""  # the Dask scheduler's address
+    cache: str = ""  # the band-model result cache's folder, or "off"; "" no model was run
+    cached_results: int = 0  # band-model points read from the cache
+    computed_results: int = 0  # band-model points run (and kept in the cache, unless off)
 
 
 # temporaries are named .STEM.HOST-PID.tmpSUFFIX: a later run can tell a dead run's from a
@@ -188,6 +191,10 @@ def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
     g.attrs["seeds"] = np.asarray(prov.seeds, dtype=np.int64)
     g.attrs["executor"] = prov.executor
     g.attrs["scheduler_address"] = prov.scheduler
+    if prov.cache:
+        g.attrs["cache"] = prov.cache
+        g.attrs["cached_results"] = prov.cached_results
+        g.attrs["computed_results"] = prov.computed_results
     g.attrs["python"] = platform.python_version()
     g.attrs["numpy"] = np.__version__
     g.attrs["scipy"] = scipy.__version__

@@ -102,7 +102,8 @@ def test_same_seed_same_output_whatever_the_thread_count(tmp_path):
     arrays = []
     for threads in (1, 2):
         out = tmp_path / f"t{threads}"
-        invoke("simulate", "-o", str(out), *QUICK, *sweep, "--set", f"run.threads={threads}")
+        invoke("simulate", "-o", str(out), *QUICK, *sweep, "--set", f"run.threads={threads}",
+               "--set", "run.cache=off")  # both computed, neither read back
         with h5py.File(out / "simulate.h5") as f:
             arrays.append({k: f[k][()] for k in ("omega_norm", "omega_norm_err",
                                                  "zone_fraction", "dissipation")})

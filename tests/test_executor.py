@@ -20,17 +20,20 @@ from granflow.cli import main
 
 pytestmark = pytest.mark.slow  # every test here starts a real Dask cluster
 
+# every run here computes its points: a result read from the cache would not test the
+# executor (tests/test_cache.py tests the cache on a cluster)
+NO_CACHE = ["--set", "run.cache=off"]
 
 SMALL = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.5, 0.8, 1.1]",
          "--set", "sweep.fill_height=[20, 40, 60]", "--set", "phase.precision=0.04",
-         "--set", "phase.block=50", "-q"]
+         "--set", "phase.block=50", "-q", *NO_CACHE]
 # points of about a second each on this lattice: long enough to kill a worker mid-sweep
 SLOWER = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.5, 0.8, 1.1]",
           "--set", "sweep.fill_height=[40, 60, 80]", "--set", "phase.precision=0.008",
-          "--set", "phase.block=100"]
+          "--set", "phase.block=100", *NO_CACHE]
 # a fit table of 5 mu_rel x 2 replicas of small runs
 TABLE = ["--set", "model.cell_size=4", "--set", "fit.mu_rel_points=5", "--set",
-         "fit.replicas=2", "--set", "fit.slips=400", "--set", "model.transient=50", "-q"]
+         "fit.replicas=2", "--set", "fit.slips=400", "--set", "model.transient=50", "-q", *NO_CACHE]
 POINT_KEYS = ("omega_norm", "omega_norm_err", "slips", "zones", "zone_weight", "zone_fraction")
 
 
@@ -100,7 +103,7 @@ def test_fit_table_on_a_dask_cluster_is_the_threads_table(cluster, profile_csv, 
 
 def test_simulate_on_a_local_cluster_is_the_threads_result(tmp_path):
     sweep = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.6, 1.0]", "--set",
-             "sweep.fill_height=[30, 70]", "--set", "model.slips=1000", "-q"]
+             "sweep.fill_height=[30, 70]", "--set", "model.slips=1000", "-q", *NO_CACHE]
     for name, extra in (("threads", []), ("local", ["--set", 'run.scheduler="local"'])):
         result = invoke("simulate", "-o", tmp_path / name, *sweep, *extra)
         assert result.exit_code == 0, result.output

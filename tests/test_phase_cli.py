@@ -20,10 +20,11 @@ from granflow import store
 from granflow.cli import main
 from granflow.store import locked
 
-# a coarse lattice and a loose precision: seconds, not minutes
+# a coarse lattice and a loose precision: seconds, not minutes; every run computes its
+# points (resuming and threads are tested here, the result cache in test_cache.py)
 SMALL = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.5, 0.8, 1.1]",
          "--set", "sweep.fill_height=[20, 40, 60]", "--set", "phase.precision=0.04",
-         "--set", "phase.block=50", "-q"]
+         "--set", "phase.block=50", "--set", "run.cache=off", "-q"]
 
 
 def phase(*args):

@@ -57,6 +57,7 @@ class PointResult:
     slips: int
     field: np.ndarray | None = None  # (n_h, n_r) omega(r, h) / Omega
     batch_profiles: np.ndarray | None = None  # (batches, n_r): omega/Omega of each batch
+    from_cache: bool = False  # read from the result cache (granflow.band.cache), not run
 
 
 class _Workspace:

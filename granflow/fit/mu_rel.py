@@ -22,7 +22,6 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -31,7 +30,8 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import brentq, minimize_scalar
 
-from granflow.band import Lattice, PointResult, recorded_slips, simulate_seeded
+from granflow.band import Lattice, PointResult, recorded_slips, simulate_point
+from granflow.band.cache import ResultCache
 from granflow.config import SCHEMA
 
 if TYPE_CHECKING:
@@ -53,6 +53,7 @@ class ModelTable:
     slips: int  # per replica and point
     seed: int
     batches: np.ndarray  # (R, M, B, N): omega/Omega of each batch of each run
+    cached_runs: int = 0  # of its R * M runs, those read from the result cache
 
     def pooled(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean over the replicas and its standard error."""
@@ -136,7 +137,8 @@ class TablePlan:
                           np.array([p.omega_norm for p in results]).reshape(shape),
                           np.array([p.omega_norm_err for p in results]).reshape(shape),
                           results[0].slips, self.seed,
-                          batches.reshape(shape[:2] + batches.shape[1:]))
+                          batches.reshape(shape[:2] + batches.shape[1:]),
+                          sum(p.from_cache for p in results))
 
 
 # rounds of refinement: a gap of the starting grid is halved at most this often (to an
@@ -150,11 +152,12 @@ def model_tables(cfg: Config, heights, executor: Executor,
     """The mu_rel table of every fill height in `heights`, as [fit] and [model] set it:
     fit.mu_rel_points values over fit.mu_rel_range, fit.replicas replicas of fit.slips
     slips each, refined where the profile moves fast (refinement_points); all the
-    tables' runs share the executor's workers. `more_work(slips)` is told of each
-    round's runs before they start (a progress bar's total grows by them)."""
+    tables' runs share the executor's workers, and go through the result cache run.cache
+    names. `more_work(slips)` is told of each round's runs before they start (a progress
+    bar's total grows by them)."""
     f, m, c = cfg.fit, cfg.model, cfg.cell
-    task = functools.partial(simulate_seeded, slips=f.slips, transient=m.transient,
-                             batches=m.batches)
+    task = ResultCache.from_config(cfg.run).seeded(simulate_point, slips=f.slips,
+                                                   transient=m.transient, batches=m.batches)
     done: dict[float, dict[float, list[PointResult]]] = {h: {} for h in sorted(set(heights))}
     pending = {h: np.linspace(*f.mu_rel_range, f.mu_rel_points) for h in done}
     tables: dict[float, ModelTable] = {}

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import h5py
 
+from granflow.band.cache import ResultCache
 from granflow.config import Config, to_toml
 from granflow.context import RunContext
 from granflow.errors import InputError
@@ -19,15 +20,20 @@ log = logging.getLogger("granflow")
 
 
 def provenance(cfg: Config, ctx: RunContext, *, executor: Executor | None = None,
-               threads: int = 1, seeds: Sequence[int] = ()) -> Provenance:
-    """What made this result: the command, the resolved config, seeds, and where the work
-    ran (an executor's kind, address and workers, or `threads` of this process)."""
+               threads: int = 1, seeds: Sequence[int] = (), cache: ResultCache | None = None,
+               cached: int = 0, computed: int = 0) -> Provenance:
+    """What made this result: the command, the resolved config, seeds, where the work ran
+    (an executor's kind, address and workers, or `threads` of this process) and, for the
+    stages that run band-model points, the result cache and how many of the points came
+    from it (`cached`) or were run (`computed`)."""
+    where = {"cache": cache.describe(), "cached_results": cached,
+             "computed_results": computed} if cache is not None else {}
     if executor is None:
         return Provenance(command_line=ctx.command_line, config_toml=to_toml(cfg),
-                          threads=threads, seeds=list(seeds))
+                          threads=threads, seeds=list(seeds), **where)
     return Provenance(command_line=ctx.command_line, config_toml=to_toml(cfg),
                       threads=executor.workers, seeds=list(seeds), executor=executor.kind,
-                      scheduler=executor.address)
+                      scheduler=executor.address, **where)
 
 
 class Outputs:

@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 
 from granflow import plots
+from granflow.band.cache import ResultCache
 from granflow.cell import roughness_eta
 from granflow.config import Config
 from granflow.context import RunContext, resolve_threads
@@ -202,7 +203,14 @@ def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
     log.info("fit: %d profile(s) in %.1f s", len(results), seconds)
     series = _series(results, cfg) if len(results) > 1 else None
 
-    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed])
+    runs = sum(t.omega_norm.shape[0] * t.omega_norm.shape[1] for t in tables.values())
+    cached = sum(t.cached_runs for t in tables.values())
+    if tables:
+        log.info("fit: %d of the tables' %d band-model runs from the cache %s", cached, runs,
+                 ResultCache.from_config(cfg.run).describe())
+    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed],
+                      cache=ResultCache.from_config(cfg.run) if tables else None,
+                      cached=cached, computed=runs - cached)
     with publish(out_dir, "fit", FILES, prov) as out:
         with out.h5() as f:
             _write(f, cfg, results, series, seconds)

@@ -27,6 +27,7 @@ import numpy as np
 
 from granflow import plots
 from granflow.band import Lattice, PointResult, simulate_to_precision, zones_from_routes
+from granflow.band.cache import ResultCache
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
 from granflow.config import Config, to_toml
@@ -172,34 +173,43 @@ class PointStore:
             np.savez(fh, **point)
 
 
-def run_point(point: tuple[float, float], on_progress, *, cfg: Config, cell: Cell,
-              rules: ZoneRules) -> tuple[dict, dict[str, tuple]]:
-    """One grid point to the precision, and its zones: the task an executor runs."""
-    mu, h = point
+def precision_settings(cfg: Config) -> dict:
+    """The arguments of simulate_to_precision every point of the sweep shares."""
     m, p = cfg.model, cfg.phase
+    return {"precision": p.precision, "block": p.block, "min_blocks": p.min_blocks,
+            "max_slips": p.max_slips, "transient": m.transient, "seed": m.seed}
+
+
+def run_point(point: tuple[float, float], on_progress, *, cfg: Config, cell: Cell,
+              rules: ZoneRules, cache: ResultCache) -> tuple[dict, dict[str, tuple], bool]:
+    """One grid point to the precision, its zones, and whether it came from the cache:
+    the task an executor runs."""
+    mu, h = point
     lat = Lattice.of(cfg, h, mu)
     t0 = time.monotonic()
-    res = simulate_to_precision(lat, precision=p.precision, block=p.block,
-                                min_blocks=p.min_blocks, max_slips=p.max_slips,
-                                transient=m.transient, seed=m.seed,
-                                on_progress=on_progress)
+    res = cache.run(simulate_to_precision, lat, on_progress=on_progress,
+                    **precision_settings(cfg))
     data = point_data(res, time.monotonic() - t0)
-    return data, _classify(data, cell, rules)
+    return data, _classify(data, cell, rules), res.from_cache
 
 
-def estimate(cfg: Config, grid: Grid, workers: int, local_workers: int) -> tuple[float, int]:
-    """Estimates of the sweep's wall time on `workers` (s; every point at the slips the
-    precision needs where the profile is least certain) and of the memory it takes on this
-    machine, where `local_workers` of them run (bytes)."""
+def estimate(cfg: Config, grid: Grid, workers: int, local_workers: int,
+             cache: ResultCache | None = None) -> tuple[float, int]:
+    """Estimates of the sweep's wall time on `workers` (s; every point the cache does not
+    hold at the slips the precision needs where the profile is least certain) and of the
+    memory it takes on this machine, where `local_workers` of them run (bytes)."""
     c, m, p = cfg.cell, cfg.model, cfg.phase
     need = min(p.max_slips, max(p.block * p.min_blocks,
                                 math.ceil((ERROR_PER_SLIP / p.precision) ** 2)))
     seconds, biggest = 0.0, 0
     for mu, h in grid.points():
         lat = Lattice.of(cfg, h, mu)
+        biggest = max(biggest, lat.n_nodes)
+        if cache is not None and cache.holds(simulate_to_precision, lat,
+                                             **precision_settings(cfg)):
+            continue
         seconds += ((need + m.transient) * lat.n_nodes * m.neighbours
                     * SECONDS_PER_NODE_STEP + CLASSIFY_SECONDS)
-        biggest = max(biggest, lat.n_nodes)
     n_r = round((c.r_outer - c.r_inner) / m.cell_size)
     memory = (local_workers * biggest * BYTES_PER_NODE
               + len(grid.points()) * (n_r * 8 * 4 + 8 * (p.max_slips // p.block) * n_r))
@@ -256,8 +266,10 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
     measured = _measured([str(f) for f in inputs])
     out_dir = Path(out_dir)
     store = PointStore(out_dir / POINTS_DIR, cfg)
+    cache = ResultCache.from_config(cfg.run)
     with open_executor(cfg.run) as executor:
-        seconds_est, memory_est = estimate(cfg, grid, executor.workers, executor.local_workers)
+        seconds_est, memory_est = estimate(cfg, grid, executor.workers, executor.local_workers,
+                                           cache)
         if not ctx.force:
             if seconds_est > p.max_seconds:
                 raise InputError(
@@ -268,10 +280,11 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
             check_memory(memory_est, cfg.run.memory_fraction,
                          "coarsen the grid, or pass --force")
         with store.opened():
-            result, seconds = _sweep(cfg, grid, cell, rules, store, executor, ctx,
-                                     seconds_est)
+            result, seconds, (cached, computed) = _sweep(cfg, grid, cell, rules, store,
+                                                         executor, ctx, seconds_est, cache)
         result.measured = measured
-        prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed])
+        prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed], cache=cache,
+                          cached=cached, computed=computed)
     with publish(out_dir, "phase", FILES, prov) as out:
         with out.h5() as f:
             _write(f, cfg, result, seconds)
@@ -284,10 +297,11 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
 
 
 def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointStore,
-           executor: Executor, ctx: RunContext, seconds_est: float
-           ) -> tuple[PhaseResult, float]:
+           executor: Executor, ctx: RunContext, seconds_est: float, cache: ResultCache
+           ) -> tuple[PhaseResult, float, tuple[int, int]]:
     """Every point of the grid, from the store or run on the executor (and stored as it
-    finishes), beside the variational minimum at every H."""
+    finishes), beside the variational minimum at every H; and how many of the points run
+    came from the result cache, how many were computed."""
     todo, points = [], {}
     for point in grid.points():
         stored = store.load(*point)
@@ -301,19 +315,23 @@ def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointSt
              executor.workers)
     start = time.monotonic()
     classified = {}
+    cached = 0
     with ThreadPoolExecutor(max_workers=1) as side:
         # the continuum minimum is plain numpy: it runs beside the compiled band model
         variational = side.submit(lambda: [Variational.at(cell, h) for h in grid.fill_height])
         bar = ctx.progress(len(todo), "phase", "points")
 
         def finished(k: int, result) -> None:
-            data, classified[todo[k]] = result
+            nonlocal cached
+            data, classified[todo[k]], from_cache = result
+            cached += from_cache
             store.save(*todo[k], data)
             points[todo[k]] = data
             bar.advance(1)
 
         try:
-            executor.map(functools.partial(run_point, cfg=cfg, cell=cell, rules=rules), todo,
+            executor.map(functools.partial(run_point, cfg=cfg, cell=cell, rules=rules,
+                                           cache=cache), todo,
                          cost=lambda pt: pt[1],  # deeper layers are dearer
                          on_result=finished)
         except KeyboardInterrupt:
@@ -325,9 +343,10 @@ def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointSt
             classified[key] = _classify(points[key], cell, rules)
         families = variational.result()
     seconds = time.monotonic() - start
-    log.info("phase: %d points in %.1f s", len(todo), seconds)
+    log.info("phase: %d points in %.1f s (%d from the cache %s)", len(todo), seconds, cached,
+             cache.describe())
     return PhaseResult(grid, points, classified, families, [], cell, cfg.phase.zones,
-                       rules.route_fraction), seconds
+                       rules.route_fraction), seconds, (cached, len(todo) - cached)
 
 
 @dataclass

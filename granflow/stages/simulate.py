@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from collections.abc import Sequence
@@ -20,10 +19,11 @@ from granflow.band import (
     deterministic_band,
     profile_from_counts,
     recorded_slips,
-    simulate_seeded,
+    simulate_point,
     zone_fractions_from_counts,
     zones_from_routes,
 )
+from granflow.band.cache import ResultCache
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.config import Config
 from granflow.context import RunContext, check_memory
@@ -84,6 +84,7 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
     m = cfg.model
     sweep = Sweep.from_config(cfg)
     lattices = sweep.lattices(cfg)
+    cache = ResultCache.from_config(cfg.run)
     with open_executor(cfg.run) as executor:
         check_memory(estimate_memory(lattices, executor.local_workers, m.field),
                      cfg.run.memory_fraction,
@@ -98,15 +99,17 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
         else:
             bar = ctx.progress(recorded_slips(m.slips, m.batches) * len(lattices), "simulate",
                                "slips")
-            task = functools.partial(simulate_seeded, slips=m.slips,
-                                     transient=m.transient, batches=m.batches,
-                                     field=m.field)
+            task = cache.seeded(simulate_point, slips=m.slips, transient=m.transient,
+                                batches=m.batches, field=m.field)
             results = executor.map(task, [(lat, m.seed) for lat in lattices],
                                    cost=lambda run: run[0].n_nodes, advance=bar.advance)
             bar.close()
         seconds = time.monotonic() - start
-        log.info("simulate: %d points in %.1f s", len(results), seconds)
-        prov = provenance(cfg, ctx, executor=executor, seeds=[m.seed])
+        cached = sum(r.from_cache for r in results)
+        log.info("simulate: %d points in %.1f s (%d from the cache %s)", len(results),
+                 seconds, cached, cache.describe())
+        prov = provenance(cfg, ctx, executor=executor, seeds=[m.seed], cache=cache,
+                          cached=cached, computed=len(results) - cached)
 
     with publish(out_dir, "simulate", FILES, prov) as out:
         with out.h5() as f:
