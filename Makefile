@@ -65,6 +65,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python benchmarks/bench_band.py
+	$(BIN)/python benchmarks/bench_cache.py
 	$(BIN)/python benchmarks/bench_piv.py
 	$(BIN)/python benchmarks/piv_stability.py
 	$(BIN)/python benchmarks/piv_recordings.py

@@ -32,8 +32,9 @@ KEYS = ("zones", "zones_eq3", "zone_weight", "omega_norm", "slips", "point_secon
 
 
 def run(overrides: list[str]) -> tuple[float, dict]:
-    """Wall time of one phase diagram from an empty folder, and its datasets KEYS."""
-    cfg = config.load(None, tuple(overrides))
+    """Wall time of one phase diagram from an empty folder, every point computed (no
+    result cache), and its datasets KEYS."""
+    cfg = config.load(None, ("run.cache=off", *overrides))
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         phase.run(cfg, (), Path(tmp), RunContext(show_progress=False))

@@ -21,7 +21,6 @@ and coverage.png. `python benchmarks/mu_rel_coverage.py --quick` runs a fifth of
 
 from __future__ import annotations
 
-import functools
 import json
 import pickle
 import sys
@@ -37,7 +36,8 @@ import numpy as np  # noqa: E402
 from bench_common import RESULTS as OUT  # noqa: E402
 
 from granflow import config  # noqa: E402
-from granflow.band import Lattice, simulate_seeded  # noqa: E402
+from granflow.band import Lattice, simulate_point  # noqa: E402
+from granflow.band.cache import ResultCache  # noqa: E402
 from granflow.context import RunContext  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
 from granflow.fit.mu_rel import DataNoise, fit_mu_rel, model_tables  # noqa: E402
@@ -46,16 +46,19 @@ from granflow.stages import piv, synth  # noqa: E402
 
 QUIET = RunContext(show_progress=False)
 EXECUTOR = ThreadExecutor(2)
+CACHE = ResultCache.from_config(config.load().run)
 
 
 def band_runs(items, slips):
-    task = functools.partial(simulate_seeded, slips=slips, transient=500, batches=20)
+    """The pseudo-experiments' profiles, through the result cache (run.cache's default)."""
+    task = CACHE.seeded(simulate_point, slips=slips, transient=500, batches=20)
     return EXECUTOR.map(task, items, cost=lambda run: run[0].n_nodes)
 
 
 def make_table(h, slips, seed):
-    """The table `granflow fit` builds at H (its defaults), of `slips` per run, on `seed`."""
-    cfg = config.load(None, (f"fit.slips={slips}", f"model.seed={seed}"))
+    """The table `granflow fit` builds at H (its defaults), of `slips` per run, on `seed`;
+    timed (its cost is charted), so computed: none of its runs read from the cache."""
+    cfg = config.load(None, (f"fit.slips={slips}", f"model.seed={seed}", "run.cache=off"))
     t = time.perf_counter()
     table = model_tables(cfg, [h], EXECUTOR)[h]
     return table, time.perf_counter() - t

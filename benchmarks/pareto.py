@@ -33,8 +33,13 @@ from bench_piv import granflow_piv, rms_against_truth, scene_frames  # noqa: E40
 
 from granflow import config  # noqa: E402
 from granflow.band import Lattice, simulate_point  # noqa: E402
+from granflow.band.cache import ResultCache  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
 from granflow.fit.mu_rel import DataNoise, fit_mu_rel, model_tables  # noqa: E402
+
+# where the untimed reference runs are kept (run.cache's default place); every timed run
+# computes its points
+CACHE = ResultCache.from_config(config.load().run)
 
 
 def chart(out, name, title, rows, target, xlabel="seconds", ylabel="error", floor=None):
@@ -95,8 +100,9 @@ def piv_rows(quick: bool):
 def band_rows(quick: bool):
     mu, h = 0.8, 60.0
     ref_lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
-    ref = simulate_point(ref_lat, slips=80_000 if quick else 400_000, transient=500,
-                         batches=20, seed=11)
+    # the reference is not timed: read from the result cache when an earlier run made it
+    ref = CACHE.run(simulate_point, ref_lat, slips=80_000 if quick else 400_000,
+                    transient=500, batches=20, seed=11)
     rows = []
 
     def one(ell, nb, slips, is_default):
@@ -129,8 +135,8 @@ def mu_rows(quick: bool):
     profiles = []
     for mu in truths:
         lat = Lattice(57.0, 99.0, h, ell, mu, 16)
-        p = simulate_point(lat, slips=40_000 if quick else 100_000, transient=500,
-                           batches=20, seed=99)
+        p = CACHE.run(simulate_point, lat, slips=40_000 if quick else 100_000,
+                      transient=500, batches=20, seed=99)  # not timed: from the cache
         profiles.append((lat.r, p.omega_norm, p.omega_norm_err))
     rows = []
     step = config.SCHEMA["fit"]["mu_rel_step"].default
@@ -140,8 +146,10 @@ def mu_rows(quick: bool):
                  (7, 20000, step, False), (14, 20000, 0.04, False),
                  (14, 5000, step, False), (14, 10000, step, False), (14, 40000, step, False)])
     for points, slips, refine, is_default in settings:
+        # timed: every table run computed, none read from the result cache
         cfg = config.load(None, (f"fit.mu_rel_points={points}", f"fit.slips={slips}",
-                                 f"fit.mu_rel_step={refine}", f"model.cell_size={ell}"))
+                                 f"fit.mu_rel_step={refine}", f"model.cell_size={ell}",
+                                 "run.cache=off"))
         t = time.perf_counter()
         table = model_tables(cfg, [h], ThreadExecutor(2))[h]
         errs = [abs(fit_mu_rel(r, w, DataNoise(realisation=e), table).value / mu - 1)
