@@ -110,6 +110,12 @@ class ResultCache:
     def describe(self) -> str:
         return OFF if self.folder is None else str(self.folder)
 
+    def summary(self, cached: int, total: int) -> str:
+        """What a stage logs of its points: how many came from the cache, and where."""
+        if self.folder is None:
+            return "result cache off"
+        return f"{cached} of {total} from the result cache in {self.folder}"
+
     # the one place band-model points are run through
     def run(self, compute: Callable[..., PointResult], lattice: Lattice, *, seed: int,
             on_progress: Callable[[int], None] | None = None, **settings) -> PointResult:

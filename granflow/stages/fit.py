@@ -205,11 +205,11 @@ def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
 
     runs = sum(t.omega_norm.shape[0] * t.omega_norm.shape[1] for t in tables.values())
     cached = sum(t.cached_runs for t in tables.values())
-    if tables:
-        log.info("fit: %d of the tables' %d band-model runs from the cache %s", cached, runs,
-                 ResultCache.from_config(cfg.run).describe())
-    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed],
-                      cache=ResultCache.from_config(cfg.run) if tables else None,
+    cache = ResultCache.from_config(cfg.run) if tables else None
+    if cache is not None:
+        log.info("fit: the mu_rel tables' %d band-model runs (%s)", runs,
+                 cache.summary(cached, runs))
+    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed], cache=cache,
                       cached=cached, computed=runs - cached)
     with publish(out_dir, "fit", FILES, prov) as out:
         with out.h5() as f:

@@ -343,8 +343,8 @@ def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointSt
             classified[key] = _classify(points[key], cell, rules)
         families = variational.result()
     seconds = time.monotonic() - start
-    log.info("phase: %d points in %.1f s (%d from the cache %s)", len(todo), seconds, cached,
-             cache.describe())
+    log.info("phase: %d points in %.1f s (%s)", len(todo), seconds,
+             cache.summary(cached, len(todo)))
     return PhaseResult(grid, points, classified, families, [], cell, cfg.phase.zones,
                        rules.route_fraction), seconds, (cached, len(todo) - cached)
 

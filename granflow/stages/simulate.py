@@ -106,8 +106,8 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
             bar.close()
         seconds = time.monotonic() - start
         cached = sum(r.from_cache for r in results)
-        log.info("simulate: %d points in %.1f s (%d from the cache %s)", len(results),
-                 seconds, cached, cache.describe())
+        log.info("simulate: %d points in %.1f s (%s)", len(results), seconds,
+                 cache.summary(cached, len(results)))
         prov = provenance(cfg, ctx, executor=executor, seeds=[m.seed], cache=cache,
                           cached=cached, computed=len(results) - cached)
 
