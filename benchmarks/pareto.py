@@ -9,7 +9,9 @@
   finer lattice brings, interpolated onto the reference's columns).
 - mu_rel fit at H = 80 mm: the largest relative error over four band-model profiles with
   known mu_rel (0.4, 0.5, 0.8, 1.1; 100 000 slips, their own stream) over table points,
-  their refinement (fit.mu_rel_step; 0: the uniform grid) and slips per table run.
+  their refinement (fit.mu_rel_step; 0: the uniform grid) and slips per table run; and
+  four noisy profiles (1 500 slips) fitted with the full table and with the table
+  fit.table_noise sizes to their errors (the choice granflow fit makes).
 
 Each chart: error against seconds, the target as a line, the default as a red star.
 Writes pareto_{piv,band,mu_rel}.png and pareto.json into benchmarks/results (or --out).
@@ -35,7 +37,13 @@ from granflow import config  # noqa: E402
 from granflow.band import Lattice, simulate_point  # noqa: E402
 from granflow.band.cache import ResultCache  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
-from granflow.fit.mu_rel import DataNoise, fit_mu_rel, model_tables  # noqa: E402
+from granflow.fit.mu_rel import (  # noqa: E402
+    DataNoise,
+    data_error,
+    fit_mu_rel,
+    model_tables,
+    table_slips,
+)
 
 # where the untimed reference runs are kept (run.cache's default place); every timed run
 # computes its points
@@ -128,16 +136,60 @@ def band_rows(quick: bool):
     return rows
 
 
+def truth_profiles(h, ell, truths, slips, seed):
+    """Band-model profiles with known mu_rel (not timed: through the result cache)."""
+    out = []
+    for mu in truths:
+        lat = Lattice(57.0, 99.0, h, ell, mu, 16)
+        p = CACHE.run(simulate_point, lat, slips=slips, transient=500, batches=20, seed=seed)
+        out.append((lat.r, p.omega_norm, p.omega_norm_err))
+    return out
+
+
+def timed_fits(cfg, h, profiles, truths, slips=None):
+    """The table (timed from scratch) and the fits of `profiles`: seconds, the table's
+    slips per run, relative errors, and the fits."""
+    t = time.perf_counter()
+    table = model_tables(cfg, [h], ThreadExecutor(2), slips=slips)[h]
+    fits = [fit_mu_rel(r, w, DataNoise(realisation=e), table) for r, w, e in profiles]
+    seconds = time.perf_counter() - t
+    errs = [abs(f.value / mu - 1) for f, mu in zip(fits, truths, strict=True)]
+    return seconds, table, errs, fits
+
+
+def sized_rows(quick: bool, h: float, ell: float, truths):
+    """Noisy profiles (1 500 slips: a recording ten times noisier than the default table)
+    fitted with the full table (fit.table_noise = 0) and with the one sized to them."""
+    profiles = truth_profiles(h, ell, truths, 1500, seed=98)
+    errors = [data_error(r, w, DataNoise(realisation=e), r, r[1] - r[0],
+                         config.SCHEMA["zones"]["error_floor"].default)
+              for r, w, e in profiles]
+    rows = []
+    for noise in (0.0, config.SCHEMA["fit"]["table_noise"].default):
+        cfg = config.load(None, (f"model.cell_size={ell}", f"fit.table_noise={noise}",
+                                 "run.cache=off"))
+        slips = table_slips(errors, cfg)
+        seconds, table, errs, fits = timed_fits(cfg, h, profiles, truths, {h: slips})
+        label = (f"{table.mu_rel.size} × {slips // 1000}k"
+                 + (" (sized)" if noise else " (full)"))
+        rows.append({"label": label, "group": "noisy profiles (1 500 slips): table sized",
+                     "seconds": seconds, "error": max(errs), "errors": errs,
+                     "default": False, "table_noise": noise, "slips": slips,
+                     "profile_error": min(errors),
+                     "fits": [{"truth": mu, "value": f.value, "ci_low": f.ci_low,
+                               "ci_high": f.ci_high}
+                              for f, mu in zip(fits, truths, strict=True)]})
+        print(f"mu_rel noisy profiles, {label}: {seconds:.1f} s, "
+              + ", ".join(f"{f.value:.4f} [{f.ci_low:.4f}, {f.ci_high:.4f}]" for f in fits),
+              flush=True)
+    return rows
+
+
 def mu_rows(quick: bool):
     h = 80.0
     ell = 4.0 if quick else 2.0
     truths = (0.4, 0.5, 0.8, 1.1)
-    profiles = []
-    for mu in truths:
-        lat = Lattice(57.0, 99.0, h, ell, mu, 16)
-        p = CACHE.run(simulate_point, lat, slips=40_000 if quick else 100_000,
-                      transient=500, batches=20, seed=99)  # not timed: from the cache
-        profiles.append((lat.r, p.omega_norm, p.omega_norm_err))
+    profiles = truth_profiles(h, ell, truths, 40_000 if quick else 100_000, seed=99)
     rows = []
     step = config.SCHEMA["fit"]["mu_rel_step"].default
     settings = ([(14, 20000, step, True), (7, 5000, step, False)]
@@ -150,11 +202,7 @@ def mu_rows(quick: bool):
         cfg = config.load(None, (f"fit.mu_rel_points={points}", f"fit.slips={slips}",
                                  f"fit.mu_rel_step={refine}", f"model.cell_size={ell}",
                                  "run.cache=off"))
-        t = time.perf_counter()
-        table = model_tables(cfg, [h], ThreadExecutor(2))[h]
-        errs = [abs(fit_mu_rel(r, w, DataNoise(realisation=e), table).value / mu - 1)
-                for (r, w, e), mu in zip(profiles, truths, strict=True)]
-        seconds = time.perf_counter() - t
+        seconds, table, errs, _ = timed_fits(cfg, h, profiles, truths)
         label = (f"{points}{'+' if refine else ''} pts → {table.mu_rel.size}"
                  f"{f' (step {refine:g})' if refine and refine != step else ''}, "
                  f"{slips // 1000}k")
@@ -164,7 +212,7 @@ def mu_rows(quick: bool):
                      "error": max(errs), "errors": errs, "default": is_default})
         print(f"mu_rel table {label}: {seconds:.1f} s, errors "
               + ", ".join(f"{100 * x:.2f} %" for x in errs), flush=True)
-    return rows
+    return rows + sized_rows(quick, h, ell, truths)
 
 
 def main() -> None:

@@ -184,7 +184,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "(0: the grid as given)", low=0.0, high=1.0),
         "replicas": Key("int", 4, "1", "independent replicas of the table (pooled; their "
                         "batches give the band model's correlation along r)", low=1, high=32),
-        "slips": Key("int", 20000, "1", "slips per replica and table point", low=100),
+        "slips": Key("int", 20000, "1", "slips per replica and table point (at most: "
+                     "see fit.table_noise)", low=100),
+        "table_noise": Key("float", 0.5, "1", "a table's runs take fit.slips, or half or a "
+                           "quarter of them where that keeps the pooled table's error "
+                           "(omega/Omega, its largest over r) within this share of the "
+                           "profiles' own (its 90th percentile over the columns, of the most "
+                           "precise profile at that H); 0: always fit.slips", low=0.0,
+                           high=10.0),
         "grain_sampling": Key("float", 0.08, "1", "a measured (PIV) profile's error from "
                               "where its grains sit: this times d_bulk times |d omega/dr| "
                               "(0.077 measured on rendered scenes; 0 leaves it out)",

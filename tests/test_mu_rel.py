@@ -16,11 +16,13 @@ from granflow.executor import ThreadExecutor
 from granflow.fit.mu_rel import (
     DataNoise,
     ModelTable,
+    data_error,
     fit_mu_rel,
     joint_mu_rel,
     model_tables,
     refinement_points,
     shrunk_correlation,
+    table_slips,
 )
 
 CELL, SLIPS = 4.0, 4000
@@ -64,6 +66,70 @@ def test_intervals_hold_the_truth_as_often_as_they_claim():
             hits95 += f.ci95_low <= mu <= f.ci95_high
     # the coverage of n independent intervals is binomial: accept what a correct 68 % (95 %)
     # interval gives in 99.7 % of such studies
+    assert binom.ppf(0.0015, n, 0.68) <= hits68 <= binom.ppf(0.9985, n, 0.68), hits68
+    assert hits95 >= binom.ppf(0.0015, n, 0.95), hits95
+
+
+def own_error(p):
+    return data_error(p.lattice.r, p.omega_norm, DataNoise(realisation=p.omega_norm_err),
+                      p.lattice.r, p.lattice.dr, config.SCHEMA["zones"]["error_floor"].default)
+
+
+def test_a_table_is_sized_by_the_most_precise_profile_and_never_beyond_fit_slips():
+    cfg = config.load(None, ("fit.slips=20000", "fit.replicas=4"))
+    # the pooled table's largest error 1.35 / sqrt(4 * slips) against half the profile's
+    assert table_slips([0.02], cfg) == 5000  # needs 4556
+    assert table_slips([0.014], cfg) == 10000  # needs 9298
+    assert table_slips([0.02, 0.009], cfg) == 20000  # the precise one decides
+    assert table_slips([0.001], cfg) == 20000  # more would be needed: capped
+    assert table_slips([0.05], cfg.updated({"fit.table_noise": 0.0})) == 20000
+
+
+def test_the_profile_error_is_its_noisiest_columns():
+    lat = Lattice(57.0, 99.0, 40.0, 2.0, 0.8, 16)
+    p = runs([(lat, 31)], 3000)[0]
+    total = np.hypot(p.omega_norm_err, config.SCHEMA["zones"]["error_floor"].default)
+    assert own_error(p) == pytest.approx(np.quantile(total, 0.9), rel=1e-12)
+    assert np.median(total) < own_error(p) <= total.max()
+
+
+def test_a_sized_table_is_as_precise_as_it_promises():
+    """The rule's constant against the model: a table sized for a noisy profile has, at
+    that profile's mu_rel, a pooled error within fit.table_noise of the profile's own."""
+    h, mu = 40.0, 0.6
+    lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
+    data = runs([(lat, 41)], 1500)[0]
+    cfg = config.load(None, ("fit.slips=20000", "fit.replicas=4"))
+    slips = table_slips([own_error(data)], cfg)
+    assert slips < 20000
+    replicas = runs([(lat, cfg.model.seed + q) for q in range(4)], slips)
+    pooled = np.sqrt(sum(r.omega_norm_err**2 for r in replicas)) / 4
+    assert pooled.max() <= cfg.fit.table_noise * own_error(data)
+
+
+@pytest.mark.slow
+def test_noisy_profiles_with_the_table_sized_to_them_keep_their_coverage():
+    """1 000-slip profiles, each fitted alone as `granflow fit` would: with the table the
+    rule sizes to it (a half or a quarter of fit.slips for most); their intervals must
+    hold the truth as often as they claim."""
+    rng = np.random.default_rng(6)
+    n = 48
+    cfg = config.load(None, (f"model.cell_size={CELL}", f"fit.slips={4 * SLIPS}",
+                             "model.transient=200"))
+    hits68 = hits95 = smaller = 0
+    for h in (40.0, 80.0):
+        mus = rng.uniform(0.4, 1.1, n // 2)
+        cases = pseudo(mus, h, SLIPS // 4, 8000 + int(h))
+        sizes = [table_slips([own_error(p)], cfg) for p in cases]
+        smaller += sum(s < 4 * SLIPS for s in sizes)
+        tables = {s: model_tables(cfg, [h], ThreadExecutor(2), slips={h: s})[h]
+                  for s in set(sizes)}
+        for mu, p, s in zip(mus, cases, sizes, strict=True):
+            f = fit_mu_rel(p.lattice.r, p.omega_norm,
+                           DataNoise(realisation=p.omega_norm_err), tables[s])
+            hits68 += f.ci_low <= mu <= f.ci_high
+            hits95 += f.ci95_low <= mu <= f.ci95_high
+    assert smaller >= 0.75 * n, smaller
     assert binom.ppf(0.0015, n, 0.68) <= hits68 <= binom.ppf(0.9985, n, 0.68), hits68
     assert hits95 >= binom.ppf(0.0015, n, 0.95), hits95
 

@@ -2,6 +2,7 @@
 
 from granflow.band.lattice import Lattice
 from granflow.band.model import (
+    ERROR_PER_SLIP,
     ZONE_ORDER,
     Band,
     PointResult,
@@ -25,8 +26,8 @@ from granflow.band.model import (
 MODEL_VERSION = 1
 
 __all__ = [
-    "MODEL_VERSION", "ZONE_ORDER", "Band", "Lattice", "PointResult", "bulk_centres",
-    "deterministic_band", "minimum_band", "profile_from_counts", "recorded_slips",
-    "simulate_point", "simulate_seeded", "simulate_to_precision", "stream_state",
-    "zone_fractions_from_counts", "zones_from_routes",
+    "ERROR_PER_SLIP", "MODEL_VERSION", "ZONE_ORDER", "Band", "Lattice", "PointResult",
+    "bulk_centres", "deterministic_band", "minimum_band", "profile_from_counts",
+    "recorded_slips", "simulate_point", "simulate_seeded", "simulate_to_precision",
+    "stream_state", "zone_fractions_from_counts", "zones_from_routes",
 ]

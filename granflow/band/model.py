@@ -19,6 +19,9 @@ from granflow.band.lattice import Lattice
 from granflow.errors import InputError
 
 ZONE_ORDER = ("inner", "outer", "bulk")
+# the largest standard error over r of a profile of n slips is about ERROR_PER_SLIP /
+# sqrt(n) (measured: 0.0095 at 20 000 slips, H = 60 mm, the default lattice)
+ERROR_PER_SLIP = 1.35
 
 
 def stream_state(seed: int) -> np.ndarray:

@@ -22,6 +22,7 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -30,7 +31,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import brentq, minimize_scalar
 
-from granflow.band import Lattice, PointResult, recorded_slips, simulate_point
+from granflow.band import ERROR_PER_SLIP, Lattice, PointResult, recorded_slips, simulate_point
 from granflow.band.cache import ResultCache
 from granflow.config import SCHEMA
 
@@ -146,19 +147,63 @@ class TablePlan:
 REFINE_ROUNDS = 3
 
 
+# a table's runs take at least fit.slips / TABLE_SLIPS_SHARE[-1]: the coverage of the
+# intervals was measured down to tables of a quarter of the default slips (docs/fit.md)
+TABLE_SLIPS_SHARE = (4, 2)
+
+
+def data_error(r, omega, noise: DataNoise, columns: np.ndarray, cell_size: float,
+               error_floor: float) -> float:
+    """A profile's own error in omega/Omega where it is largest, as the fit compares it:
+    its measurement error (averaged onto the lattice columns), its realisation noise and
+    the error floor in quadrature, at the 90th percentile over the columns (the columns a
+    zone's edge crosses are the noisiest and the ones that decide mu_rel; the median
+    would be the walls' pinned columns, a maximum one stray ring)."""
+    rc, _, errs, cols = onto_columns(r, omega, noise.measurement, columns, cell_size)
+    total = np.full(rc.size, error_floor**2)
+    if errs is not None:
+        total += np.asarray(errs, float) ** 2
+    if noise.realisation is not None:
+        total += _onto(r, noise.realisation, rc, cols) ** 2
+    return float(np.quantile(np.sqrt(total), 0.9))
+
+
+def table_slips(errors, cfg: Config) -> int:
+    """Slips per run of a table for profiles whose own errors (data_error) are `errors`:
+    the fewest of fit.slips / 4, / 2 and fit.slips whose pooled error over the replicas,
+    at its largest over r (ERROR_PER_SLIP / sqrt(replicas * slips)), is at most
+    fit.table_noise times the most precise profile's. A noisy recording gets a cheaper
+    table; a table never gets more than fit.slips."""
+    f = cfg.fit
+    if f.table_noise == 0:
+        return f.slips
+    need = (ERROR_PER_SLIP / (f.table_noise * min(errors))) ** 2 / f.replicas
+    return next((f.slips // k for k in TABLE_SLIPS_SHARE if f.slips // k >= need), f.slips)
+
+
+def _table_run(run: tuple[Lattice, int], on_progress=None, *, cache: ResultCache,
+               slips: dict[float, int], **settings) -> PointResult:
+    """One run of a table: the slips of its height (the task an executor maps)."""
+    lattice, seed = run
+    return cache.run(simulate_point, lattice, seed=seed, on_progress=on_progress,
+                     slips=slips[lattice.fill_height], **settings)
+
+
 def model_tables(cfg: Config, heights, executor: Executor,
                  advance: Callable[[int], None] | None = None,
-                 more_work: Callable[[int], None] | None = None) -> dict[float, ModelTable]:
+                 more_work: Callable[[int], None] | None = None,
+                 slips: dict[float, int] | None = None) -> dict[float, ModelTable]:
     """The mu_rel table of every fill height in `heights`, as [fit] and [model] set it:
     fit.mu_rel_points values over fit.mu_rel_range, fit.replicas replicas of fit.slips
-    slips each, refined where the profile moves fast (refinement_points); all the
-    tables' runs share the executor's workers, and go through the result cache run.cache
-    names. `more_work(slips)` is told of each round's runs before they start (a progress
-    bar's total grows by them)."""
+    slips each (or `slips[H]`: table_slips), refined where the profile moves fast
+    (refinement_points); all the tables' runs share the executor's workers, and go
+    through the result cache run.cache names. `more_work(slips)` is told of each round's
+    runs before they start (a progress bar's total grows by them)."""
     f, m, c = cfg.fit, cfg.model, cfg.cell
-    task = ResultCache.from_config(cfg.run).seeded(simulate_point, slips=f.slips,
-                                                   transient=m.transient, batches=m.batches)
     done: dict[float, dict[float, list[PointResult]]] = {h: {} for h in sorted(set(heights))}
+    per_h = {h: (slips or {}).get(h, f.slips) for h in done}
+    task = functools.partial(_table_run, cache=ResultCache.from_config(cfg.run), slips=per_h,
+                             transient=m.transient, batches=m.batches)
     pending = {h: np.linspace(*f.mu_rel_range, f.mu_rel_points) for h in done}
     tables: dict[float, ModelTable] = {}
     for round_ in range(REFINE_ROUNDS + 1):
@@ -168,7 +213,8 @@ def model_tables(cfg: Config, heights, executor: Executor,
             break
         runs = [run for plan in plans for run in plan.runs()]  # one pass over the workers
         if more_work is not None:
-            more_work(len(runs) * recorded_slips(f.slips, m.batches))
+            more_work(sum(recorded_slips(per_h[lat.fill_height], m.batches)
+                          for lat, _ in runs))
         results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=advance)
         start = 0
         for plan in plans:

@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 
 from granflow import plots
+from granflow.band import Lattice
 from granflow.band.cache import ResultCache
 from granflow.cell import roughness_eta
 from granflow.config import Config
@@ -27,9 +28,11 @@ from granflow.fit.mu_rel import (
     JointFit,
     ModelTable,
     MuRelFit,
+    data_error,
     fit_mu_rel,
     joint_mu_rel,
     model_tables,
+    table_slips,
 )
 from granflow.profiles import Profile, check_profile, read_profile
 from granflow.stages._outputs import inputs_count, provenance, publish
@@ -133,10 +136,21 @@ def load_items(specs: list[str], cfg: Config, n_params: int) -> list[Item]:
 
 def _tables(items: list[Item], cfg: Config, executor: Executor, ctx: RunContext
             ) -> dict[float, ModelTable]:
-    """One mu_rel table per distinct H; all their runs share the executor's workers."""
-    heights = {it.fill_height for it in items}
+    """One mu_rel table per distinct H, its slips per run sized by the most precise of
+    the profiles at that H (table_slips); all their runs share the executor's workers."""
+    slips = {}
+    for h in sorted({it.fill_height for it in items}):
+        lat = Lattice.of(cfg, h, cfg.model.mu_rel)  # the columns only: any mu_rel
+        errors = [data_error(it.profile.r, it.profile.omega_norm,
+                             DataNoise.of(it.profile, it.d_bulk), lat.r, lat.dr,
+                             cfg.zones.error_floor) for it in items if it.fill_height == h]
+        slips[h] = table_slips(errors, cfg)
+        log.info("fit: the mu_rel table at H = %g mm runs %d slips per run (the profiles' "
+                 "own error %.4f, fit.table_noise = %g)", h, slips[h], min(errors),
+                 cfg.fit.table_noise)
     bar = ctx.progress(None, "mu_rel table", "slips")  # the table tells its work (extend)
-    tables = model_tables(cfg, heights, executor, advance=bar.advance, more_work=bar.extend)
+    tables = model_tables(cfg, slips, executor, advance=bar.advance, more_work=bar.extend,
+                          slips=slips)
     bar.close()
     return tables
 
@@ -365,7 +379,8 @@ def _write(f, cfg: Config, results: list[Result], series: Series | None, seconds
         g.attrs["table_points"] = pack([r.table.mu_rel.size for r in results])
         g.attrs["table_step"] = f_cfg.mu_rel_step
         g.attrs["replicas"] = f_cfg.replicas
-        g.attrs["slips_per_run"] = results[0].table.slips
+        g.attrs["slips_per_run"] = pack([r.table.slips for r in results])
+        g.attrs["table_noise"] = f_cfg.table_noise
     else:
         for key in ("value", "ci_low", "ci_high"):
             g.attrs[key] = pack([float("nan")] * len(results))

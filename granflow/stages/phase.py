@@ -26,7 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from granflow import plots
-from granflow.band import Lattice, PointResult, simulate_to_precision, zones_from_routes
+from granflow.band import (
+    ERROR_PER_SLIP,
+    Lattice,
+    PointResult,
+    simulate_to_precision,
+    zones_from_routes,
+)
 from granflow.band.cache import ResultCache
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
@@ -52,8 +58,6 @@ POINTS_DIR = "phase_points"
 # seconds per slip, per lattice node and per neighbour, on one core of the reference machine
 # (15 000 slips/s at 21 x 40 nodes with 16 neighbours); used only to refuse huge sweeps
 SECONDS_PER_NODE_STEP = 5.3e-9
-# profile standard error of one slip's worth of band ends: SE ~ ERROR_PER_SLIP / sqrt(slips)
-ERROR_PER_SLIP = 1.35
 CLASSIFY_SECONDS = 0.1  # the Eq. 3 selection of one point's profile
 
 
