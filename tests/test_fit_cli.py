@@ -212,3 +212,23 @@ def test_bad_per_file_settings_are_refused(tmp_path, spec):
 def test_no_profile_is_bad_usage(tmp_path):
     result = invoke("-o", tmp_path, *NO_MU)
     assert result.exit_code == 2
+
+
+@pytest.mark.parametrize(("profile_slips", "table_noise", "sized"),
+                         [(300, 0.5, True), (300, 0.0, False), (200_000, 0.5, False)])
+def test_the_table_is_sized_by_the_profile_noise(tmp_path, profile_slips, table_noise, sized):
+    from granflow.band import Lattice, simulate_point
+
+    lat = Lattice(RI, RO, 40.0, 4.0, 0.7, 16)
+    p = simulate_point(lat, slips=profile_slips, transient=100, batches=20, seed=12)
+    csv = tmp_path / "p.csv"
+    pd.DataFrame({"r_mm": lat.r, "omega": OMEGA * p.omega_norm,
+                  "omega_err": OMEGA * p.omega_norm_err}).to_csv(csv, index=False)
+    result = invoke(f"{csv}@H=40", "-o", tmp_path / "out", "--set", "model.cell_size=4",
+                    "--set", "fit.slips=8000", "--set", "fit.mu_rel_points=6", "--set",
+                    f"fit.table_noise={table_noise}", "--set", "run.cache=off", "-q")
+    assert result.exit_code == 0, result.output
+    with h5py.File(tmp_path / "out" / "fit.h5") as f:
+        slips = f["mu_rel"].attrs["slips_per_run"]
+        assert f["profiles/000/mu_rel/table"].attrs["slips"] == slips
+    assert (slips < 8000) == sized and slips in (2000, 4000, 8000)
