@@ -149,7 +149,7 @@ def _tables(items: list[Item], cfg: Config, executor: Executor, ctx: RunContext
                  "own error %.4f, fit.table_noise = %g)", h, slips[h], min(errors),
                  cfg.fit.table_noise)
     bar = ctx.progress(None, "mu_rel table", "slips")  # the table tells its work (extend)
-    tables = model_tables(cfg, slips, executor, advance=bar.advance, more_work=bar.extend,
+    tables = model_tables(cfg, list(slips), executor, advance=bar.advance, more_work=bar.extend,
                           slips=slips)
     bar.close()
     return tables
