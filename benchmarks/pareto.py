@@ -158,8 +158,10 @@ def timed_fits(cfg, h, profiles, truths, slips=None):
 
 
 def sized_rows(quick: bool, h: float, ell: float, truths):
-    """Noisy profiles (1 500 slips: a recording ten times noisier than the default table)
-    fitted with the full table (fit.table_noise = 0) and with the one sized to them."""
+    """Noisy profiles (1 500 slips: a recording ten times noisier than the default table),
+    each fitted alone as a lab fits its recordings: with the full table (fit.table_noise =
+    0), and with the table fit.table_noise sizes to it (one table per size; the seconds
+    are those of every table the four fits needed)."""
     profiles = truth_profiles(h, ell, truths, 1500, seed=98)
     errors = [data_error(r, w, DataNoise(realisation=e), r, r[1] - r[0],
                          config.SCHEMA["zones"]["error_floor"].default)
@@ -168,14 +170,21 @@ def sized_rows(quick: bool, h: float, ell: float, truths):
     for noise in (0.0, config.SCHEMA["fit"]["table_noise"].default):
         cfg = config.load(None, (f"model.cell_size={ell}", f"fit.table_noise={noise}",
                                  "run.cache=off"))
-        slips = table_slips(errors, cfg)
-        seconds, table, errs, fits = timed_fits(cfg, h, profiles, truths, {h: slips})
-        label = (f"{table.mu_rel.size} × {slips // 1000}k"
-                 + (" (sized)" if noise else " (full)"))
-        rows.append({"label": label, "group": "noisy profiles (1 500 slips): table sized",
+        sizes = [table_slips([e], cfg) for e in errors]
+        seconds, fits, errs = 0.0, [None] * len(truths), [None] * len(truths)
+        for slips in sorted(set(sizes)):
+            own = [k for k, s in enumerate(sizes) if s == slips]
+            took, _, e, f = timed_fits(cfg, h, [profiles[k] for k in own],
+                                       [truths[k] for k in own], {h: slips})
+            seconds += took
+            for k, ek, fk in zip(own, e, f, strict=True):
+                errs[k], fits[k] = ek, fk
+        label = ("full, " if not noise else "sized, ") + "/".join(
+            f"{s // 1000}k" for s in sizes)
+        rows.append({"label": label, "group": "noisy profiles (1 500 slips), each alone",
                      "seconds": seconds, "error": max(errs), "errors": errs,
-                     "default": False, "table_noise": noise, "slips": slips,
-                     "profile_error": min(errors),
+                     "default": False, "table_noise": noise, "slips": sizes,
+                     "profile_errors": errors,
                      "fits": [{"truth": mu, "value": f.value, "ci_low": f.ci_low,
                                "ci_high": f.ci_high}
                               for f, mu in zip(fits, truths, strict=True)]})
