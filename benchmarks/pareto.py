@@ -45,6 +45,8 @@ from granflow.fit.mu_rel import (  # noqa: E402
     table_slips,
 )
 
+# the fit.table_noise the noisy rows size their tables with (off by default: docs/fit.md)
+SIZED_NOISE = 0.5
 # where the untimed reference runs are kept (run.cache's default place); every timed run
 # computes its points
 CACHE = ResultCache.from_config(config.load().run)
@@ -167,7 +169,7 @@ def sized_rows(quick: bool, h: float, ell: float, truths):
                          config.SCHEMA["zones"]["error_floor"].default)
               for r, w, e in profiles]
     rows = []
-    for noise in (0.0, config.SCHEMA["fit"]["table_noise"].default):
+    for noise in (0.0, SIZED_NOISE):
         cfg = config.load(None, (f"model.cell_size={ell}", f"fit.table_noise={noise}",
                                  "run.cache=off"))
         sizes = [table_slips([e], cfg) for e in errors]

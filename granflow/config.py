@@ -186,11 +186,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "batches give the band model's correlation along r)", low=1, high=32),
         "slips": Key("int", 20000, "1", "slips per replica and table point (at most: "
                      "see fit.table_noise)", low=100),
-        "table_noise": Key("float", 0.5, "1", "a table's runs take fit.slips, or half or a "
-                           "quarter of them where that keeps the pooled table's error "
-                           "(omega/Omega, its largest over r) within this share of the "
-                           "profiles' own (its 90th percentile over the columns, of the most "
-                           "precise profile at that H); 0: always fit.slips", low=0.0,
+        "table_noise": Key("float", 0.0, "1", "size the table by the data: its runs take "
+                           "half or a quarter of fit.slips where that keeps the pooled "
+                           "table's error (omega/Omega, its largest over r) within this "
+                           "share of the profiles' own (its 90th percentile over the "
+                           "columns, of the most precise profile at that H); 0 (default): "
+                           "always fit.slips (0.5 lowered coverage, docs/fit.md)", low=0.0,
                            high=10.0),
         "grain_sampling": Key("float", 0.08, "1", "a measured (PIV) profile's error from "
                               "where its grains sit: this times d_bulk times |d omega/dr| "

@@ -76,13 +76,14 @@ def own_error(p):
 
 
 def test_a_table_is_sized_by_the_most_precise_profile_and_never_beyond_fit_slips():
-    cfg = config.load(None, ("fit.slips=20000", "fit.replicas=4"))
+    cfg = config.load(None, ("fit.slips=20000", "fit.replicas=4", "fit.table_noise=0.5"))
     # the pooled table's largest error 1.35 / sqrt(4 * slips) against half the profile's
     assert table_slips([0.02], cfg) == 5000  # needs 4556
     assert table_slips([0.014], cfg) == 10000  # needs 9298
     assert table_slips([0.02, 0.009], cfg) == 20000  # the precise one decides
     assert table_slips([0.001], cfg) == 20000  # more would be needed: capped
     assert table_slips([0.05], cfg.updated({"fit.table_noise": 0.0})) == 20000
+    assert table_slips([0.05], config.load()) == config.load().fit.slips  # off by default
 
 
 def test_the_profile_error_is_its_noisiest_columns():
@@ -99,7 +100,7 @@ def test_a_sized_table_is_as_precise_as_it_promises():
     h, mu = 40.0, 0.6
     lat = Lattice(57.0, 99.0, h, 2.0, mu, 16)
     data = runs([(lat, 41)], 1500)[0]
-    cfg = config.load(None, ("fit.slips=20000", "fit.replicas=4"))
+    cfg = config.load(None, ("fit.slips=20000", "fit.replicas=4", "fit.table_noise=0.5"))
     slips = table_slips([own_error(data)], cfg)
     assert slips < 20000
     replicas = runs([(lat, cfg.model.seed + q) for q in range(4)], slips)
@@ -110,12 +111,13 @@ def test_a_sized_table_is_as_precise_as_it_promises():
 @pytest.mark.slow
 def test_noisy_profiles_with_the_table_sized_to_them_keep_their_coverage():
     """1 000-slip profiles, each fitted alone as `granflow fit` would: with the table the
-    rule sizes to it (a half or a quarter of fit.slips for most); their intervals must
-    hold the truth as often as they claim."""
+    rule sizes to it at fit.table_noise = 0.5 (a half or a quarter of fit.slips for most);
+    their intervals must hold the truth as often as they claim. (They do, within this
+    band, at 29 and 43 of 48 where the full table gives 34 and 46: docs/fit.md.)"""
     rng = np.random.default_rng(6)
     n = 48
     cfg = config.load(None, (f"model.cell_size={CELL}", f"fit.slips={4 * SLIPS}",
-                             "model.transient=200"))
+                             "model.transient=200", "fit.table_noise=0.5"))
     hits68 = hits95 = smaller = 0
     for h in (40.0, 80.0):
         mus = rng.uniform(0.4, 1.1, n // 2)
