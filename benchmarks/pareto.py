@@ -10,8 +10,8 @@
 - mu_rel fit at H = 80 mm: the largest relative error over four band-model profiles with
   known mu_rel (0.4, 0.5, 0.8, 1.1; 100 000 slips, their own stream) over table points,
   their refinement (fit.mu_rel_step; 0: the uniform grid) and slips per table run; and
-  four noisy profiles (1 500 slips) fitted with the full table and with the table
-  fit.table_noise sizes to their errors (the choice granflow fit makes).
+  four noisy profiles (1 500 slips), each fitted with the full table and with the table
+  fit.table_noise = 0.5 sizes to its errors (not in the quick version).
 
 Each chart: error against seconds, the target as a line, the default as a red star.
 Writes pareto_{piv,band,mu_rel}.png and pareto.json into benchmarks/results (or --out).
@@ -223,7 +223,8 @@ def mu_rows(quick: bool):
                      "error": max(errs), "errors": errs, "default": is_default})
         print(f"mu_rel table {label}: {seconds:.1f} s, errors "
               + ", ".join(f"{100 * x:.2f} %" for x in errs), flush=True)
-    return rows + sized_rows(quick, h, ell, truths)
+    # the noisy rows cost two more tables: make all's quick chart goes without them
+    return rows + ([] if quick else sized_rows(quick, h, ell, truths))
 
 
 def main() -> None:
