@@ -4,48 +4,95 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# make all runs the chain's independent stages side by side, this many at a time
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
-.PHONY: all paper install test lint bench clean
+.PHONY: all chain paper install test lint bench clean FORCE
 
 # the measured series of make all, mu_rel:H:d_wall:truth of each recording (the truth is
-# the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from); the
-# recordings are rendered and measured two at a time (synth runs on one core)
+# the band-model profile in runs/TRUTH/simulate.h5 the recording is rendered from)
 SERIES := 0.45:20:2:truth 0.45:35:2:truth 0.45:50:2:truth 0.45:65:2:truth \
 	0.45:80:2:truth 0.35:80:1:truth-materials 0.6:80:3:truth-materials \
 	0.95:20:5:truth-bulk 0.95:35:5:truth-bulk 0.95:50:5:truth-bulk 0.95:65:5:truth-bulk \
 	0.95:80:5:truth-bulk
 PHASE_CONFIG ?= configs/phase-quick.toml
+QUICK_BENCHES := pareto piv_stability fit_stability
+
+# every result depends on the code that made it: a change of granflow reruns the chain
+# (band-model points come back from the result cache where the model did not change)
+CODE := $(STAMP) $(shell find granflow -name '*.py')
+GRANFLOW := $(BIN)/granflow
+
+field = $(word $(2),$(subst :, ,$(1)))
+name = mu$(call field,$(1),1)_H$(call field,$(1),2)
+SERIES_PIV := $(foreach s,$(SERIES),runs/piv/$(call name,$(s))/piv.h5)
+SERIES_SPECS := $(foreach s,$(SERIES),runs/piv/$(call name,$(s))/piv.h5@H=$(call \
+	field,$(s),2),d_wall=$(call field,$(s),3))
+FIGURES := runs/phase/phase.h5 runs/piv-synth/piv.h5 runs/piv-sample/piv.h5 \
+	runs/simulate/simulate.h5 runs/dynamics/dynamics.h5 \
+	$(foreach b,$(QUICK_BENCHES),runs/bench-quick/$(b).json)
 
 all: $(STAMP)
-	$(BIN)/granflow synth -c configs/synth-default.toml -o runs/synth
-	$(BIN)/granflow piv runs/synth/frames.h5 -o runs/piv-synth
-	$(BIN)/granflow piv data-samples/cell-sample.mkv -c configs/sample-recording.toml \
-		-o runs/piv-sample
-	$(BIN)/granflow simulate -c configs/truth-series.toml -o runs/truth
-	$(BIN)/granflow simulate -c configs/truth-materials.toml -o runs/truth-materials
-	$(BIN)/granflow simulate -c configs/truth-bulk.toml -o runs/truth-bulk
-	printf '%s\n' $(SERIES) | xargs -P 2 -I SPEC bash -c 'set -e; \
-		IFS=: read mu h dw truth <<< SPEC; name=mu$${mu}_H$${h}; \
-		$(BIN)/granflow synth -c configs/series-scene.toml -q --set model.mu_rel=$$mu \
-			--set cell.fill_height=$$h --set synth.profile=runs/$$truth/simulate.h5 \
-			-o runs/scenes/$$name; \
-		$(BIN)/granflow piv runs/scenes/$$name/frames.h5 -q -o runs/piv/$$name'
-	set -e; specs=""; for s in $(SERIES); do \
-		IFS=: read mu h dw truth <<< "$$s"; \
-		specs="$$specs runs/piv/mu$${mu}_H$${h}/piv.h5@H=$$h,d_wall=$$dw"; \
-	done; $(BIN)/granflow fit $$specs -o runs/fit
-	$(BIN)/granflow simulate -c configs/simulate-sweep.toml -o runs/simulate
-	$(BIN)/granflow phase-diagram -c $(PHASE_CONFIG) --fit runs/fit/fit.h5 -o runs/phase
-	$(BIN)/granflow dynamics -c configs/dynamics-quick.toml -o runs/dynamics
-	for b in pareto piv_stability fit_stability; do \
-		$(BIN)/python benchmarks/$$b.py --quick --out runs/bench-quick || exit 1; done
-	$(BIN)/granflow report runs -o runs/report
+	$(MAKE) --no-print-directory -j$(JOBS) chain
+
+chain: runs/report/index.html
+
+runs/report/index.html: $(FIGURES)
+	$(GRANFLOW) report runs -o runs/report
+
+runs/synth/frames.h5: configs/synth-default.toml $(CODE)
+	$(GRANFLOW) synth -c $< -o runs/synth
+
+runs/piv-synth/piv.h5: runs/synth/frames.h5
+	$(GRANFLOW) piv $< -o runs/piv-synth
+
+runs/piv-sample/piv.h5: data-samples/cell-sample.mkv configs/sample-recording.toml $(CODE)
+	$(GRANFLOW) piv $< -c configs/sample-recording.toml -o runs/piv-sample
+
+# the band-model runs, run directory:config: the series' truths and the sweep
+SIMULATIONS := truth:truth-series truth-materials:truth-materials truth-bulk:truth-bulk \
+	simulate:simulate-sweep
+define simulation
+runs/$(call field,$(1),1)/simulate.h5: configs/$(call field,$(1),2).toml $(CODE)
+	$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml -o runs/$(call field,$(1),1)
+endef
+$(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
+
+# one recording of the series: rendered from its truth, then measured
+define recording
+runs/piv/$(call name,$(1))/piv.h5: runs/$(call field,$(1),4)/simulate.h5 \
+		configs/series-scene.toml $(CODE)
+	$(GRANFLOW) synth -c configs/series-scene.toml -q \
+		--set model.mu_rel=$(call field,$(1),1) --set cell.fill_height=$(call field,$(1),2) \
+		--set synth.profile=runs/$(call field,$(1),4)/simulate.h5 \
+		-o runs/scenes/$(call name,$(1))
+	$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q -o runs/piv/$(call name,$(1))
+endef
+$(foreach s,$(SERIES),$(eval $(call recording,$(s))))
+
+runs/fit/fit.h5: $(SERIES_PIV)
+	$(GRANFLOW) fit $(SERIES_SPECS) -o runs/fit
+
+# which config the phase diagram was made with (make paper swaps it), rewritten only
+# when it changes
+runs/.phase-config: FORCE
+	@mkdir -p runs; [[ "$$(cat $@ 2>/dev/null)" == '$(PHASE_CONFIG)' ]] || \
+		echo '$(PHASE_CONFIG)' > $@
+
+runs/phase/phase.h5: $(PHASE_CONFIG) runs/.phase-config runs/fit/fit.h5
+	$(GRANFLOW) phase-diagram -c $< --fit runs/fit/fit.h5 -o runs/phase
+
+runs/dynamics/dynamics.h5: configs/dynamics-quick.toml $(CODE)
+	$(GRANFLOW) dynamics -c $< -o runs/dynamics
+
+runs/bench-quick/%.json: benchmarks/%.py $(wildcard benchmarks/*.py) $(CODE)
+	$(BIN)/python $< --quick --out runs/bench-quick
 
 # the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts
 paper: $(STAMP)
 	$(MAKE) all PHASE_CONFIG=configs/paper.toml
 	$(MAKE) bench
-	$(BIN)/granflow report runs -o runs/report
+	$(GRANFLOW) report runs -o runs/report
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -57,7 +104,7 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(JOBS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -224,6 +224,19 @@ def _check_workers(client, address: str, timeout: float) -> None:
 
 
 @contextlib.contextmanager
+def _quiet_teardown() -> Iterator[None]:
+    """A run that stops on an exception (Ctrl-C, a lost scheduler) closes its client with
+    calls still in flight, which tornado and distributed log as tracebacks: the exception
+    itself is the message, so their logs are silenced for the teardown."""
+    try:
+        yield
+    except BaseException:
+        for name in ("tornado", "distributed"):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        raise
+
+
+@contextlib.contextmanager
 def open_executor(run_cfg) -> Iterator[Executor]:
     """The executor run.scheduler selects (`run_cfg`: a Config's [run] section), open for the
     duration of the block."""
@@ -244,11 +257,11 @@ def open_executor(run_cfg) -> Iterator[Executor]:
                           host="127.0.0.1", dashboard_address=None,
                           scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                           silence_logs=logging.ERROR) as cluster, \
-                _connect(cluster.scheduler_address, timeout) as client:
+                _connect(cluster.scheduler_address, timeout) as client, _quiet_teardown():
             _check_workers(client, cluster.scheduler_address, timeout)
             yield DaskExecutor(client, "local", cluster.scheduler_address, threads)
         return
-    with _connect(scheduler, timeout) as client:
+    with _connect(scheduler, timeout) as client, _quiet_teardown():
         _check_workers(client, scheduler, timeout)
         log.info("running on the Dask scheduler at %s (%d worker threads)", scheduler,
                  sum(client.nthreads().values()))
