@@ -1,4 +1,4 @@
-"""Numba kernels of the PIV. Private: used by granflow.piv.correlation.
+"""Numba kernels of the PIV. Private: used by granflow.piv.correlation and .polar.
 
 Rows of the unwrapped frame are sorted by ring (ring k owns rows ring_start[k] to
 ring_start[k + 1] - 1). The kernels are serial on purpose: numba's parallel threads keep
@@ -36,3 +36,30 @@ def accumulate_power(power, mean, now, ring_start):
             for m in range(n_m):
                 v = now[row, m]
                 power[k, m] += v.real * v.real + v.imag * v.imag
+
+
+@njit(cache=True, nogil=True)
+def block_mean(frame, scale, out):
+    """out[i, j] = mean of frame[scale * i : scale * (i + 1), scale * j : scale * (j + 1)]
+    (the frame's last rows and columns beyond a whole block are left out), as float32.
+
+    What cv2.resize(INTER_AREA) does at an integer factor, but from any grey dtype directly
+    (no float copy of the whole frame first) and without its general path, which OpenCV
+    takes wherever the frame is not a whole number of blocks (2830 = 3 * 943 + 1), and
+    which both costs 3x and stretches the working frame by that remainder.
+    """
+    ny, nx = out.shape
+    width = nx * scale
+    rows = np.zeros(width, np.float32)  # exact for 8- and 16-bit frames (sums < 2^24)
+    inv = np.float32(1.0 / (scale * scale))
+    for i in range(ny):
+        rows[:] = 0.0
+        for di in range(scale):
+            src = frame[scale * i + di]
+            for j in range(width):
+                rows[j] += src[j]
+        for j in range(nx):
+            total = np.float32(0.0)
+            for dj in range(scale):
+                total += rows[scale * j + dj]
+            out[i, j] = total * inv

@@ -82,7 +82,9 @@ class AxisFit:
 def mean_frame(frames: Iterable[np.ndarray], n: int) -> np.ndarray:
     total, k = None, 0
     for frame in frames:
-        total = frame.astype(np.float64) if total is None else total + frame
+        if total is None:
+            total = np.zeros(frame.shape, np.float64)
+        np.add(total, frame, out=total)  # in place: a new 2830^2 sum per frame cost 30 ms
         k += 1
         if k >= n:
             break
@@ -112,16 +114,16 @@ def _edge_points(img: np.ndarray, cx: float, cy: float, r_expect: float):
                      borderValue=np.nan)
     grad = np.abs(np.gradient(prof, axis=1))
     ok = np.all(np.isfinite(prof), axis=1)
-    xs, ys = [], []
-    for i in np.flatnonzero(ok):
-        j = int(np.argmax(grad[i, 1:-1])) + 1
-        g0, g1, g2 = grad[i, j - 1:j + 2]
-        denom = g0 - 2 * g1 + g2
-        frac = 0.5 * (g0 - g2) / denom if denom < 0 else 0.0
-        r = radii[j] + 0.25 * frac
-        xs.append(cx + r * math.cos(theta[i]))
-        ys.append(cy - r * math.sin(theta[i]))
-    return np.array(xs), np.array(ys)
+    grad, theta = grad[ok], theta[ok]
+    # each ray's strongest edge, to sub-sample precision by a parabola through its neighbours
+    j = np.argmax(grad[:, 1:-1], axis=1) + 1
+    ray = np.arange(j.size)
+    g0, g1, g2 = grad[ray, j - 1], grad[ray, j], grad[ray, j + 1]
+    denom = g0 - 2 * g1 + g2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(denom < 0, 0.5 * (g0 - g2) / denom, 0.0)
+    r = radii[j] + 0.25 * frac
+    return cx + r * np.cos(theta), cy - r * np.sin(theta)
 
 
 def _robust_circle(x, y):
@@ -168,13 +170,14 @@ def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
 
 
 def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
-              start: tuple[float, float] | None = None) -> AxisFit:
+              start: tuple[float, float] | None = None,
+              smooth: np.ndarray | None = None) -> AxisFit:
     """The axis and both wall radii, in pixels, from the mean frame; the search starts at
-    `start` if given, else at a Hough circle."""
-    import cv2
-
+    `start` if given, else at a Hough circle. `smooth`: the mean frame smoothed as here,
+    if the caller has it (a search over scales needs it once, not per scale)."""
     cx, cy = start if start is not None else _hough_start(mean, r_outer_px)
-    smooth = cv2.GaussianBlur(mean, (0, 0), 1.0)
+    if smooth is None:
+        smooth = _smoothed(mean)
     fits: dict[str, tuple] = {}
     for _ in range(2):  # a second pass from the refined centre
         fits = {}
@@ -204,6 +207,12 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         AXIS_SYSTEMATIC_PX)
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
                    inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle)
+
+
+def _smoothed(mean: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.GaussianBlur(mean, (0, 0), 1.0)
 
 
 def _ellipse(walls: list[np.ndarray]) -> tuple[float, float]:
@@ -350,12 +359,13 @@ def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: floa
     such a pair is taken for the cell; failing that, one wall at `mm_per_px`."""
     ratio = r_inner / r_outer
     reach = math.hypot(*mean.shape)
+    smooth = _smoothed(mean)
 
     def attempt(scale: float, centre=start) -> AxisFit | None:
         if r_inner / scale > reach or r_outer / scale < 8:  # the cell cannot be in view
             return None
         try:
-            return find_axis(mean, r_inner / scale, r_outer / scale, centre)
+            return find_axis(mean, r_inner / scale, r_outer / scale, centre, smooth)
         except InputError:
             return None
 

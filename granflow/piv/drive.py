@@ -52,9 +52,11 @@ class DriveCheck:
         self.acc = CorrelationAccumulator(self.sampler, self.lags, self.frames, 4, 0, 1)
         self.piv = piv
 
-    def add(self, k: int, frame: np.ndarray) -> None:
-        if k < self.frames:
-            self.acc.add(frame)
+    def add_spectrum(self, spec: np.ndarray) -> None:
+        """The next of the first `frames` frames, as its spectrum: self.sampler's, which has
+        the stage sampler's working scale and prefilter (the same calibration, bead size
+        and [piv] settings), so the frame reduced once serves both."""
+        self.acc.add_spectrum(spec)
 
     def reading(self, fps: float, sign: float, drive: float) -> DriveReading | None:
         p = self.piv

@@ -1,6 +1,7 @@
 """Unwrapping frames around the cell's axis into (r, theta), with OpenCV's remap.
 
-The recording is first reduced by an integer factor (cv2.INTER_AREA) to about
+The recording is first reduced by an integer factor (the mean of each block of factor x
+factor pixels; the frame's last rows and columns beyond a whole block are left out) to about
 `samples_per_grain` pixels per bead, never enlarged: finer sampling adds cost, not
 information. A Gaussian of `prefilter` working pixels then makes the image smooth enough
 for bilinear sampling: without it the interpolation error, fixed to the pixel grid, pulls
@@ -28,6 +29,7 @@ import numpy as np
 from scipy import fft as sfft
 
 from granflow.errors import InputError
+from granflow.piv import _kernels
 
 # the window's fall at the ends of a visible arc, in beads: over 2 beads a rigid rotation
 # read over part of the circle came out 0.5-0.7 % slow, over 8 within 0.06 % (with the
@@ -163,7 +165,7 @@ class PolarSampler:
         valid = ((map_x >= edge) & (map_x <= nx - 1 - edge)
                  & (map_y >= edge) & (map_y <= ny - 1 - edge))
         if hidden is not None:
-            small = cv2.resize(hidden.astype(np.float32), (nx, ny), interpolation=cv2.INTER_AREA)
+            small = self.reduced(hidden.astype(np.uint8))
             # a bead's reach around anything hidden is hidden too
             reach = max(1, int(math.ceil(0.5 * d_bulk / self.mm_per_px_work + edge)))
             blocked = cv2.dilate((small > 0).astype(np.uint8),
@@ -202,19 +204,34 @@ class PolarSampler:
     def n_rows(self) -> int:
         return self.row_r.size
 
-    def unwrap(self, frame: np.ndarray) -> np.ndarray:
-        """(n_rows, n_theta) float32 samples of one frame (any grey dtype)."""
+    def reduced(self, frame: np.ndarray) -> np.ndarray:
+        """The frame at the working scale, float32 (any grey dtype in)."""
+        if self.scale == 1:
+            return frame.astype(np.float32, copy=False)
+        out = np.empty(self.work_shape, np.float32)
+        _kernels.block_mean(frame, self.scale, out)
+        return out
+
+    def working(self, frame: np.ndarray) -> np.ndarray:
+        """The frame reduced to the working scale and prefiltered, float32: what `remap`
+        samples; samplers of one calibration, scale and prefilter can share it."""
         import cv2
 
         if self.scale > 1:
-            frame = cv2.resize(frame.astype(np.float32, copy=False),
-                               (self.work_shape[1], self.work_shape[0]),
-                               interpolation=cv2.INTER_AREA)
+            frame = self.reduced(frame)
         if self.kernel is not None:  # reads 8- or 16-bit frames directly, writes float32
-            frame = cv2.sepFilter2D(frame, cv2.CV_32F, self.kernel, self.kernel)
-        else:
-            frame = frame.astype(np.float32, copy=False)
-        return cv2.remap(frame, self.map1, self.map2, cv2.INTER_LINEAR)
+            return cv2.sepFilter2D(frame, cv2.CV_32F, self.kernel, self.kernel)
+        return frame.astype(np.float32, copy=False)
+
+    def remap(self, working: np.ndarray) -> np.ndarray:
+        """(n_rows, n_theta) float32 samples of a working frame (`working`)."""
+        import cv2
+
+        return cv2.remap(working, self.map1, self.map2, cv2.INTER_LINEAR)
+
+    def unwrap(self, frame: np.ndarray) -> np.ndarray:
+        """(n_rows, n_theta) float32 samples of one frame (any grey dtype)."""
+        return self.remap(self.working(frame))
 
     def spectrum(self, frame: np.ndarray, workers: int) -> np.ndarray:
         """The angular spectrum of every row, modes 0..n_modes-1, complex64: of the row's
@@ -222,6 +239,10 @@ class PolarSampler:
         background where one is set; mode 0 carries the row's mean intensity (times
         n_theta) in every case."""
         return self.rows_spectrum(self.unwrap(frame), workers, self.background)
+
+    def working_spectrum(self, working: np.ndarray, workers: int) -> np.ndarray:
+        """`spectrum` of a frame already reduced and prefiltered (`working`)."""
+        return self.rows_spectrum(self.remap(working), workers, self.background)
 
     def rows_spectrum(self, rows: np.ndarray, workers: int,
                       background: np.ndarray | None = None) -> np.ndarray:

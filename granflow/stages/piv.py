@@ -330,14 +330,19 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
         except InputError as exc:  # the top is not in view
             log.info("piv: no drive check (%s)", exc)
 
-    def frames():
-        for k, frame in enumerate(itertools.islice(iter(source), n_frames)):
-            if drive is not None:
-                drive.add(k, frame)
-            yield frame
+    drive_frames = 0 if drive is None else drive.frames
+
+    def spectra(k: int, frame: np.ndarray):
+        """The frame's spectrum, and that of the inner cylinder's top over the first
+        drive_frames frames: one reduction and prefilter for both."""
+        work = sampler.working(frame)
+        top = drive.sampler.working_spectrum(work, 1) if k < drive_frames else None
+        return sampler.working_spectrum(work, 1), top
 
     bar = ctx.progress(n_frames, "piv", "frames")
-    for spec in _spectra(frames(), sampler, n_frames, threads):
+    for spec, top in _in_order(spectra, itertools.islice(iter(source), n_frames), threads):
+        if top is not None:
+            drive.add_spectrum(top)
         acc.add_spectrum(spec)
         bar.advance()
     bar.close()
@@ -494,25 +499,26 @@ def _spread(source, n_frames: int | None, count: int) -> list[np.ndarray]:
     return picked
 
 
-def _spectra(source, sampler: PolarSampler, n_frames: int | None, threads: int):
-    """The frames' angular spectra, in order. With more than one thread, frames ahead are
-    unwrapped and transformed on `threads` workers (OpenCV kept single-threaded inside each,
-    which measured faster than sharing its pool) while the caller accumulates; the
-    accumulation stays in frame order, so the result does not depend on the thread count."""
+def _in_order(work, frames, threads: int):
+    """work(k, frame) for each frame, yielded in frame order. With more than one thread,
+    frames ahead are done on `threads` workers (OpenCV kept single-threaded inside each,
+    which measured faster than sharing its pool; OpenCV, numba and scipy's FFT release
+    the GIL) while the caller reads the next frames and accumulates; the accumulation stays
+    in frame order and each frame's work is the same, so the result does not depend on the
+    thread count."""
     import cv2
 
-    frames = itertools.islice(iter(source), n_frames)
     if threads <= 1:
-        for frame in frames:
-            yield sampler.spectrum(frame, 1)
+        for k, frame in enumerate(frames):
+            yield work(k, frame)
         return
     cv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             pending: collections.deque = collections.deque()
-            for frame in frames:
-                pending.append(pool.submit(sampler.spectrum, frame, 1))
+            for k, frame in enumerate(frames):
+                pending.append(pool.submit(work, k, frame))
                 if len(pending) > 2 * threads:  # a bounded look-ahead keeps memory flat
                     yield pending.popleft().result()
             while pending:

@@ -1,0 +1,35 @@
+"""Time the shipped `granflow piv` measurement (granflow.stages.piv.measure) of one recording
+and print the result as JSON: run by bench_piv.py in a subprocess, with this tree's granflow or
+(PYTHONPATH first) another version's, so that both are measured alike in one run.
+
+    python piv_timed.py FRAMES.h5 MM_PER_PX CX CY THREADS [MAX_FRAMES]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+
+def main(argv: list[str]) -> None:
+    import granflow
+    from granflow import config
+    from granflow.context import RunContext
+    from granflow.stages import piv as piv_stage
+
+    path, mm, cx, cy, threads = argv[:5]
+    max_frames = int(argv[5]) if len(argv) > 5 else 0
+    cfg = config.load(None, (f"camera.mm_per_px={mm}", f"camera.center_px=[{cx},{cy}]",
+                             f"run.threads={threads}", f"piv.max_frames={max_frames}"))
+    ctx = RunContext(command_line="piv_timed", show_progress=False)
+    t = time.perf_counter()
+    m = piv_stage.measure(cfg, path, ctx, int(threads))
+    seconds = time.perf_counter() - t
+    print(json.dumps({"seconds": seconds, "frames": m.frames, "omega": m.omega.tolist(),
+                      "ring_edges": m.sampler.ring_edges.tolist(),
+                      "working_scale": m.sampler.scale, "granflow": granflow.__file__}))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
