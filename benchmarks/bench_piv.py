@@ -8,6 +8,12 @@
    The fixed cost of a recording (calibration from the walls, the drive check of the
    first DRIVE_FRAMES frames, estimation) is told apart from the cost per further frame by
    measuring two lengths (100 and 200 frames at 1 Mpx, 80 and 120 at 2830^2).
+   The paper's case whole: a 600-frame 2830 x 2830 recording (rendered once into a
+   temporary HDF5 file, uint8, chunked per frame), frames/s over the whole recording, fixed
+   cost included; this tree against `main` (a temporary git worktree of it), each run in
+   a subprocess (piv_timed.py) alternately, fastest of two; also the 1 Mpx recording of 200
+   frames. Wall and CPU seconds: the machine is shared, and its other load shows in wall
+   time only.
 2. Memory: peak RSS growth from 100 to 1000 frames (it must stay flat).
 3. OpenPIV (extended_search_area_piv, 32 px windows, 50 % overlap, lag 4, vectors averaged
    over all pairs, then binned into the same rings) against granflow on the same frames:
@@ -17,9 +23,13 @@ Results: benchmarks/results/piv.json.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -38,6 +48,8 @@ from granflow.synthetic.truth import ring_truth
 
 OMEGA = 0.15
 QUIET = RunContext(command_line="bench_piv", show_progress=False)
+REPO = Path(__file__).resolve().parents[1]
+TIMED = Path(__file__).resolve().parent / "piv_timed.py"
 
 
 def scene_frames(mm_per_px: float, n: int, size_px: int = 0):
@@ -145,6 +157,87 @@ def throughput(cfg, scene, frames, short: int) -> dict:
             "ring_edges": sampler.ring_edges}
 
 
+def render_recording(path: Path, mm_per_px: float, n: int, size_px: int = 0):
+    """Render `n` frames into an HDF5 recording (uint8, chunked per frame) one at a time;
+    returns (cfg, scene)."""
+    cfg = config.load(None, (f"camera.mm_per_px={mm_per_px}", f"synth.size_px={size_px}"))
+    scene = build_scene(cfg)
+    renderer = Renderer(scene, cfg)
+    first = renderer.frame(0)
+    with h5py.File(path, "w") as f:
+        ds = f.create_dataset("frames", (n,) + first.shape, np.uint8, chunks=(1,) + first.shape)
+        ds.attrs["fps"] = scene.fps
+        ds[0] = first
+        for k in range(1, n):
+            ds[k] = renderer.frame(k)
+    return cfg, scene
+
+
+@contextlib.contextmanager
+def main_tree():
+    """A temporary git worktree of `main` (None where there is none to make)."""
+    with tempfile.TemporaryDirectory(prefix="granflow-main-") as tmp:
+        tree = Path(tmp) / "main"
+        made = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach",
+                               str(tree), "main"], capture_output=True, text=True)
+        if made.returncode:
+            print(f"no worktree of main ({made.stderr.strip()}): no baseline", flush=True)
+            yield None
+            return
+        try:
+            yield tree
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
+                            str(tree)], capture_output=True)
+
+
+def timed_stage(tree: Path | None, path: Path, scene, threads=2, max_frames=0) -> dict:
+    """The shipped measurement of a recording in a subprocess: with this tree's granflow
+    (tree None) or with the one in `tree` (first on PYTHONPATH)."""
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree)] + env.get("PYTHONPATH", "").split(
+            os.pathsep)).rstrip(os.pathsep)
+    cx, cy = scene.centre
+    args = [sys.executable, str(TIMED), str(path), str(scene.mm_per_px), str(float(cx)),
+            str(float(cy)), str(threads), str(max_frames)]
+    out = subprocess.run(args, env=env, cwd=tempfile.gettempdir(), capture_output=True,
+                         text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    expected = (tree or REPO).resolve()
+    if not Path(r["granflow"]).resolve().is_relative_to(expected):
+        raise RuntimeError(f"measured {r['granflow']}, not the granflow of {expected}")
+    return r
+
+
+def against_main(path: Path, scene, tree: Path | None, repeats: int = 2) -> dict:
+    """This tree and `main` on the same recording, alternately, fastest of `repeats`
+    (after a short run of each that compiles or loads its kernels' cache)."""
+    versions = {"this": None} if tree is None else {"main": tree, "this": None}
+    for where in versions.values():
+        timed_stage(where, path, scene, max_frames=10)
+    best: dict = {}
+    for _ in range(repeats):
+        for name, where in versions.items():
+            r = timed_stage(where, path, scene)
+            if name not in best or r["seconds"] < best[name]["seconds"]:
+                best[name] = r
+    out = {}
+    for name, r in best.items():
+        err, flagged = rms_against_truth(scene, np.array(r["ring_edges"]), np.array(r["omega"]))
+        out[name] = {"frames": r["frames"], "seconds": r["seconds"],
+                     "cpu_seconds": r["cpu_seconds"],
+                     "frames_per_s": r["frames"] / r["seconds"], "rms": err,
+                     "flagged": flagged, "working_scale": r["working_scale"]}
+        print(f"  {name:4s}: {r['frames']} frames in {r['seconds']:.2f} s "
+              f"({r['frames'] / r['seconds']:.1f} frames/s overall, {r['cpu_seconds']:.1f} "
+              f"CPU s), RMS {err:.4f}", flush=True)
+    if "main" in out:
+        out["speedup"] = out["main"]["seconds"] / out["this"]["seconds"]
+        print(f"  {out['speedup']:.2f} x main's speed", flush=True)
+    return out
+
+
 def report(name: str, r: dict) -> None:
     print(f"granflow {name}: {r['frames']} frames in {r['seconds']:.2f} s "
           f"({r['frames_per_s']:.0f} frames/s, {r['pairs_per_s']:.0f} pairs/s); "
@@ -173,8 +266,19 @@ def main():
     results["memory"] = memory_flat(cfg, scene, frames)
     print("peak RSS (MB) after 100 / 1000 frames: {peak_rss_mb_after_100:.0f} / "
           "{peak_rss_mb_after_1000:.0f}".format(**results["memory"]))
-    del frames
-    cfg, scene, frames = scene_frames(0.07, 120, size_px=2830)
+    with tempfile.TemporaryDirectory(prefix="granflow-bench-") as tmp, main_tree() as tree:
+        small = Path(tmp) / "frames_1Mpx.h5"
+        with h5py.File(small, "w") as f:
+            f.create_dataset("frames", data=np.asarray(frames)).attrs["fps"] = scene.fps
+        del frames
+        print("1 Mpx, 200 frames, this tree against main:", flush=True)
+        results["1Mpx_vs_main"] = against_main(small, scene, tree)
+        big = Path(tmp) / "frames_2830px.h5"
+        cfg, scene = render_recording(big, 0.07, 600, size_px=2830)
+        print("2830^2, 600 frames, this tree against main:", flush=True)
+        results["2830px_600_vs_main"] = against_main(big, scene, tree)
+        with h5py.File(big, "r") as f:
+            frames = list(f["frames"][:120])
     results["2830px"] = throughput(cfg, scene, frames, 80)
     results["2830px"].pop("ring_edges")
     report("2830^2", results["2830px"])

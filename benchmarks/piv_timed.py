@@ -8,6 +8,7 @@ and print the result as JSON: run by bench_piv.py in a subprocess, with this tre
 from __future__ import annotations
 
 import json
+import resource
 import sys
 import time
 
@@ -23,10 +24,14 @@ def main(argv: list[str]) -> None:
     cfg = config.load(None, (f"camera.mm_per_px={mm}", f"camera.center_px=[{cx},{cy}]",
                              f"run.threads={threads}", f"piv.max_frames={max_frames}"))
     ctx = RunContext(command_line="piv_timed", show_progress=False)
+    usage = resource.getrusage(resource.RUSAGE_SELF)
     t = time.perf_counter()
     m = piv_stage.measure(cfg, path, ctx, int(threads))
     seconds = time.perf_counter() - t
-    print(json.dumps({"seconds": seconds, "frames": m.frames, "omega": m.omega.tolist(),
+    done = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = done.ru_utime + done.ru_stime - usage.ru_utime - usage.ru_stime
+    print(json.dumps({"seconds": seconds, "cpu_seconds": cpu, "frames": m.frames,
+                      "omega": m.omega.tolist(),
                       "ring_edges": m.sampler.ring_edges.tolist(),
                       "working_scale": m.sampler.scale, "granflow": granflow.__file__}))
 

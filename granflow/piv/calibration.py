@@ -102,14 +102,30 @@ def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return cx, cy, math.sqrt(max(c2 + cx * cx + cy * cy, 0.0))
 
 
+def _ray_maps(cx: float, cy: float, radii: np.ndarray, theta: np.ndarray, chunk: int = 32):
+    """float32 (x, y) of each radius along each ray (theta counter-clockwise as displayed),
+    computed in float64 a few rays at a time: at 2830^2 px whole (rays, radii) temporaries
+    of 100 MB made the maps cost 10x the remap that reads them."""
+    mx = np.empty((theta.size, radii.size), np.float32)
+    my = np.empty_like(mx)
+    cos, sin = np.cos(theta), np.sin(theta)
+    step = np.empty((chunk, radii.size))
+    for i in range(0, theta.size, chunk):
+        part = step[:cos[i:i + chunk].size]
+        np.multiply(radii[None, :], cos[i:i + chunk, None], out=part)
+        mx[i:i + chunk] = np.add(cx, part, out=part)
+        np.multiply(radii[None, :], sin[i:i + chunk, None], out=part)
+        my[i:i + chunk] = np.subtract(cy, part, out=part)
+    return mx, my
+
+
 def _edge_points(img: np.ndarray, cx: float, cy: float, r_expect: float):
     import cv2
 
     n_rays = 720
     theta = 2 * np.pi * np.arange(n_rays) / n_rays
     radii = np.arange(0.88 * r_expect, 1.12 * r_expect, 0.25)
-    mx = (cx + radii[None, :] * np.cos(theta)[:, None]).astype(np.float32)
-    my = (cy - radii[None, :] * np.sin(theta)[:, None]).astype(np.float32)
+    mx, my = _ray_maps(cx, cy, radii, theta)
     prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=np.nan)
     grad = np.abs(np.gradient(prof, axis=1))
@@ -287,8 +303,7 @@ def _grain_edges(img: np.ndarray, centre: tuple[float, float], r_in: float, r_ou
     radii = np.arange(0.85 * a_in, 1.15 * a_out, 0.1)
     n_rays, n_sectors = 1440, 180
     theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
-    mx = (cx + radii[None, :] * np.cos(theta)[:, None]).astype(np.float32)
-    my = (cy - radii[None, :] * np.sin(theta)[:, None]).astype(np.float32)
+    mx, my = _ray_maps(cx, cy, radii, theta)
     samples = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                         borderValue=np.nan)
 
