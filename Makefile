@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python benchmarks/bench_band.py
 	$(BIN)/python benchmarks/bench_piv.py
+	$(BIN)/python benchmarks/piv_breakdown.py
 	$(BIN)/python benchmarks/piv_stability.py
 	$(BIN)/python benchmarks/piv_recordings.py
 	$(BIN)/python benchmarks/fit_stability.py
