@@ -82,7 +82,9 @@ class AxisFit:
 def mean_frame(frames: Iterable[np.ndarray], n: int) -> np.ndarray:
     total, k = None, 0
     for frame in frames:
-        total = frame.astype(np.float64) if total is None else total + frame
+        if total is None:
+            total = np.zeros(frame.shape, np.float64)
+        np.add(total, frame, out=total)  # in place: a new 2830^2 sum per frame cost 30 ms
         k += 1
         if k >= n:
             break
@@ -100,28 +102,44 @@ def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     return cx, cy, math.sqrt(max(c2 + cx * cx + cy * cy, 0.0))
 
 
+def _ray_maps(cx: float, cy: float, radii: np.ndarray, theta: np.ndarray, chunk: int = 32):
+    """float32 (x, y) of each radius along each ray (theta counter-clockwise as displayed),
+    computed in float64 a few rays at a time: at 2830^2 px whole (rays, radii) temporaries
+    of 100 MB made the maps cost 10x the remap that reads them."""
+    mx = np.empty((theta.size, radii.size), np.float32)
+    my = np.empty_like(mx)
+    cos, sin = np.cos(theta), np.sin(theta)
+    step = np.empty((chunk, radii.size))
+    for i in range(0, theta.size, chunk):
+        part = step[:cos[i:i + chunk].size]
+        np.multiply(radii[None, :], cos[i:i + chunk, None], out=part)
+        mx[i:i + chunk] = np.add(cx, part, out=part)
+        np.multiply(radii[None, :], sin[i:i + chunk, None], out=part)
+        my[i:i + chunk] = np.subtract(cy, part, out=part)
+    return mx, my
+
+
 def _edge_points(img: np.ndarray, cx: float, cy: float, r_expect: float):
     import cv2
 
     n_rays = 720
     theta = 2 * np.pi * np.arange(n_rays) / n_rays
     radii = np.arange(0.88 * r_expect, 1.12 * r_expect, 0.25)
-    mx = (cx + radii[None, :] * np.cos(theta)[:, None]).astype(np.float32)
-    my = (cy - radii[None, :] * np.sin(theta)[:, None]).astype(np.float32)
+    mx, my = _ray_maps(cx, cy, radii, theta)
     prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=np.nan)
     grad = np.abs(np.gradient(prof, axis=1))
     ok = np.all(np.isfinite(prof), axis=1)
-    xs, ys = [], []
-    for i in np.flatnonzero(ok):
-        j = int(np.argmax(grad[i, 1:-1])) + 1
-        g0, g1, g2 = grad[i, j - 1:j + 2]
-        denom = g0 - 2 * g1 + g2
-        frac = 0.5 * (g0 - g2) / denom if denom < 0 else 0.0
-        r = radii[j] + 0.25 * frac
-        xs.append(cx + r * math.cos(theta[i]))
-        ys.append(cy - r * math.sin(theta[i]))
-    return np.array(xs), np.array(ys)
+    grad, theta = grad[ok], theta[ok]
+    # each ray's strongest edge, to sub-sample precision by a parabola through its neighbours
+    j = np.argmax(grad[:, 1:-1], axis=1) + 1
+    ray = np.arange(j.size)
+    g0, g1, g2 = grad[ray, j - 1], grad[ray, j], grad[ray, j + 1]
+    denom = g0 - 2 * g1 + g2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(denom < 0, 0.5 * (g0 - g2) / denom, 0.0)
+    r = radii[j] + 0.25 * frac
+    return cx + r * np.cos(theta), cy - r * np.sin(theta)
 
 
 def _robust_circle(x, y):
@@ -168,13 +186,14 @@ def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
 
 
 def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
-              start: tuple[float, float] | None = None) -> AxisFit:
+              start: tuple[float, float] | None = None,
+              smooth: np.ndarray | None = None) -> AxisFit:
     """The axis and both wall radii, in pixels, from the mean frame; the search starts at
-    `start` if given, else at a Hough circle."""
-    import cv2
-
+    `start` if given, else at a Hough circle. `smooth`: the mean frame smoothed as here,
+    if the caller has it (a search over scales needs it once, not per scale)."""
     cx, cy = start if start is not None else _hough_start(mean, r_outer_px)
-    smooth = cv2.GaussianBlur(mean, (0, 0), 1.0)
+    if smooth is None:
+        smooth = _smoothed(mean)
     fits: dict[str, tuple] = {}
     for _ in range(2):  # a second pass from the refined centre
         fits = {}
@@ -204,6 +223,12 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         AXIS_SYSTEMATIC_PX)
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
                    inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle)
+
+
+def _smoothed(mean: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.GaussianBlur(mean, (0, 0), 1.0)
 
 
 def _ellipse(walls: list[np.ndarray]) -> tuple[float, float]:
@@ -278,8 +303,7 @@ def _grain_edges(img: np.ndarray, centre: tuple[float, float], r_in: float, r_ou
     radii = np.arange(0.85 * a_in, 1.15 * a_out, 0.1)
     n_rays, n_sectors = 1440, 180
     theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
-    mx = (cx + radii[None, :] * np.cos(theta)[:, None]).astype(np.float32)
-    my = (cy - radii[None, :] * np.sin(theta)[:, None]).astype(np.float32)
+    mx, my = _ray_maps(cx, cy, radii, theta)
     samples = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                         borderValue=np.nan)
 
@@ -350,12 +374,13 @@ def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: floa
     such a pair is taken for the cell; failing that, one wall at `mm_per_px`."""
     ratio = r_inner / r_outer
     reach = math.hypot(*mean.shape)
+    smooth = _smoothed(mean)
 
     def attempt(scale: float, centre=start) -> AxisFit | None:
         if r_inner / scale > reach or r_outer / scale < 8:  # the cell cannot be in view
             return None
         try:
-            return find_axis(mean, r_inner / scale, r_outer / scale, centre)
+            return find_axis(mean, r_inner / scale, r_outer / scale, centre, smooth)
         except InputError:
             return None
 
