@@ -39,31 +39,53 @@ def draw_weights(weights, scale, rng_state):
         weights[q] = _uniform(rng_state) * scale[q]
 
 
-# A 4-ary min-heap of (distance, node) with lazy deletion: shallower than a binary heap,
-# which measured 30 % faster here (its sift-downs mispredict fewer branches).
+# Dijkstra runs on the lattice padded by PAD cells of infinite weight on every side, so that
+# every cell has all its steps at fixed offsets (no edge lists to load, no bounds to test):
+# a step into the margin costs inf and never improves a distance. Padded cell numbering:
+# (j + PAD) * (n_r + 2 PAD) + i + PAD.
+PAD = 2
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _heap_push(heap_d, heap_n, size, d, node):
-    k = size
+def _unpadded(cell, n_r):
+    width = n_r + 2 * PAD
+    j = cell // width
+    return (j - PAD) * n_r + cell - j * width - PAD
+
+
+# The queue is a 4-ary min-heap of (distance, cell) that holds each cell at most once:
+# heap_pos[cell] is its slot (-1 if not in the heap) and an improved distance sifts the
+# entry up. Against the lazy-deletion heap (an entry per improvement, stale ones skipped
+# when popped) it has a third fewer pops and a smaller heap.
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_up(heap_d, heap_n, heap_pos, k, d, cell):
+    """Put (d, cell) at slot k or above, moving larger parents down."""
     while k > 0:
         parent = (k - 1) >> 2
-        if heap_d[parent] <= d:
+        parent_d = heap_d[parent]
+        if parent_d <= d:
             break
-        heap_d[k] = heap_d[parent]
-        heap_n[k] = heap_n[parent]
+        parent_n = heap_n[parent]
+        heap_d[k] = parent_d
+        heap_n[k] = parent_n
+        heap_pos[parent_n] = k
         k = parent
     heap_d[k] = d
-    heap_n[k] = node
-    return size + 1
+    heap_n[k] = cell
+    heap_pos[cell] = k
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _heap_pop(heap_d, heap_n, size):
+def _pop(heap_d, heap_n, heap_pos, size):
     """Remove the top entry (read it before calling); returns the new size."""
+    heap_pos[heap_n[0]] = -1
     size -= 1
+    if size == 0:
+        return 0
     d = heap_d[size]
-    node = heap_n[size]
+    cell = heap_n[size]
     k = 0
     while True:
         first = 4 * k + 1
@@ -77,56 +99,75 @@ def _heap_pop(heap_d, heap_n, size):
                 best = c
         if best_d >= d:
             break
+        best_n = heap_n[best]
         heap_d[k] = best_d
-        heap_n[k] = heap_n[best]
+        heap_n[k] = best_n
+        heap_pos[best_n] = k
         k = best
     heap_d[k] = d
-    heap_n[k] = node
+    heap_n[k] = cell
+    heap_pos[cell] = k
     return size
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def shortest_band(weights, source, first_top, offsets, heads, half_len,
-                  dist, pred, heap_d, heap_n):
-    """Dijkstra from `source` to the nearest top-row node (node >= first_top); returns it.
+def shortest_band(weights, n_r, n_h, step_delta, step_half, grid, dist, pred,
+                  heap_d, heap_n, heap_pos):
+    """Dijkstra from the split corner to the nearest top-row cell; returns it, padded.
 
-    The steps out of node q are heads[offsets[q]:offsets[q + 1]]; a step costs
-    (w_a + w_b) * half_len. Every top-row node is a target, so the first one settled is
-    the optimum and the search stops there.
+    `grid` is the padded lattice (margin +inf), filled here from `weights`; step k moves by
+    step_delta[k] padded cells and costs (w_a + w_b) * step_half[k]. dist and pred come
+    out padded. Every top-row cell is a target, so the first one settled is the optimum
+    and the search stops there.
     """
-    for q in range(weights.shape[0]):
+    width = n_r + 2 * PAD
+    for j in range(n_h):
+        row = (j + PAD) * width + PAD
+        for i in range(n_r):
+            grid[row + i] = weights[j * n_r + i]
+    for q in range(dist.shape[0]):
         dist[q] = np.inf
+        heap_pos[q] = -1
+    source = PAD * width + PAD + n_r - 1
+    first_top = (n_h - 1 + PAD) * width
     dist[source] = 0.0
     pred[source] = -1
-    size = _heap_push(heap_d, heap_n, 0, 0.0, source)
+    heap_d[0] = 0.0
+    heap_n[0] = source
+    heap_pos[source] = 0
+    size = 1
+    n_steps = step_delta.shape[0]
     while size > 0:
         d = heap_d[0]
-        node = heap_n[0]
-        size = _heap_pop(heap_d, heap_n, size)
-        if d > dist[node]:
-            continue  # stale heap entry
-        if node >= first_top:
-            return node
-        wa = weights[node]
-        for e in range(offsets[node], offsets[node + 1]):
-            nb = heads[e]
-            nd = d + (wa + weights[nb]) * half_len[e]
+        cell = heap_n[0]
+        if cell >= first_top:
+            return cell
+        size = _pop(heap_d, heap_n, heap_pos, size)
+        wa = grid[cell]
+        for k in range(n_steps):
+            nb = cell + step_delta[k]
+            nd = d + (wa + grid[nb]) * step_half[k]
             if nd < dist[nb]:
                 dist[nb] = nd
-                pred[nb] = node
-                size = _heap_push(heap_d, heap_n, size, nd, nb)
+                pred[nb] = cell
+                slot = heap_pos[nb]
+                if slot < 0:
+                    slot = size
+                    size += 1
+                _sift_up(heap_d, heap_n, heap_pos, slot, nd, nb)
     return -1
 
 
 @njit(cache=True, nogil=True)
-def trace_path(pred, end, path):
-    """Write the band's nodes, surface end first, into `path`; returns their number."""
+def trace_path(pred, end, n_r, path):
+    """Write the band's nodes (unpadded), surface end first, into `path`, from the padded
+    `pred` and `end`; returns their number."""
     n = 0
-    node = end
-    while node != -1:
-        path[n] = node
+    cell = end
+    while cell != -1:
+        path[n] = _unpadded(cell, n_r)
         n += 1
-        node = pred[node]
+        cell = pred[cell]
     return n
 
 
@@ -207,8 +248,8 @@ def _renew(path, n_path, n_r, n_h, stamp, weights, scale, rng_state, born, now):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state,
-              stamp, dist, pred, heap_d, heap_n, path, side, stack,
+def run_slips(n_slips, weights, scale, n_r, n_h, step_delta, step_half, rng_state,
+              stamp, grid, dist, pred, heap_d, heap_n, heap_pos, path, side, stack,
               end_counts, cost_sum, field_sum, record, with_field):
     """Advance the model by n_slips slips.
 
@@ -220,11 +261,11 @@ def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_s
     """
     no_births = np.empty(0)  # the plain model keeps no renewal times
     for _ in range(n_slips):
-        end = shortest_band(weights, n_r - 1, n_r * (n_h - 1), offsets, heads, half_len,
-                            dist, pred, heap_d, heap_n)
-        n_path = trace_path(pred, end, path)
+        end = shortest_band(weights, n_r, n_h, step_delta, step_half, grid, dist, pred,
+                            heap_d, heap_n, heap_pos)
+        n_path = trace_path(pred, end, n_r, path)
         if record:
-            end_counts[end % n_r] += 1
+            end_counts[path[0] % n_r] += 1
             cost_sum[0] += dist[end]
             if with_field:
                 _rotating_side(path, n_path, n_r, n_h, side, stack)
@@ -237,22 +278,22 @@ def run_slips(n_slips, weights, scale, n_r, n_h, offsets, heads, half_len, rng_s
 
 
 @njit(cache=True, nogil=True)
-def run_blocks(n_blocks, first, block, weights, scale, n_r, n_h, offsets, heads, half_len,
-               rng_state, stamp, dist, pred, heap_d, heap_n, path, side, stack,
+def run_blocks(n_blocks, first, block, weights, scale, n_r, n_h, step_delta, step_half,
+               rng_state, stamp, grid, dist, pred, heap_d, heap_n, heap_pos, path, side, stack,
                block_counts, block_costs, field_sum):
     """run_slips for blocks first .. first + n_blocks - 1 of `block` recorded slips each,
     every block into its own row of block_counts and block_costs: many blocks for one
     call from Python (each call needs the GIL, which the fits of other threads hold)."""
     for b in range(first, first + n_blocks):
-        run_slips(block, weights, scale, n_r, n_h, offsets, heads, half_len, rng_state,
-                  stamp, dist, pred, heap_d, heap_n, path, side, stack,
+        run_slips(block, weights, scale, n_r, n_h, step_delta, step_half, rng_state,
+                  stamp, grid, dist, pred, heap_d, heap_n, heap_pos, path, side, stack,
                   block_counts[b], block_costs[b], field_sum, True, False)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def run_aged_slips(n_slips, first_slip, base, scale, born, beta, tau_slips, weights,
-                   n_r, n_h, offsets, heads, half_len, rng_state,
-                   stamp, dist, pred, heap_d, heap_n, path, ends):
+                   n_r, n_h, step_delta, step_half, rng_state,
+                   stamp, grid, dist, pred, heap_d, heap_n, heap_pos, path, ends):
     """run_slips with ageing: a cell's strength grows as 1 + beta ln(1 + age / tau_slips)
     with its age, in slips, since it was last renewed (born). Slip s of this call is slip
     first_slip + s of the run; its band's surface column goes to ends[s].
@@ -262,8 +303,8 @@ def run_aged_slips(n_slips, first_slip, base, scale, born, beta, tau_slips, weig
         now = first_slip + s
         for q in range(n):
             weights[q] = base[q] * (1.0 + beta * np.log1p((now - born[q]) / tau_slips))
-        end = shortest_band(weights, n_r - 1, n_r * (n_h - 1), offsets, heads, half_len,
-                            dist, pred, heap_d, heap_n)
-        n_path = trace_path(pred, end, path)
-        ends[s] = end % n_r
+        end = shortest_band(weights, n_r, n_h, step_delta, step_half, grid, dist, pred,
+                            heap_d, heap_n, heap_pos)
+        n_path = trace_path(pred, end, n_r, path)
+        ends[s] = path[0] % n_r
         _renew(path, n_path, n_r, n_h, stamp, base, scale, rng_state, born, now)

@@ -72,8 +72,7 @@ class TimeRun:
         ws, lat = self.ws, self.lattice
         ends = np.empty(n, dtype=np.int64)
         _kernels.run_aged_slips(n, self.slip, self.base, ws.scale, self.born, self.rate,
-                                self.tau_slips, ws.weights, lat.n_r, lat.n_h, ws.offsets,
-                                ws.heads, ws.half_len, ws.rng_state, ws.stamp, ws.dist,
-                                ws.pred, ws.heap_d, ws.heap_n, ws.path, ends)
+                                self.tau_slips, ws.weights, lat.n_r, lat.n_h,
+                                *ws.dijkstra_arrays(), ends)
         self.slip += n
         return ends

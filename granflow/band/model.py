@@ -64,48 +64,52 @@ class _Workspace:
 
     def __init__(self, lattice: Lattice, rng_state: np.ndarray):
         n = lattice.n_nodes
-        offsets, heads, length = lattice.edges
+        width = lattice.n_r + 2 * _kernels.PAD
+        n_padded = width * (lattice.n_h + 2 * _kernels.PAD)
+        di, dj, length = lattice.steps
         self.lattice = lattice
-        self.offsets, self.heads, self.half_len = offsets, heads, 0.5 * length
+        self.step_delta, self.step_half = dj * width + di, 0.5 * length
         self.scale = lattice.mu_max * lattice.geometry
         self.weights = np.empty(n)
         self.rng_state = rng_state.copy()
         self.stamp = np.zeros(n + 1, dtype=np.int64)
-        self.dist = np.empty(n)
-        self.pred = np.empty(n, dtype=np.int64)
-        capacity = heads.shape[0] + 1
-        self.heap_d = np.empty(capacity)
-        self.heap_n = np.empty(capacity, dtype=np.int64)
+        self.grid = np.full(n_padded, np.inf)  # the kernel fills the inside, the margin stays
+        self.dist = np.empty(n_padded)
+        self.pred = np.empty(n_padded, dtype=np.int64)
+        self.heap_d = np.empty(n)
+        self.heap_n = np.empty(n, dtype=np.int64)
+        self.heap_pos = np.empty(n_padded, dtype=np.int64)
         self.path = np.empty(n, dtype=np.int64)
         self.side = np.empty(n, dtype=np.int8)
         self.stack = np.empty(n, dtype=np.int64)
 
+    def dijkstra_arrays(self) -> tuple:
+        """The arrays every kernel that runs Dijkstra takes, in its order."""
+        return (self.step_delta, self.step_half, self.rng_state, self.stamp, self.grid,
+                self.dist, self.pred, self.heap_d, self.heap_n, self.heap_pos, self.path)
+
     def shortest(self, weights: np.ndarray) -> Band:
         lat = self.lattice
         n_r = lat.n_r
-        end = _kernels.shortest_band(weights, lat.source, lat.n_nodes - n_r, self.offsets,
-                                     self.heads, self.half_len, self.dist, self.pred,
-                                     self.heap_d, self.heap_n)
-        n_path = _kernels.trace_path(self.pred, end, self.path)
+        end = _kernels.shortest_band(weights, n_r, lat.n_h, self.step_delta, self.step_half,
+                                     self.grid, self.dist, self.pred, self.heap_d,
+                                     self.heap_n, self.heap_pos)
+        n_path = _kernels.trace_path(self.pred, end, n_r, self.path)
         nodes = self.path[:n_path][::-1].copy()
         return Band(columns=nodes % n_r, rows=nodes // n_r, cost=float(self.dist[end]),
-                    r_end=float("nan"), end_column=int(end % n_r))
+                    r_end=float("nan"), end_column=int(nodes[-1] % n_r))
 
     def run(self, n_slips, end_counts, cost_sum, field_sum, record, with_field):
         lat = self.lattice
-        _kernels.run_slips(n_slips, self.weights, self.scale, lat.n_r, lat.n_h, self.offsets,
-                           self.heads, self.half_len, self.rng_state,
-                           self.stamp, self.dist, self.pred, self.heap_d, self.heap_n,
-                           self.path, self.side, self.stack, end_counts, cost_sum, field_sum,
-                           record, with_field)
+        _kernels.run_slips(n_slips, self.weights, self.scale, lat.n_r, lat.n_h,
+                           *self.dijkstra_arrays(), self.side, self.stack, end_counts,
+                           cost_sum, field_sum, record, with_field)
 
     def run_blocks(self, n_blocks, first, block, block_counts, block_costs):
         lat = self.lattice
         _kernels.run_blocks(n_blocks, first, block, self.weights, self.scale, lat.n_r, lat.n_h,
-                            self.offsets, self.heads, self.half_len, self.rng_state,
-                            self.stamp, self.dist, self.pred, self.heap_d, self.heap_n,
-                            self.path, self.side, self.stack, block_counts, block_costs,
-                            np.zeros(1))
+                            *self.dijkstra_arrays(), self.side, self.stack, block_counts,
+                            block_costs, np.zeros(1))
 
     @classmethod
     def started(cls, lattice: Lattice, seed: int, transient: int) -> _Workspace:
