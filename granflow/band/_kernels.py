@@ -53,17 +53,18 @@ def _unpadded(cell, n_r):
     return (j - PAD) * n_r + cell - j * width - PAD
 
 
-# The queue is a 4-ary min-heap of (distance, cell) that holds each cell at most once:
+# The queue is an 8-ary min-heap of (distance, cell) that holds each cell at most once:
 # heap_pos[cell] is its slot (-1 if not in the heap) and an improved distance sifts the
-# entry up. Against the lazy-deletion heap (an entry per improvement, stale ones skipped
-# when popped) it has a third fewer pops and a smaller heap.
+# entry up. Against a lazy-deletion heap (an entry per improvement, stale ones skipped when
+# popped) it has a third fewer pops and a smaller heap; 8 children per node measured a few
+# per cent faster than 4 (a shallower heap; the 8 keys of a node share a cache line).
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _sift_up(heap_d, heap_n, heap_pos, k, d, cell):
     """Put (d, cell) at slot k or above, moving larger parents down."""
     while k > 0:
-        parent = (k - 1) >> 2
+        parent = (k - 1) >> 3
         parent_d = heap_d[parent]
         if parent_d <= d:
             break
@@ -79,21 +80,19 @@ def _sift_up(heap_d, heap_n, heap_pos, k, d, cell):
 
 @njit(cache=True, nogil=True, inline="always")
 def _pop(heap_d, heap_n, heap_pos, size):
-    """Remove the top entry (read it before calling); returns the new size."""
-    heap_pos[heap_n[0]] = -1
+    """Remove the top entry (read it before calling); returns the new size. The removed
+    cell keeps a stale heap_pos: it is settled, and a settled cell is never improved."""
     size -= 1
-    if size == 0:
-        return 0
     d = heap_d[size]
     cell = heap_n[size]
     k = 0
     while True:
-        first = 4 * k + 1
+        first = 8 * k + 1
         if first >= size:
             break
         best = first
         best_d = heap_d[first]
-        for c in range(first + 1, min(first + 4, size)):
+        for c in range(first + 1, min(first + 8, size)):
             if heap_d[c] < best_d:
                 best_d = heap_d[c]
                 best = c
