@@ -26,7 +26,9 @@ if TYPE_CHECKING:
 _STEPS_8 = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]
 _STEPS_KNIGHT = [(1, 2), (-1, 2), (1, -2), (-1, -2), (2, 1), (-2, 1), (2, -1), (-2, -1)]
 
-BYTES_PER_NODE = 8 * 6 + 8 * 2 * 16  # per-node arrays plus the worst-case heap share
+# the workspace's arrays per node (7 of 8 bytes, 1 of 1), and its 4 arrays over the kernel's
+# padded lattice, which has at most twice the cells of any lattice worth a memory check
+BYTES_PER_NODE = 8 * 7 + 1 + 2 * 8 * 4
 
 
 @dataclass(frozen=True)
