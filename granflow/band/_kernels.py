@@ -57,7 +57,7 @@ def _unpadded(cell, n_r):
 # heap_pos[cell] is its slot (-1 if not in the heap) and an improved distance sifts the
 # entry up. Against a lazy-deletion heap (an entry per improvement, stale ones skipped when
 # popped) it has a third fewer pops and a smaller heap; 8 children per node measured a few
-# per cent faster than 4 (a shallower heap; the 8 keys of a node share a cache line).
+# per cent faster than 4 (a shallower heap).
 
 
 @njit(cache=True, nogil=True, inline="always")
