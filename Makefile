@@ -75,6 +75,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/pareto.py
 	$(BIN)/python benchmarks/bench_dynamics.py
 	$(BIN)/python benchmarks/dynamics_recording.py
+	$(BIN)/python benchmarks/calibration_corpus.py
 
 clean:
 	rm -rf runs benchmarks/results

@@ -1,0 +1,251 @@
+"""The calibration against an independent renderer: every variant of tests/camerascenes
+(a pinhole camera above the cell, written apart from granflow's own scenes) rendered with a
+few seeds and measured by the shipped `granflow piv` CLI in three modes: axis and scale
+"auto", scale given (the truth) with the axis "auto", both given. Per run: the exit code and
+stderr, RMS and max of (omega - truth)/Omega over the rings kept, the share of rings whose
++-omega_err covers the truth, and from piv.h5's /calibration the pulls (measured - truth) /
+stated error of the walls' scale and of each axis coordinate, and whether a tilt was
+reported or rectified. Writes calibration_corpus.{json,png} into benchmarks/results (or
+--out) and prints a summary; --quick: 2 seeds, 30 frames.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import h5py  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from bench_common import options  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from camerascenes import VARIANTS, render  # noqa: E402
+
+GRANFLOW = REPO / ".venv" / "bin" / "granflow"
+LIMITS = (0.002, 0.005)  # omega/Omega rms: good, and the line beyond which a result is wrong
+MODES = ("auto", "scale given", "both given")
+TILT_WORDS = "walls are ellipses"
+
+
+def mode_settings(mode: str, truth: dict) -> list[str]:
+    """The --set options of one mode: the cell from the truth, the camera as the mode says."""
+    cell = [f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
+            f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
+            f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}"]
+    scale = f"{truth['mm_per_px']:.8g}"
+    axis = f"[{truth['center_px'][0]:.4f}, {truth['center_px'][1]:.4f}]"
+    camera = {"auto": ['camera.center_px="auto"', 'camera.mm_per_px="auto"'],
+              "scale given": ['camera.center_px="auto"', f"camera.mm_per_px={scale}"],
+              "both given": [f"camera.center_px={axis}", f"camera.mm_per_px={scale}"]}[mode]
+    return [arg for item in cell + camera for arg in ("--set", item)]
+
+
+def _attr(attrs, key):
+    value = attrs.get(key)
+    if value is None:
+        return None
+    value = np.asarray(value)
+    return value.tolist() if value.dtype.kind in "fiu" else str(value)
+
+
+def read_run(piv_h5: Path, truth: dict) -> dict:
+    """The errors of a measured profile against the truth, and the calibration's pulls."""
+    prof = truth["profile"]
+    seen = prof.get("omega_norm_seen", prof["omega_norm"])  # what the grains show
+    with h5py.File(piv_h5) as f:
+        r = f["profile/r"][:]
+        w = f["profile/omega_norm"][:]
+        err = f["profile/omega_err"][:] / truth["omega"]
+        cal = {k: _attr(f["calibration"].attrs, k) for k in
+               ("center_px", "center_px_err", "mm_per_px", "mm_per_px_walls",
+                "mm_per_px_walls_err", "stretch", "scale_method", "method")}
+    kept = np.isfinite(w)
+    dev = w[kept] - np.interp(r[kept], prof["r_mm"], seen)
+    out = {"rings": int(kept.sum()), "rings_total": int(len(r)),
+           "rms": float(np.sqrt(np.mean(dev**2))) if kept.any() else None,
+           "max": float(np.max(np.abs(dev))) if kept.any() else None,
+           "coverage": float(np.mean(np.abs(dev) <= err[kept])) if kept.any() else None,
+           "calibration": cal}
+    pulls = {}
+    if cal["mm_per_px_walls"] is not None and np.isfinite(cal["mm_per_px_walls_err"] or np.nan):
+        pulls["scale"] = (cal["mm_per_px_walls"] - truth["mm_per_px"]) / cal["mm_per_px_walls_err"]
+    if cal["center_px_err"] is not None and np.isfinite(cal["center_px_err"]):
+        for i, axis in enumerate("xy"):
+            pulls[f"axis_{axis}"] = (cal["center_px"][i] - truth["center_px"][i]) \
+                / cal["center_px_err"]
+    out["pulls"] = {k: float(v) for k, v in pulls.items() if np.isfinite(v)}
+    out["errors"] = {"scale_rel": (cal["mm_per_px"] / truth["mm_per_px"] - 1),
+                     "axis_px": float(np.hypot(*(np.array(cal["center_px"])
+                                                 - np.array(truth["center_px"]))))}
+    return out
+
+
+def measure(frames_h5: Path, truth: dict, mode: str, out: Path) -> dict:
+    """One `granflow piv` run of the CLI, and what it wrote."""
+    cmd = [str(GRANFLOW), "piv", str(frames_h5), "-q", "-o", str(out),
+           *mode_settings(mode, truth)]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    run = {"mode": mode, "exit": proc.returncode, "stderr": proc.stderr.strip()[-3000:],
+           "seconds": time.perf_counter() - start}
+    if proc.returncode == 0:
+        run.update(read_run(out / "piv.h5", truth))
+        stretch = run["calibration"]["stretch"]
+        run["tilt_reported"] = stretch is not None or TILT_WORDS in proc.stderr
+    else:
+        run["tilt_reported"] = TILT_WORDS in proc.stderr
+    return run
+
+
+def corpus(seeds, frames: int, work: Path, log) -> list[dict]:
+    runs = []
+    for name in VARIANTS:
+        for seed in seeds:
+            scene = render(name, seed, work / f"{name}-{seed}", frames=frames)
+            truth = json.loads((scene / "truth.json").read_text())
+            for mode in MODES:
+                run = measure(scene / "frames.h5", truth, mode, work / "piv")
+                run.update(variant=name, seed=seed, round=truth["round"],
+                           tilt_deg=truth["tilt_deg"])
+                runs.append(run)
+                log(run)
+                shutil.rmtree(work / "piv", ignore_errors=True)
+            shutil.rmtree(scene)
+    return runs
+
+
+def _rms(values):
+    values = np.asarray([v for v in values if v is not None and np.isfinite(v)])
+    return (float(np.sqrt(np.mean(values**2))), len(values)) if len(values) else (None, 0)
+
+
+def summarise(runs: list[dict]) -> dict:
+    """The counts the rework is judged by."""
+    s = {"runs": len(runs)}
+    s["false_tilts"] = sorted({f"{r['variant']}/{r['seed']}/{r['mode']}" for r in runs
+                               if r["round"] and r["tilt_reported"]})
+    s["true_tilts_missed"] = sorted({f"{r['variant']}/{r['seed']}/{r['mode']}" for r in runs
+                                     if not r["round"] and r["exit"] == 0
+                                     and not r["tilt_reported"]})
+    s["false_refusals_of_given_scale"] = sorted(
+        f"{r['variant']}/{r['seed']}/{r['mode']}" for r in runs
+        if r["mode"] != "auto" and r["exit"] != 0 and "mm_per_px" in r["stderr"])
+    reasons = {}
+    for r in runs:
+        if r["exit"] != 0:
+            why = r["stderr"].splitlines()[-1][:90] if r["stderr"] else f"exit {r['exit']}"
+            reasons[why] = reasons.get(why, 0) + 1
+    s["refusals_by_message"] = dict(sorted(reasons.items(), key=lambda kv: -kv[1]))
+    s["silent_errors"] = sorted(f"{r['variant']}/{r['seed']}/{r['mode']}" for r in runs
+                                if r["exit"] == 0 and r["rms"] is not None
+                                and r["rms"] > LIMITS[1])
+    for mode in MODES:
+        mine = [r for r in runs if r["mode"] == mode]
+        ok = [r for r in mine if r["exit"] == 0 and r["rms"] is not None]
+        rms = np.array([r["rms"] for r in ok])
+        entry = {"runs": len(mine), "refused": len(mine) - len(ok),
+                 "rms_median": float(np.median(rms)) if len(ok) else None,
+                 "within_0.002": int(np.sum(rms <= LIMITS[0])),
+                 "within_0.005": int(np.sum(rms <= LIMITS[1])),
+                 "coverage_median": float(np.median([r["coverage"] for r in ok]))
+                 if ok else None}
+        for q in ("scale", "axis_x", "axis_y"):
+            entry[f"pull_rms_{q}"], entry[f"pull_n_{q}"] = _rms(
+                [r.get("pulls", {}).get(q) for r in ok])
+        s[mode] = entry
+    return s
+
+
+def chart(runs: list[dict], summary: dict, path: Path, quick: bool) -> None:
+    names = list(dict.fromkeys(r["variant"] for r in runs))
+    fig, (ax, *pax) = plt.subplots(1, 4, figsize=(19, 6.5),
+                                   gridspec_kw={"width_ratios": [3.2, 1, 1, 1]})
+    colours = dict(zip(MODES, ("C0", "C1", "C2"), strict=True))
+    top = 0.3
+    for k, mode in enumerate(MODES):
+        for r in (r for r in runs if r["mode"] == mode):
+            x = names.index(r["variant"]) + (k - 1) * 0.25
+            if r["exit"] == 0 and r["rms"] is not None:
+                ax.plot(x, max(r["rms"], 1e-5), "o", ms=4, color=colours[mode])
+            else:
+                ax.plot(x, top, "x", ms=6, color=colours[mode])
+        ax.plot([], [], "o", color=colours[mode], label=f"{mode} (x at top: refused)")
+    for limit, style in zip(LIMITS, (":", "--"), strict=True):
+        ax.axhline(limit, color="k", ls=style, lw=0.8)
+        ax.text(len(names) - 0.5, limit * 1.08, f"{limit:g} Omega", ha="right", fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylim(3e-5, 0.5)
+    ax.set_xticks(range(len(names)))
+    ax.set_xticklabels(names, rotation=70, ha="right", fontsize=7)
+    ax.set_ylabel("RMS (omega - truth) / Omega over the rings kept")
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title("granflow piv on the independent scenes" + (" (quick: 2 seeds)" if quick
+                                                            else ""))
+    grid = np.linspace(-6, 6, 241)
+    for a, q in zip(pax, ("scale", "axis_x", "axis_y"), strict=True):
+        for mode in MODES:
+            vals = np.array([r["pulls"][q] for r in runs
+                             if r["mode"] == mode and q in r.get("pulls", {})])
+            if len(vals):
+                a.hist(np.clip(vals, -6, 6), bins=np.linspace(-6, 6, 25), density=True,
+                       histtype="step", color=colours[mode], label=f"{mode} ({len(vals)})")
+        a.plot(grid, np.exp(-grid**2 / 2) / np.sqrt(2 * np.pi), "k-", lw=1, label="N(0, 1)")
+        a.set_title(f"pull of {q.replace('_', ' ')} (clipped at +-6)", fontsize=9)
+        a.set_xlabel("(measured - truth) / stated error")
+        a.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def print_summary(s: dict) -> None:
+    print(f"calibration corpus: {s['runs']} runs")
+    for key in ("false_tilts", "true_tilts_missed", "false_refusals_of_given_scale",
+                "silent_errors"):
+        print(f"  {key.replace('_', ' ')}: {len(s[key])}" + (f"  ({', '.join(s[key])})"
+                                                            if s[key] else ""))
+    for why, n in s["refusals_by_message"].items():
+        print(f"  refused {n}x: {why}")
+    for mode in MODES:
+        e = s[mode]
+        med = "-" if e["rms_median"] is None else f"{e['rms_median']:.4f}"
+        pulls = ", ".join(
+            f"{q} {e[f'pull_rms_{q}']:.2f} (n={e[f'pull_n_{q}']})"
+            if e[f"pull_rms_{q}"] is not None else f"{q} -"
+            for q in ("scale", "axis_x", "axis_y"))
+        print(f"  {mode}: refused {e['refused']}/{e['runs']}, median RMS {med}, "
+              f"<=0.002: {e['within_0.002']}, <=0.005: {e['within_0.005']}; pull rms: {pulls}")
+
+
+def main():
+    args = options(__doc__)
+    seeds = [1, 2] if args.quick else [1, 2, 3, 4, 5]
+    frames = 30 if args.quick else 50
+
+    def log(run):
+        rms = "refused" if run["exit"] else f"{run['rms']:.4f}"
+        print(f"{run['variant']:>22} seed {run['seed']} {run['mode']:>11}: {rms}"
+              f"{'  tilt' if run['tilt_reported'] else ''}", flush=True)
+
+    with tempfile.TemporaryDirectory(prefix="calibration_corpus_") as work:
+        runs = corpus(seeds, frames, Path(work), log)
+    summary = summarise(runs)
+    (args.out / "calibration_corpus.json").write_text(json.dumps(
+        {"quick": args.quick, "seeds": seeds, "frames": frames, "summary": summary,
+         "runs": runs}, indent=1))
+    chart(runs, summary, args.out / "calibration_corpus.png", args.quick)
+    print_summary(summary)
+
+
+if __name__ == "__main__":
+    main()
