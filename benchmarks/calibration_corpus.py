@@ -75,7 +75,9 @@ def read_run(piv_h5: Path, truth: dict) -> dict:
            "rms": float(np.sqrt(np.mean(dev**2))) if kept.any() else None,
            "max": float(np.max(np.abs(dev))) if kept.any() else None,
            "coverage": float(np.mean(np.abs(dev) <= err[kept])) if kept.any() else None,
-           "calibration": cal}
+           "calibration": cal,
+           "rings_r_mm": r[kept].tolist(), "rings_error": dev.tolist(),
+           "rings_omega_err": err[kept].tolist()}  # per ring, in units of Omega
     pulls = {}
     if cal["mm_per_px_walls"] is not None and np.isfinite(cal["mm_per_px_walls_err"] or np.nan):
         pulls["scale"] = (cal["mm_per_px_walls"] - truth["mm_per_px"]) / cal["mm_per_px_walls_err"]
@@ -107,7 +109,9 @@ def measure(frames_h5: Path, truth: dict, mode: str, out: Path) -> dict:
     return run
 
 
-def corpus(seeds, frames: int, work: Path, log) -> list[dict]:
+def corpus(seeds, frames: int, work: Path, log, checkpoint) -> list[dict]:
+    """All variants x seeds x modes; `checkpoint(runs)` after each scene (a long run
+    stopped early keeps what it measured)."""
     runs = []
     for name in VARIANTS:
         for seed in seeds:
@@ -121,6 +125,7 @@ def corpus(seeds, frames: int, work: Path, log) -> list[dict]:
                 log(run)
                 shutil.rmtree(work / "piv", ignore_errors=True)
             shutil.rmtree(scene)
+            checkpoint(runs)
     return runs
 
 
@@ -237,12 +242,15 @@ def main():
         print(f"{run['variant']:>22} seed {run['seed']} {run['mode']:>11}: {rms}"
               f"{'  tilt' if run['tilt_reported'] else ''}", flush=True)
 
+    def write(runs, complete):
+        (args.out / "calibration_corpus.json").write_text(json.dumps(
+            {"quick": args.quick, "seeds": seeds, "frames": frames, "complete": complete,
+             "summary": summarise(runs), "runs": runs}, indent=1))
+
     with tempfile.TemporaryDirectory(prefix="calibration_corpus_") as work:
-        runs = corpus(seeds, frames, Path(work), log)
+        runs = corpus(seeds, frames, Path(work), log, lambda runs: write(runs, False))
+    write(runs, True)
     summary = summarise(runs)
-    (args.out / "calibration_corpus.json").write_text(json.dumps(
-        {"quick": args.quick, "seeds": seeds, "frames": frames, "summary": summary,
-         "runs": runs}, indent=1))
     chart(runs, summary, args.out / "calibration_corpus.png", args.quick)
     print_summary(summary)
 

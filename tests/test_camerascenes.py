@@ -131,3 +131,42 @@ def test_bead_average_follows_the_continuum_where_it_is_smooth(tmp_path):
     smooth = (r > r[0] + d) & (r < r[-1] - d) & (curvature * d**2 < 0.01)
     assert np.nanmax(np.abs(seen - cont)[smooth]) < 0.02
     assert np.nanmax(np.abs(seen - cont)) > 1e-3  # it is an average, not the continuum
+
+
+def test_profiles_meet_their_definitions():
+    from camerascenes.profiles import HERE, omega_norm
+
+    r = np.linspace(57, 99, 421)
+    rest = {"kind": "rest", "center": 0.15, "width": 7.0, "rest": 0.3}
+    f = omega_norm(rest, 57, 99, r)
+    assert f[0] == pytest.approx(1) and np.all(f[r >= 99 - 0.3 * 42] == 0)
+    assert np.all(np.diff(f) <= 1e-12) and np.all(f[r < 99 - 0.3 * 42 - 0.5] > 0)
+    both = {"kind": "both", "center": 0.15, "width": 4.0, "plateau": 0.5, "center_outer": 0.8,
+            "width_outer": 5.0}
+    g = omega_norm(both, 57, 99, r)
+    assert g[0] == pytest.approx(1, abs=1e-3) and g[-1] < 0.01  # the outer zone nearly done
+    assert g[np.searchsorted(r, 57 + 0.5 * 42)] == pytest.approx(0.5, abs=0.01)  # the plateau
+    table = np.loadtxt(HERE / "profile_table.csv", delimiter=",", skiprows=1)
+    nodes = omega_norm({"kind": "table", "file": "profile_table.csv"}, 57, 99, table[:, 0])
+    assert np.allclose(nodes, table[:, 1])
+
+
+def test_wall_shadow_falls_on_the_side_of_the_light(tmp_path):
+    """Light from azimuth phi: the outer wall shades the grains beside it at phi, the inner
+    cylinder those beside it at phi + 180 degrees; the grains opposite stay lit."""
+    p = {**CLEAN, "grains": "rings", "ring_radii": [], "ring_width": 1.0, "interstice": 0.5,
+         "shadow": 0.6, "light_elevation_deg": 60.0, "light_azimuth_deg": 30.0,
+         "h_outer": 20.0, "h_inner": 20.0}
+    frames, _, truth = _load(render(p, 1, tmp_path, frames=1, size_px=400))
+    cx, cy = truth["center_px"]
+    y, x = np.mgrid[0:400, 0:400].astype(float)
+    r = np.hypot(x - cx, y - cy) * truth["mm_per_px"]
+    theta = np.degrees(np.arctan2(cy - y, x - cx))  # counter-clockwise as displayed
+
+    def mean(r_lo, r_hi, azimuth):
+        sel = (r > r_lo) & (r < r_hi) & (np.abs((theta - azimuth + 180) % 360 - 180) < 15)
+        return frames[0][sel].mean()
+
+    lit = mean(75, 80, 120)  # mid-gap, beyond both shadows
+    assert mean(93, 97, 30) < 0.6 * lit and mean(93, 97, 210) == pytest.approx(lit, rel=0.05)
+    assert mean(59, 63, 210) < 0.6 * lit and mean(59, 63, 30) == pytest.approx(lit, rel=0.05)

@@ -8,6 +8,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import h5py
 import numpy as np
 
@@ -115,7 +116,6 @@ class Scene:
         p = dict(p)
         self.p, self.size = p, size
         rng = np.random.default_rng(seed)
-        self.rng = rng
         self.cam, self.s0 = _camera(p, rng, size)
         self.omega = p["omega"]
         v, u = np.mgrid[0:size, 0:size].astype(float)
@@ -135,7 +135,7 @@ class Scene:
         self.a_itop = _cover(r_cyl - ri, s)
         th_o = np.arctan2(yo, xo)
         self.light = self._light()
-        self.outer_top = self._outer_top(ro - r_wall, th_o, rng).astype(np.float32)
+        self.outer_top = self._outer_top(ro - r_wall, th_o).astype(np.float32)
         self.floor = textures.lookup(
             textures.marks(rng, 512, 6, 0.04, p["floor"]), xo, yo, 1.0)
         self.face = np.float32(p["wall_value"] * 0.6)
@@ -149,7 +149,7 @@ class Scene:
         e, a = np.radians(self.p["light_elevation_deg"]), np.radians(self.p["light_azimuth_deg"])
         return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
 
-    def _outer_top(self, depth, theta, rng):
+    def _outer_top(self, depth, theta):
         """The outer wall's top face, `depth` mm from its inner edge."""
         p = self.p
         style, base = p["outer_top"], p["wall_value"]
@@ -173,7 +173,6 @@ class Scene:
             self.itop_tex = textures.marks(rng, n, 2.0 / self.itop_mm, 0.18, p["inner_value"])
         else:  # a photograph, filling the disc
             img = textures.photo(kind)
-            import cv2
             img = cv2.resize(img, (n, n), interpolation=cv2.INTER_AREA)
             self.itop_tex = (p["inner_value"] + 0.6 * (img - img.mean())).astype(np.float32)
         if self.itop_tex is not None:
@@ -290,7 +289,7 @@ def _quantise(img, p, rng):
     full = 255.0 if p["bits"] == 8 else 65535.0
     counts = img * (p["gain"] * full)
     sigma = p["noise"] * full
-    if p["shot"]:  # photon noise: variance proportional to the signal
+    if p["shot"]:  # photon noise of a sensor whose full scale is 2000 electrons
         sigma = np.sqrt(sigma**2 + np.maximum(counts, 0) * full / 2000.0)
     counts = counts + sigma * rng.standard_normal(img.shape)
     dtype = np.uint8 if p["bits"] == 8 else np.uint16
