@@ -6,12 +6,15 @@ stderr, RMS and max of (omega - truth)/Omega over the rings kept, the share of r
 +-omega_err covers the truth, and from piv.h5's /calibration the pulls (measured - truth) /
 stated error of the walls' scale and of each axis coordinate, and whether a tilt was
 reported or rectified. Writes calibration_corpus.{json,png} into benchmarks/results (or
---out) and prints a summary; --quick: 2 seeds, 30 frames.
+--out) and prints a summary; --quick: 2 seeds, 30 frames. With the environment variable
+CORPUS_FROM=calibration_corpus.json the runs recorded there are summarised and charted
+again, without measuring.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -142,9 +145,14 @@ def summarise(runs: list[dict]) -> dict:
     s["true_tilts_missed"] = sorted({f"{r['variant']}/{r['seed']}/{r['mode']}" for r in runs
                                      if not r["round"] and r["exit"] == 0
                                      and not r["tilt_reported"]})
+    given = [r for r in runs if r["mode"] != "auto" and r["exit"] != 0]
+    # the given scale (the truth) refused as disagreeing with the walls
     s["false_refusals_of_given_scale"] = sorted(
-        f"{r['variant']}/{r['seed']}/{r['mode']}" for r in runs
-        if r["mode"] != "auto" and r["exit"] != 0 and "mm_per_px" in r["stderr"])
+        f"{r['variant']}/{r['seed']}/{r['mode']}" for r in given
+        if "disagrees with the walls" in r["stderr"])
+    s["no_cell_found_with_scale_given"] = sorted(
+        f"{r['variant']}/{r['seed']}/{r['mode']}" for r in given
+        if "found no cell" in r["stderr"])
     reasons = {}
     for r in runs:
         if r["exit"] != 0:
@@ -216,7 +224,7 @@ def chart(runs: list[dict], summary: dict, path: Path, quick: bool) -> None:
 def print_summary(s: dict) -> None:
     print(f"calibration corpus: {s['runs']} runs")
     for key in ("false_tilts", "true_tilts_missed", "false_refusals_of_given_scale",
-                "silent_errors"):
+                "no_cell_found_with_scale_given", "silent_errors"):
         print(f"  {key.replace('_', ' ')}: {len(s[key])}" + (f"  ({', '.join(s[key])})"
                                                             if s[key] else ""))
     for why, n in s["refusals_by_message"].items():
@@ -247,8 +255,13 @@ def main():
             {"quick": args.quick, "seeds": seeds, "frames": frames, "complete": complete,
              "summary": summarise(runs), "runs": runs}, indent=1))
 
-    with tempfile.TemporaryDirectory(prefix="calibration_corpus_") as work:
-        runs = corpus(seeds, frames, Path(work), log, lambda runs: write(runs, False))
+    if os.environ.get("CORPUS_FROM"):
+        recorded = json.loads(Path(os.environ["CORPUS_FROM"]).read_text())
+        runs, seeds, frames = recorded["runs"], recorded["seeds"], recorded["frames"]
+        args.quick = recorded["quick"]
+    else:
+        with tempfile.TemporaryDirectory(prefix="calibration_corpus_") as work:
+            runs = corpus(seeds, frames, Path(work), log, lambda runs: write(runs, False))
     write(runs, True)
     summary = summarise(runs)
     chart(runs, summary, args.out / "calibration_corpus.png", args.quick)

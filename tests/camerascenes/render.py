@@ -300,7 +300,9 @@ def render(variant: str | dict, seed: int, out_dir, *, frames: int | None = None
            size_px: int | None = None) -> Path:
     """Render `variant` (a name of VARIANTS, or a whole parameter record such as
     {**VARIANTS[name], ...}) with `seed` into out_dir (frames.h5, truth.json); returns
-    out_dir."""
+    out_dir. The seed alone draws the camera's small departures and the beads, so variants
+    of one cell and bead size share a realisation per seed: their results pair up, the
+    difference being the appearance."""
     if isinstance(variant, str):
         if variant not in VARIANTS:
             raise KeyError(f"unknown variant {variant!r}")
