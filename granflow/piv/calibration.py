@@ -38,11 +38,16 @@ log = logging.getLogger(__name__)
 
 
 # where the grains' half-level crossing sits from a wall, and how well it is known, in bead
-# diameters; a strongest edge that is not the grains' is known to half a bead
+# diameters (from touching the wall to twice the offset: how a wall looks moves it); a
+# strongest edge that is not the grains' is known to half a bead
 AXIS_SYSTEMATIC_PX = 0.05
 GRAIN_EDGE_OFFSET_D = 0.1
-GRAIN_EDGE_SYSTEMATIC_D = 0.05
+GRAIN_EDGE_SYSTEMATIC_D = 0.1
 STRONGEST_EDGE_SYSTEMATIC_D = 0.5
+# a wall's ellipticity is measured on interleaved subsets of its points for its error; the
+# ellipticity (1 - minor/major) a round wall's appearance may put in one of its edges
+SUBSETS = 4
+ELLIPSE_FLOOR = 3e-4
 
 
 @dataclass
@@ -57,20 +62,41 @@ class AxisFit:
     center_err_px: float = math.nan  # standard error of the axis (either coordinate)
     axis_ratio: float = math.nan  # the walls as ellipses: minor / major axis
     major_angle_deg: float = math.nan  # direction of the major axis, image x towards y
+    tilt: bool = False  # every edge of the walls is the same ellipse, beyond its errors
 
     def scale(self, r_inner: float, r_outer: float, d_bulk: float) -> tuple[float, float]:
-        """mm per px and its standard error, from the walls found and the cell's radii."""
+        """mm per px and its standard error, from the walls found and the cell's radii.
+
+        Where both walls show the grains' edge, the scale is (R_i + R_o) / (r_i + r_o): the
+        grains' edge lies inside the annulus by some offset at each wall, which the sum of
+        the radii cancels where it is the same at both (it is how walls look, the same
+        cell's inner and outer wall alike), and the difference of the radii measures
+        (logged). What it does not cancel is the offset's difference between the walls:
+        each wall's is known to GRAIN_EDGE_SYSTEMATIC_D, or to half the common offset
+        measured where that is more (walls whose grains' edge lies far inside). One wall
+        alone takes GRAIN_EDGE_OFFSET_D off and has that systematic error in full."""
+        found = [(r_mm, r_px, err_px, grains, side) for r_mm, r_px, err_px, grains, side in (
+            (r_inner, self.r_inner_px, self.r_inner_err_px, self.grain_edges[0], 1),
+            (r_outer, self.r_outer_px, self.r_outer_err_px, self.grain_edges[1], -1))
+            if math.isfinite(r_px)]
+        if len(found) == 2 and all(grains for *_, grains, _ in found):
+            (_, r_in, e_in, *_), (_, r_out, e_out, *_) = found
+            value = (r_inner + r_outer) / (r_in + r_out)
+            offset = ((r_outer - r_inner) - value * (r_out - r_in)) / 2
+            log.debug("walls: the grains' edge %.2f d inside the annulus (both walls)",
+                      offset / d_bulk)
+            per_wall = max(GRAIN_EDGE_SYSTEMATIC_D * d_bulk, 0.5 * abs(offset))
+            rel = math.hypot(math.hypot(e_in, e_out) / (r_in + r_out),
+                             math.sqrt(2) * per_wall / (r_inner + r_outer))
+            return float(value), float(value * rel)
         values, errors = [], []
-        for r_mm, r_px, err_px, grains, side in (
-                (r_inner, self.r_inner_px, self.r_inner_err_px, self.grain_edges[0], 1),
-                (r_outer, self.r_outer_px, self.r_outer_err_px, self.grain_edges[1], -1)):
-            if math.isfinite(r_px):
-                if grains:
-                    r_mm += side * GRAIN_EDGE_OFFSET_D * d_bulk
-                systematic = (GRAIN_EDGE_SYSTEMATIC_D if grains
-                              else STRONGEST_EDGE_SYSTEMATIC_D) * d_bulk / r_mm
-                values.append(r_mm / r_px)
-                errors.append(r_mm / r_px * math.hypot(err_px / r_px, systematic))
+        for r_mm, r_px, err_px, grains, side in found:
+            if grains:
+                r_mm += side * GRAIN_EDGE_OFFSET_D * d_bulk
+            systematic = (GRAIN_EDGE_SYSTEMATIC_D if grains
+                          else STRONGEST_EDGE_SYSTEMATIC_D) * d_bulk / r_mm
+            values.append(r_mm / r_px)
+            errors.append(r_mm / r_px * math.hypot(err_px / r_px, systematic))
         w = 1 / np.square(errors)
         value = float(np.sum(w * np.array(values)) / w.sum())
         err = float(1 / math.sqrt(w.sum()))
@@ -140,7 +166,7 @@ def _robust_circle(x, y):
     # (doubled over a short arc, where centre and radius trade off)
     span = np.ptp(np.unwrap(np.sort(np.arctan2(y[keep] - cy, x[keep] - cx))))
     return cx, cy, r, rms, int(keep.sum()), rms / math.sqrt(keep.sum()) * (
-        1.0 if span > 1.5 * math.pi else 2.0)
+        1.0 if span > 1.5 * math.pi else 2.0), np.column_stack([x[keep], y[keep]])
 
 
 def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
@@ -192,51 +218,81 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         weights = np.array([f[4] / max(f[3], 0.05) ** 2 for f in kept])
         cx = float(np.average([f[0] for f in kept], weights=weights))
         cy = float(np.average([f[1] for f in kept], weights=weights))
-    nan = (math.nan,) * 6
+    nan = (math.nan,) * 6 + (np.empty((0, 2)),)
     inner, outer = fits.get("inner", nan), fits.get("outer", nan)
     (r_in, in_ok, in_pts), (r_out, out_ok, out_pts) = _grain_edges(
         smooth, (cx, cy), inner[2], outer[2], r_inner_px, r_outer_px)
-    ratio, angle = _ellipse([in_pts, out_pts])
+    # each wall's shape twice over: where the grains meet it and its strongest edge
+    ratio, angle, tilt = _ellipse([in_pts, out_pts, inner[6], outer[6]])
     # a circle's centre from n points of scatter rms: rms * sqrt(2 / n) in each coordinate,
     # and 0.05 px the rendered scenes' axes are found within beyond that
     centre_err = math.hypot(
         1 / math.sqrt(sum(f[4] / (2 * max(f[3], 0.05) ** 2) for f in fits.values())),
         AXIS_SYSTEMATIC_PX)
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
-                   inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle)
+                   inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle, tilt)
 
 
-def _ellipse(walls: list[np.ndarray]) -> tuple[float, float]:
-    """(minor / major axis, direction of the major axis in degrees, image x towards y) of
-    the walls' grain-edge points: each wall fitted as an ellipse (Fitzgibbon's direct fit)
-    if it is seen all round (an ellipse from an arc trades its axes against its centre),
-    their ellipticities averaged as vectors at twice the axis angle, weighted by precision
-    (points x (radius / scatter)^2). A tilted camera, or frames stretched by their writer,
-    turns the walls' circles into ellipses."""
+def _ellipticity(pts: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """A wall's ellipticity as a vector, (1 - minor/major) at twice the major axis's angle
+    (image x towards y), from Fitzgibbon's direct fit of its points, and that vector's
+    standard error (either component) from the scatter of the fits to SUBSETS interleaved
+    subsets of the points, each all round; None for a wall not seen all round (an ellipse
+    from an arc trades its axes against its centre)."""
     import cv2
 
-    total, weight = np.zeros(2), 0.0
-    for pts in walls:
-        if pts.shape[0] < 30:
-            continue
-        centre = pts.mean(axis=0)
-        angles = np.sort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
-        if np.max(np.diff(np.append(angles, angles[0] + 2 * np.pi))) > 0.1 * np.pi:
-            continue
-        (ex, ey), (w, h), angle = cv2.fitEllipseDirect(pts.astype(np.float32))
+    if pts.shape[0] < 30 * SUBSETS:
+        return None
+    centre = pts.mean(axis=0)
+    order = np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
+    pts = pts[order].astype(np.float32)
+    angles = np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0])
+    if np.max(np.diff(np.append(angles, angles[0] + 2 * np.pi))) > 0.1 * np.pi:
+        return None
+
+    def vector(p: np.ndarray) -> np.ndarray | None:
+        _, (w, h), angle = cv2.fitEllipseDirect(p)
         if not (w > 0 and h > 0):
-            continue
+            return None
         # OpenCV's angle is that of the first axis (width); point it along the major one
         major = math.radians(angle if w >= h else angle + 90.0)
         e = 1 - min(w, h) / max(w, h)
-        scatter = np.std(np.hypot(pts[:, 0] - ex, pts[:, 1] - ey) - 0.25 * (w + h))
-        precision = pts.shape[0] * (0.5 * max(w, h) / max(scatter, 0.05)) ** 2
-        total += precision * e * np.array([math.cos(2 * major), math.sin(2 * major)])
-        weight += precision
-    if weight == 0:
-        return math.nan, math.nan
-    mean = total / weight
-    return 1 - float(np.hypot(*mean)), math.degrees(0.5 * math.atan2(mean[1], mean[0])) % 180
+        return e * np.array([math.cos(2 * major), math.sin(2 * major)])
+
+    whole = vector(pts)
+    parts = [vector(np.ascontiguousarray(pts[k::SUBSETS])) for k in range(SUBSETS)]
+    if whole is None or any(v is None for v in parts):
+        return None
+    spread = float(np.sqrt(np.mean(np.var(np.array(parts), axis=0, ddof=1))))
+    return whole, spread / math.sqrt(SUBSETS)
+
+
+def _ellipse(edges: list[np.ndarray]) -> tuple[float, float, bool]:
+    """(minor / major axis, direction of the major axis in degrees, a tilt) from the walls'
+    edge point sets: their ellipticity vectors averaged by precision. A tilted camera, or
+    frames stretched by their writer, makes every edge of both walls the same ellipse; a
+    wall's appearance (vignetting, shadows, a rim, glued beads, the walls' tops seen from a
+    camera off the axis: shifted circles) bends one edge and not the others. So a tilt is
+    found only where at least two edges are seen all round, each agrees with their mean
+    within 3 of its errors (its subset error and ELLIPSE_FLOOR, the ellipticity a round
+    wall's appearance puts in one edge), and the mean stands beyond 3 of its own error,
+    which includes the edges' spread about it."""
+    found = [m for m in map(_ellipticity, edges) if m is not None]
+    if not found:
+        return math.nan, math.nan, False
+    vectors = np.array([v for v, _ in found])
+    errors = np.hypot([e for _, e in found], ELLIPSE_FLOOR)
+    w = 1 / errors**2
+    mean = (w[:, None] * vectors).sum(axis=0) / w.sum()
+    size = float(np.hypot(*mean))
+    ratio = 1 - size
+    angle = math.degrees(0.5 * math.atan2(mean[1], mean[0])) % 180
+    if len(found) < 2:
+        return ratio, angle, False
+    off = np.hypot(*(vectors - mean).T)
+    agree = bool(np.all(off < 3 * errors))
+    spread = float(np.sqrt(np.mean(off**2) / (len(found) - 1)))
+    return ratio, angle, agree and size > 3 * math.hypot(1 / math.sqrt(w.sum()), spread)
 
 
 def _crossing(level: np.ndarray, radii: np.ndarray, r_fit: float, ref: float,

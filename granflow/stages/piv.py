@@ -44,13 +44,23 @@ from granflow.store import mark_nxdata, put
 
 log = logging.getLogger(__name__)
 
-# walls more elliptic than this (1 - minor/major; a camera tilted by 2.6 degrees; round
-# walls measure below 5e-4, the inner wall alone at most) are rectified if that makes
-# them round. An affine map leaves the
+# walls more elliptic than this (1 - minor/major; a camera tilted by 2.6 degrees), every
+# edge of both alike beyond its errors (AxisFit.tilt), are rectified if that makes them
+# round. An affine map leaves the
 # perspective of a tilt (0.0023 Omega rms at 6 degrees, 0.014 at 12 for a camera 5 cell
 # diameters away): beyond MAX_TILT_DEG the recording is refused
 ELLIPSE_MIN = 0.001
 MAX_TILT_DEG = 10.0
+# a given scale is refused only where the walls put it further off than this: walls read
+# from correct scales stayed within 0.3 % on granflow's scenes and their variants, 1.1 %
+# on an independent renderer's (issue 21); closer, a warning gives both values
+GIVEN_SCALE_GROSS = 0.02
+# the walls' geometry is refused where its stated error costs the profile more than this
+# (rms over the rings, in units of the drive), or the axis is known worse than this (mm;
+# an axis 0.5 px off at 0.2 mm/px costs 0.0005 Omega rms): twice the error then stays
+# below the profile's 0.005
+SCALE_COST_MAX = 0.0025
+AXIS_ERR_MAX_MM = 0.1
 PIV_FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
 # piv.background: frames spread over the recording for the median; a ring whose grains
 # travel fewer beads than this over the recording is flagged (the median keeps some of
@@ -117,8 +127,12 @@ def _rectified(walls, mean: np.ndarray, c: dict):
     it makes the walls rounder (elliptic noise of coarse frames does not go away by it);
     it is repeated while it helps, for the perspective of wider tilts."""
     stretch = None
+    if 1 - walls.axis_ratio > ELLIPSE_MIN and not walls.tilt:
+        log.info("piv: the walls' edges look elliptic (minor / major axis %.4f) but not all "
+                 "alike beyond their errors: a wall's appearance, not a tilt; left as is",
+                 walls.axis_ratio)
     for _ in range(3):
-        if not 1 - walls.axis_ratio > ELLIPSE_MIN:
+        if not (walls.tilt and 1 - walls.axis_ratio > ELLIPSE_MIN):
             break
         trial = stretch_matrix(walls.axis_ratio, walls.major_angle_deg)
         if stretch is not None:
@@ -153,31 +167,40 @@ def _rectified(walls, mean: np.ndarray, c: dict):
 
 def _decide_scale(claimed, claimant: str, walls, stretch, c: dict):
     """(mm_per_px, how, stretch, walls' value, its error): the walls' scale for "auto" or
-    where none is given (loudly, if it differs from the default); a given one if the walls
-    agree, along their major axis or, for frames stretched by their writer, their minor."""
+    where none is given (loudly, if it differs from the default); a given one is the
+    user's calibration: taken, with a warning giving both values where the walls disagree
+    beyond max(3 sigma, 0.1 %), refused only beyond GIVEN_SCALE_GROSS (or 5 sigma), along
+    the walls' major axis or, for frames stretched by their writer, their minor."""
     measured, err = walls.scale(c.r_inner, c.r_outer, c.d_bulk)
-    tolerance = max(3 * err, 0.001 * measured)
+    agree = max(3 * err, 0.001 * measured)
+    gross = max(5 * err, GIVEN_SCALE_GROSS * measured)
     log.info("piv: walls at %.1f and %.1f px around (%.2f, %.2f) px: %.5f +- %.5f mm/px for "
              "cell radii %g and %g mm", walls.r_inner_px, walls.r_outer_px, *walls.center_px,
              measured, err, c.r_inner, c.r_outer)
     if claimed == "auto":
         return measured, "walls", stretch, measured, err
-    if stretch is not None and claimant and abs(claimed - measured) > tolerance:
+    if stretch is not None and claimant and abs(claimed - measured) > agree:
         q = stretch_ratio(stretch)
-        if abs(claimed - measured / q) <= tolerance / q:
+        if abs(claimed - measured / q) <= agree / q:
             log.warning("piv: %s matches the walls along their minor axis: frames stretched "
                         "by %.2f %% along the other (resized by their writer?)", claimant,
                         100 * (1 / q - 1))
             return float(claimed), "given", stretch / q, measured / q, err / q
-    if abs(claimed - measured) <= tolerance:
+    if abs(claimed - measured) <= agree:
         return float(claimed), "given" if claimant else "default", stretch, measured, err
+    off = 100 * (claimed / measured - 1)
+    if claimant and abs(claimed - measured) <= gross:
+        log.warning("piv: %s = %g mm/px and the walls' %.5f +- %.5f mm/px differ by %+.2f %%; "
+                    "the given scale is used, and the difference is in the profile's error "
+                    "(omega_err_scale)", claimant, claimed, measured, err, off)
+        return float(claimed), "given", stretch, measured, err
     if claimant:
-        off = 100 * (claimed / measured - 1)
         raise InputError(f"{claimant} = {claimed:g} mm/px disagrees with the walls, which "
-                         f"measure {measured:.5f} +- {err:.5f} mm/px ({off:+.1f} %) "
-                         f"for cell.r_inner, r_outer = {c.r_inner:g}, {c.r_outer:g} mm; "
-                         'set camera.mm_per_px = "auto" to use the walls\' scale, or correct '
-                         "the cell's radii")
+                         f"measure {measured:.5f} +- {err:.5f} mm/px ({off:+.1f} %, more than "
+                         f"the {100 * gross / measured:.0f} % the walls of correct scales "
+                         f"stay within) for cell.r_inner, r_outer = {c.r_inner:g}, "
+                         f'{c.r_outer:g} mm; set camera.mm_per_px = "auto" to use the walls\' '
+                         "scale, or correct the cell's radii")
     log.warning("piv: no scale given; the walls measure %.5f mm/px, used instead of the "
                 "default camera.mm_per_px = %g", measured, claimed)
     return measured, "walls", stretch, measured, err
@@ -228,6 +251,10 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
                              "piv.refine_center = false to use the given one as it is")
         else:
             axis_method += "+walls"
+    if given is None and walls.center_err_px * mm > AXIS_ERR_MAX_MM:
+        raise InputError(f"the walls put the axis at ({axis[0]:.2f}, {axis[1]:.2f}) px only "
+                         f"to +- {walls.center_err_px:.2f} px ({walls.center_err_px * mm:.2f}"
+                         f" mm, more than {AXIS_ERR_MAX_MM:g}); set camera.center_px")
     if axis is walls.center_px:
         log.info("piv: axis (%.2f, %.2f) +- %.2f px from the walls%s", *axis,
                  walls.center_err_px, "" if given is None else
@@ -255,7 +282,7 @@ class Measurement:
     omega_err_radius: np.ndarray
     series: tuple[np.ndarray, np.ndarray] | None  # (t in s, omega per window and ring)
     to_omega: float = 1.0  # rad/s per sample per frame
-    omega_err_scale: np.ndarray | None = None  # from a scale the walls measured
+    omega_err_scale: np.ndarray | None = None  # from the scale's uncertainty
     drive: DriveReading | None = None  # the inner cylinder's top, in units of the drive
 
     @property
@@ -380,10 +407,16 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
     elif p.series_window:
         log.warning("piv: the recording is shorter than one series window (%d frames)",
                     p.series_window)
-    scale_err = None
-    if cal.scale_method == "walls":  # the rings' radii are known as well as that scale
-        scale_err = (_slope(sampler, omega) * sampler.ring_r
-                     * cal.mm_per_px_walls_err / cal.mm_per_px)
+    scale_err = _scale_error(cal, sampler, omega)
+    if cal.scale_method == "walls" and scale_err is not None:
+        cost = float(np.sqrt(np.nanmean(scale_err**2))) / abs(omega_drive)
+        if cost > SCALE_COST_MAX:
+            raise InputError(f"the walls measure the scale only to "
+                             f"{100 * cal.mm_per_px_walls_err / cal.mm_per_px:.2f} %, which "
+                             f"costs the profile {cost:.4f} Omega rms (more than "
+                             f"{SCALE_COST_MAX:g}); set camera.mm_per_px (from a ruler in "
+                             "view, or the cell's known size in the frame); no result was "
+                             "written")
     return Measurement(info, cal, fps, sampler, acc.frames, est, contrast, sign, omega,
                        est.shift_err * to_omega, radius_error(sampler, omega), series,
                        to_omega, scale_err, reading)
@@ -417,9 +450,11 @@ def _write_piv(out: Outputs, cfg: Config, m: Measurement, truth, realisation) ->
                       "times the local gradient")
         if m.omega_err_scale is not None:
             put(g, "omega_err_scale", m.omega_err_scale, "rad/s",
-                long_name="from the scale the walls measured (mm_per_px_walls_err): the "
-                          "radius error r * that relative error, times the local gradient; "
-                          "the same for every ring (a systematic)")
+                long_name="from the scale's uncertainty: the walls' error "
+                          "(mm_per_px_walls_err) where the scale is theirs, a given scale's "
+                          "difference from the walls' where one was given; the radius error "
+                          "r * that relative error, times the local gradient; the same for "
+                          "every ring (a systematic)")
         put(g, "omega_norm", m.omega / omega_drive, "1", long_name="omega / cell.omega")
         put(g, "r_lo", sampler.ring_edges[:-1], "mm")
         put(g, "r_hi", sampler.ring_edges[1:], "mm")
@@ -539,6 +574,21 @@ def _synthetic_truth(input_spec: str, sampler: PolarSampler
         if "omega_err_realisation" in t:
             realisation = np.interp(sampler.ring_r, t["r"][()], t["omega_err_realisation"][()])
         return truth, realisation
+
+
+def _scale_error(cal: Calibration, sampler: PolarSampler, omega: np.ndarray
+                 ) -> np.ndarray | None:
+    """The cost in omega of the scale's uncertainty: a ring's radius is known as well as
+    the scale, r * (relative error) times the local gradient. The walls' error where the
+    scale is theirs; where one was given, its difference from the walls' (the two
+    calibrations disagree by that much; one of them is off)."""
+    if cal.scale_method == "walls":
+        rel = cal.mm_per_px_walls_err / cal.mm_per_px
+    elif cal.scale_method in ("given", "default") and math.isfinite(cal.mm_per_px_walls):
+        rel = abs(cal.mm_per_px - cal.mm_per_px_walls) / cal.mm_per_px
+    else:
+        return None
+    return _slope(sampler, omega) * sampler.ring_r * rel
 
 
 def _slope(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
