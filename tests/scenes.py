@@ -36,3 +36,49 @@ def tilted_view(stack: np.ndarray, centre, degrees: float, mm_per_px: float,
     h = np.array([[1, 0, c[0] - q[0] / q[2]], [0, 1, c[1] - q[1] / q[2]], [0, 0, 1]]) @ h
     rows, cols = stack.shape[1:]
     return np.stack([cv2.warpPerspective(im, h, (cols, rows)) for im in stack])
+
+
+def _polar(shape, centre, mm_per_px):
+    """Each pixel's radius (mm) and angle (counter-clockwise as displayed) about `centre`."""
+    yy, xx = np.mgrid[: shape[0], : shape[1]]
+    return (np.hypot(xx - centre[0], yy - centre[1]) * mm_per_px,
+            np.arctan2(centre[1] - yy, xx - centre[0]))
+
+
+def relit(stack: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    return np.clip(stack * factor, 0, 255).astype(np.uint8)
+
+
+def vignetted(stack: np.ndarray, amount: float = 0.35) -> np.ndarray:
+    """Vignetting about the image's centre (not the cell's axis)."""
+    rows, cols = stack.shape[1:]
+    rho, _ = _polar((rows, cols), ((cols - 1) / 2, (rows - 1) / 2), 1.0)
+    return relit(stack, 1 - amount * (rho / rho.max()) ** 2)
+
+
+def bright_rim(stack: np.ndarray, centre, mm_per_px: float, r_outer: float = 99.0
+               ) -> np.ndarray:
+    """The outer wall's dark line and the rim beyond it drawn bright (a white rim)."""
+    r, _ = _polar(stack.shape[1:], centre, mm_per_px)
+    out = stack.copy()
+    out[:, (r > r_outer) & (r < r_outer + 2.5)] = 235
+    return out
+
+
+def shadowed(stack: np.ndarray, centre, mm_per_px: float, width_mm: float = 2.0,
+             r_inner: float = 57.0, r_outer: float = 99.0, light_deg: float = 35.0
+             ) -> np.ndarray:
+    """Shadows the walls cast on the grains under a light from `light_deg`: the outer wall's
+    on the side towards the light, the inner cylinder's (1.5x as wide: it stands higher)
+    away from it, each as wide as the cosine of the angle to the light says."""
+    r, theta = _polar(stack.shape[1:], centre, mm_per_px)
+    towards = np.cos(theta - math.radians(light_deg))
+    w_out = width_mm * np.maximum(0, towards)
+    w_in = 1.5 * width_mm * np.maximum(0, -towards)
+
+    def dark(depth):  # 0.4 mm penumbra
+        return np.clip(depth / 0.4 + 0.5, 0, 1)
+
+    shade = np.maximum(dark(r - (r_outer - w_out)) * (r < r_outer),
+                       dark(r_inner + w_in - r) * (r > r_inner))
+    return relit(stack, 1 - 0.6 * shade)

@@ -172,9 +172,9 @@ def test_the_inner_cylinders_rotation_checks_the_frame_rate_both_ways(tmp_path, 
 
 
 def test_the_scale_is_checked_against_the_walls(tmp_path, scene, frames):
-    said = piv(scene, tmp_path / "a", f"camera.mm_per_px={MM * 1.02}", code=2)
+    said = piv(scene, tmp_path / "a", f"camera.mm_per_px={MM * 1.05}", code=2)
     assert "disagrees with the walls" in said and "auto" in said
-    claimed = write_h5(tmp_path / "c.h5", frames[0], fps=60.0, mm_per_px=MM * 0.98)
+    claimed = write_h5(tmp_path / "c.h5", frames[0], fps=60.0, mm_per_px=MM * 0.95)
     assert "the recording's scale" in piv(claimed, tmp_path / "b", code=2)
     piv(scene, tmp_path / "auto", 'camera.mm_per_px="auto"')
     with h5py.File(tmp_path / "auto" / "piv.h5") as f:

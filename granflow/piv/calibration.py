@@ -43,11 +43,20 @@ log = logging.getLogger(__name__)
 AXIS_SYSTEMATIC_PX = 0.05
 GRAIN_EDGE_OFFSET_D = 0.1
 GRAIN_EDGE_SYSTEMATIC_D = 0.1
+# the least difference between the grains' offsets at two walls whose transitions look
+# alike (in d: a convex and a concave wall pack their grains slightly differently)
+WALLS_ALIKE_D = 0.03
 STRONGEST_EDGE_SYSTEMATIC_D = 0.5
 # a wall's ellipticity is measured on interleaved subsets of its points for its error; the
 # ellipticity (1 - minor/major) a round wall's appearance may put in one of its edges
 SUBSETS = 4
 ELLIPSE_FLOOR = 3e-4
+ELLIPSE_AGREE = 0.5
+# a wall's edge is sought in the radial gradient averaged over this arc either way of a ray
+EDGE_ARC_DEG = 5.0
+# beside a wall, an extreme of the level counts as the wall band's if it departs from the
+# annulus's level by this share of the largest departure there and the level turns back
+FIRST_EXTREME = 0.3
 
 
 @dataclass
@@ -63,6 +72,19 @@ class AxisFit:
     axis_ratio: float = math.nan  # the walls as ellipses: minor / major axis
     major_angle_deg: float = math.nan  # direction of the major axis, image x towards y
     tilt: bool = False  # every edge of the walls is the same ellipse, beyond its errors
+    edge_profiles: tuple = ()  # each wall's transition (see _edge_profile)
+
+    def walls_unlike(self, d_px: float) -> float:
+        """How differently the two walls' transitions look, in bead diameters: the area
+        between their normalised levels from a quarter bead beyond the crossings (the wall
+        bands' own widths left out) to a bead into the annulus; two alike steps a distance
+        apart differ by that distance. inf where a wall's is missing."""
+        if len(self.edge_profiles) != 2 or any(x.size < 2 for x, _ in self.edge_profiles):
+            return math.inf
+        grid = np.linspace(-0.25 * d_px, d_px, 81)
+        (x_in, p_in), (x_out, p_out) = self.edge_profiles
+        diff = np.abs(np.interp(grid, x_in, p_in) - np.interp(grid, x_out, p_out))
+        return float(np.trapezoid(diff, grid) / d_px)
 
     def scale(self, r_inner: float, r_outer: float, d_bulk: float) -> tuple[float, float]:
         """mm per px and its standard error, from the walls found and the cell's radii.
@@ -71,10 +93,10 @@ class AxisFit:
         grains' edge lies inside the annulus by some offset at each wall, which the sum of
         the radii cancels where it is the same at both (it is how walls look, the same
         cell's inner and outer wall alike), and the difference of the radii measures
-        (logged). What it does not cancel is the offset's difference between the walls:
-        each wall's is known to GRAIN_EDGE_SYSTEMATIC_D, or to half the common offset
-        measured where that is more (walls whose grains' edge lies far inside). One wall
-        alone takes GRAIN_EDGE_OFFSET_D off and has that systematic error in full."""
+        (logged). What it does not cancel is the offset's difference between the walls,
+        taken from their appearance: the walls' transitions compared (walls_unlike), at
+        least WALLS_ALIKE_D. One wall alone takes GRAIN_EDGE_OFFSET_D off and has
+        GRAIN_EDGE_SYSTEMATIC_D of systematic error."""
         found = [(r_mm, r_px, err_px, grains, side) for r_mm, r_px, err_px, grains, side in (
             (r_inner, self.r_inner_px, self.r_inner_err_px, self.grain_edges[0], 1),
             (r_outer, self.r_outer_px, self.r_outer_err_px, self.grain_edges[1], -1))
@@ -83,11 +105,12 @@ class AxisFit:
             (_, r_in, e_in, *_), (_, r_out, e_out, *_) = found
             value = (r_inner + r_outer) / (r_in + r_out)
             offset = ((r_outer - r_inner) - value * (r_out - r_in)) / 2
-            log.debug("walls: the grains' edge %.2f d inside the annulus (both walls)",
-                      offset / d_bulk)
-            per_wall = max(GRAIN_EDGE_SYSTEMATIC_D * d_bulk, 0.5 * abs(offset))
+            unlike = self.walls_unlike(d_bulk / value)
+            log.debug("walls: the grains' edge %.2f d inside the annulus (both walls); the "
+                      "walls' transitions differ by %.3f d", offset / d_bulk, unlike)
+            asymmetry = max(WALLS_ALIKE_D, unlike) * d_bulk
             rel = math.hypot(math.hypot(e_in, e_out) / (r_in + r_out),
-                             math.sqrt(2) * per_wall / (r_inner + r_outer))
+                             asymmetry / (r_inner + r_outer))
             return float(value), float(value * rel)
         values, errors = [], []
         for r_mm, r_px, err_px, grains, side in found:
@@ -136,12 +159,26 @@ def _edge_points(img: np.ndarray, cx: float, cy: float, r_expect: float):
     my = (cy - radii[None, :] * np.sin(theta)[:, None]).astype(np.float32)
     prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=np.nan)
-    grad = np.abs(np.gradient(prof, axis=1))
     ok = np.all(np.isfinite(prof), axis=1)
+    # the radial gradient averaged over neighbouring rays (EDGE_ARC_DEG either way): a
+    # wall's edge keeps its radius and sign along the circle, the edges of grains at rest
+    # beside it (sharp in the mean frame) do not
+    signed = np.where(ok[:, None], np.gradient(np.nan_to_num(prof), axis=1), 0.0)
+    half = int(round(EDGE_ARC_DEG / 360 * n_rays))
+    kernel = np.ones(2 * half + 1)
+    wrap = np.concatenate([signed[-half:], signed, signed[:half]])
+    summed = np.apply_along_axis(np.convolve, 0, wrap, kernel, mode="valid")
+    count = np.convolve(np.concatenate([ok[-half:], ok, ok[:half]]).astype(float), kernel,
+                        mode="valid")
+    coherent = np.abs(summed / np.maximum(count, 1)[:, None])
+    own = np.abs(signed)
+    reach = 8  # samples (2 px): the ray's own edge is sought this near the coherent one
     xs, ys = [], []
     for i in np.flatnonzero(ok):
-        j = int(np.argmax(grad[i, 1:-1])) + 1
-        g0, g1, g2 = grad[i, j - 1:j + 2]
+        j0 = int(np.argmax(coherent[i, 1:-1])) + 1
+        lo, hi = max(1, j0 - reach), min(radii.size - 1, j0 + reach + 1)
+        j = lo + int(np.argmax(own[i, lo:hi]))
+        g0, g1, g2 = own[i, j - 1:j + 2]
         denom = g0 - 2 * g1 + g2
         frac = 0.5 * (g0 - g2) / denom if denom < 0 else 0.0
         r = radii[j] + 0.25 * frac
@@ -166,7 +203,7 @@ def _robust_circle(x, y):
     # (doubled over a short arc, where centre and radius trade off)
     span = np.ptp(np.unwrap(np.sort(np.arctan2(y[keep] - cy, x[keep] - cx))))
     return cx, cy, r, rms, int(keep.sum()), rms / math.sqrt(keep.sum()) * (
-        1.0 if span > 1.5 * math.pi else 2.0), np.column_stack([x[keep], y[keep]])
+        1.0 if span > 1.5 * math.pi else 2.0)
 
 
 def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
@@ -218,19 +255,24 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         weights = np.array([f[4] / max(f[3], 0.05) ** 2 for f in kept])
         cx = float(np.average([f[0] for f in kept], weights=weights))
         cy = float(np.average([f[1] for f in kept], weights=weights))
-    nan = (math.nan,) * 6 + (np.empty((0, 2)),)
+    nan = (math.nan,) * 6
     inner, outer = fits.get("inner", nan), fits.get("outer", nan)
-    (r_in, in_ok, in_pts), (r_out, out_ok, out_pts) = _grain_edges(
+    (r_in, in_ok, in_pts, in_profile), (r_out, out_ok, out_pts, out_profile) = _grain_edges(
         smooth, (cx, cy), inner[2], outer[2], r_inner_px, r_outer_px)
-    # each wall's shape twice over: where the grains meet it and its strongest edge
-    ratio, angle, tilt = _ellipse([in_pts, out_pts, inner[6], outer[6]])
-    # a circle's centre from n points of scatter rms: rms * sqrt(2 / n) in each coordinate,
-    # and 0.05 px the rendered scenes' axes are found within beyond that
+    ratio, angle, tilt = _ellipse([in_pts, out_pts])
+    # a circle's centre from n points of scatter rms: rms * sqrt(2 / n) in each coordinate;
+    # beyond that, how far apart the centres of the walls' edges lie (each wall's strongest
+    # edge and grains' edge: the walls' tops seen from a camera off the axis, their
+    # perspective, shadows shift them apart), and 0.05 px at least
+    centres = [f[:2] for f in fits.values()] + [
+        _fit_circle(*pts.T)[:2] for pts in (in_pts, out_pts) if pts.shape[0] >= 30]
+    apart = float(np.sqrt(np.mean(np.square(np.array(centres) - (cx, cy)))))
     centre_err = math.hypot(
         1 / math.sqrt(sum(f[4] / (2 * max(f[3], 0.05) ** 2) for f in fits.values())),
-        AXIS_SYSTEMATIC_PX)
+        max(AXIS_SYSTEMATIC_PX, apart))
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
-                   inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle, tilt)
+                   inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle, tilt,
+                   (in_profile, out_profile))
 
 
 def _ellipticity(pts: np.ndarray) -> tuple[np.ndarray, float] | None:
@@ -268,15 +310,16 @@ def _ellipticity(pts: np.ndarray) -> tuple[np.ndarray, float] | None:
 
 
 def _ellipse(edges: list[np.ndarray]) -> tuple[float, float, bool]:
-    """(minor / major axis, direction of the major axis in degrees, a tilt) from the walls'
-    edge point sets: their ellipticity vectors averaged by precision. A tilted camera, or
-    frames stretched by their writer, makes every edge of both walls the same ellipse; a
-    wall's appearance (vignetting, shadows, a rim, glued beads, the walls' tops seen from a
-    camera off the axis: shifted circles) bends one edge and not the others. So a tilt is
-    found only where at least two edges are seen all round, each agrees with their mean
-    within 3 of its errors (its subset error and ELLIPSE_FLOOR, the ellipticity a round
-    wall's appearance puts in one edge), and the mean stands beyond 3 of its own error,
-    which includes the edges' spread about it."""
+    """(minor / major axis, direction of the major axis in degrees, a tilt) from the two
+    walls' grain-edge points: their ellipticity vectors averaged by precision. A tilted
+    camera, or frames stretched by their writer, makes both walls the same ellipse; a
+    wall's appearance (shadows cast by the walls, vignetting, a rim) bends one wall's edge
+    and not the other's the same way. So a tilt is found only where both walls are seen
+    all round, each agrees with their mean within 3 of its errors (its subset error and
+    ELLIPSE_FLOOR, the ellipticity a round wall's appearance puts in its edge) or within
+    ELLIPSE_AGREE of the mean's size (the perspective of a wide view), and the mean stands
+    beyond 3 of its own error, which includes the walls' spread about it. (A wall's
+    strongest edge is no witness: which side of a band it takes can change round it.)"""
     found = [m for m in map(_ellipticity, edges) if m is not None]
     if not found:
         return math.nan, math.nan, False
@@ -290,19 +333,34 @@ def _ellipse(edges: list[np.ndarray]) -> tuple[float, float, bool]:
     if len(found) < 2:
         return ratio, angle, False
     off = np.hypot(*(vectors - mean).T)
-    agree = bool(np.all(off < 3 * errors))
+    agree = bool(np.all(off < np.maximum(3 * errors, ELLIPSE_AGREE * size)))
     spread = float(np.sqrt(np.mean(off**2) / (len(found) - 1)))
     return ratio, angle, agree and size > 3 * math.hypot(1 / math.sqrt(w.sum()), spread)
 
 
 def _crossing(level: np.ndarray, radii: np.ndarray, r_fit: float, ref: float,
-              inward: bool) -> float:
+              inward: bool, first: bool = False) -> float:
     """Where `level` (over `radii`), coming from the annulus (level `ref`), crosses half
-    way to the wall band: the level farthest from ref within 5 % of `r_fit`; NaN if not."""
-    near = np.abs(radii - r_fit) < 0.05 * r_fit
+    way to the wall band: the level farthest from ref within 5 % of `r_fit`, or with
+    `first` the first extreme met coming from the annulus (a dark gap or wall face before a
+    bright rim: the rim's edge is not where the grains end); NaN if not."""
+    near = np.flatnonzero(np.abs(radii - r_fit) < 0.05 * r_fit)
     if not np.isfinite(level[near]).any() or not math.isfinite(ref):
         return math.nan
-    k_wall = np.flatnonzero(near)[np.nanargmax(np.abs(level[near] - ref))]
+    dev = level - ref
+    k_wall = near[np.nanargmax(np.abs(dev[near]))]
+    if first:
+        least, best = FIRST_EXTREME * abs(dev[k_wall]), None
+        for k in (near[::-1] if inward else near):  # from the annulus towards the wall
+            if not math.isfinite(dev[k]):
+                continue
+            if best is None:
+                best = k if abs(dev[k]) >= least else None
+            elif dev[k] * np.sign(dev[best]) > abs(dev[best]):
+                best = k
+            elif (dev[best] - dev[k]) * np.sign(dev[best]) > least:
+                k_wall = best  # the level turns back from this extreme
+                break
     half = 0.5 * (ref + level[k_wall])
     above = (level - half) * np.sign(ref - half) > 0  # on the annulus's side of half
     # walk from the wall band towards the annulus to the first sample past half way
@@ -353,14 +411,14 @@ def _grain_edges(img: np.ndarray, centre: tuple[float, float], r_in: float, r_ou
     out = []
     for r_fit, inward in ((r_in, True), (r_out, False)):
         if not math.isfinite(r_fit):
-            out.append((math.nan, False, np.empty((0, 2))))
+            out.append((math.nan, False, np.empty((0, 2)), (np.empty(0), np.empty(0))))
             continue
         # the annulus's level beside this wall (a tenth to a third of the gap from it)
         offset = radii - a_in if inward else a_out - radii
         beside = (offset > 0.1 * gap) & (offset < 0.3 * gap)
         ref = float(np.nanmedian(level[beside])) if np.isfinite(level[beside]).any() \
             else math.nan
-        r = _crossing(level, radii, r_fit, ref, inward)
+        r = _crossing(level, radii, r_fit, ref, inward, first=True)
         pts = []
         for phi, sector in zip(angles, sectors, strict=True):
             if not np.isfinite(sector[beside]).all():
@@ -369,8 +427,21 @@ def _grain_edges(img: np.ndarray, centre: tuple[float, float], r_in: float, r_ou
             if math.isfinite(rs):
                 pts.append((cx + rs * math.cos(phi), cy - rs * math.sin(phi)))
         out.append((r if math.isfinite(r) else r_fit, math.isfinite(r),
-                    np.array(pts).reshape(-1, 2)))
+                    np.array(pts).reshape(-1, 2), _edge_profile(level, radii, r, ref, inward)))
     return out[0], out[1]
+
+
+def _edge_profile(level: np.ndarray, radii: np.ndarray, r_cross: float, ref: float,
+                  inward: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A wall's transition as (px from its crossing into the annulus, level from 0 in the
+    annulus to 1 in the wall band); empty where no crossing was found."""
+    if not (math.isfinite(r_cross) and math.isfinite(ref)):
+        return np.empty(0), np.empty(0)
+    near = np.abs(radii - r_cross) < 0.05 * r_cross
+    band = level[near][np.nanargmax(np.abs(level[near] - ref))]
+    x = radii - r_cross if inward else r_cross - radii
+    order = np.argsort(x)
+    return x[order], ((level - ref) / (band - ref))[order]
 
 
 def stretch_matrix(axis_ratio: float, major_angle_deg: float) -> np.ndarray:

@@ -57,10 +57,10 @@ MAX_TILT_DEG = 10.0
 GIVEN_SCALE_GROSS = 0.02
 # the walls' geometry is refused where its stated error costs the profile more than this
 # (rms over the rings, in units of the drive), or the axis is known worse than this (mm;
-# an axis 0.5 px off at 0.2 mm/px costs 0.0005 Omega rms): twice the error then stays
-# below the profile's 0.005
+# an axis 0.4 / 1 mm off costs 0.0031 / 0.0093 Omega rms on the default scene): twice the
+# error then stays below the profile's 0.005
 SCALE_COST_MAX = 0.0025
-AXIS_ERR_MAX_MM = 0.1
+AXIS_ERR_MAX_MM = 0.25
 PIV_FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
 # piv.background: frames spread over the recording for the median; a ring whose grains
 # travel fewer beads than this over the recording is flagged (the median keeps some of

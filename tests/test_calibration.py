@@ -1,0 +1,152 @@
+"""The automatic geometry on cells granflow has not drawn the same way (issue 21): variants
+of granflow's scene (vignetting about the image centre, a bright rim, shadows cast by the
+walls, the axis off the image centre) and of the independent camera scenes
+(tests/camerascenes). No tilt on a round cell, a real one found; a correct given scale
+kept, a grossly wrong one refused; auto geometry within its bound, or refused naming the
+key to set."""
+
+import json
+import logging
+import math
+
+import h5py
+import numpy as np
+import pytest
+from camerascenes import render as camera_render
+from click.testing import CliRunner
+from scenes import bright_rim, render, shadowed, tilted_view, vignetted
+
+from granflow import config
+from granflow.cli import main
+from granflow.errors import InputError
+from granflow.frames.readers import open_frames
+from granflow.stages.piv import calibrate
+from granflow.synthetic.truth import ring_truth
+
+MM = 0.25
+OMEGA = 0.15
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """granflow's scene at 0.25 mm/px, the axis off the image centre, 30 frames."""
+    out = render(tmp_path_factory.mktemp("scene"), f"camera.mm_per_px={MM}",
+                 "synth.frames=30", "synth.center_offset_px=[4.3,-3.1]")
+    with h5py.File(out) as f:
+        return out, f["frames"][()], tuple(f["frames"].attrs["center_px"])
+
+
+@pytest.fixture(scope="module")
+def looks(scene, tmp_path_factory):
+    """The scene's frames as other cells look: {name: frames.h5}."""
+    _, stack, centre = scene
+    folder = tmp_path_factory.mktemp("looks")
+    made = {"vignetted": vignetted(stack), "bright_rim": bright_rim(stack, centre, MM),
+            "shadowed": shadowed(stack, centre, MM), "tilted": tilted_view(stack, centre, 4, MM)}
+    paths = {}
+    for name, frames in made.items():
+        paths[name] = folder / f"{name}.h5"
+        with h5py.File(paths[name], "w") as f:
+            f.create_dataset("frames", data=frames).attrs["fps"] = 60.0
+    return paths
+
+
+def calibration(path, *settings):
+    cfg = config.load(None, ("camera.fps=60", *settings))
+    source = open_frames(str(path))
+    return calibrate(cfg, source, source.info)
+
+
+def camera_settings(truth):
+    return [f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
+            f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
+            f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}"]
+
+
+@pytest.mark.parametrize("look", ["vignetted", "bright_rim", "shadowed"])
+def test_no_tilt_on_round_cells_and_the_correct_scale_kept(scene, looks, look):
+    # shadows put the walls' grain edges out of round (0.98 minor/major before this check:
+    # "a camera tilted by 11 degrees"); the walls' strongest edges stay round. The axis is
+    # given (refined from the walls): the shadows shift the grains' edges apart, and the
+    # walls alone put the axis only to 1.7 px there (refused, naming camera.center_px)
+    axis = f"camera.center_px=[{scene[2][0]},{scene[2][1]}]"
+    cal = calibration(looks[look], 'camera.mm_per_px="auto"', axis)
+    assert cal.stretch is None
+    given = calibration(looks[look], f"camera.mm_per_px={MM}", axis)
+    assert given.stretch is None and given.scale_method == "given" and given.mm_per_px == MM
+    # the walls' own scale covers the truth within 3 of its stated errors
+    assert abs(cal.mm_per_px_walls - MM) < 3 * cal.mm_per_px_walls_err
+
+
+def test_a_real_tilt_is_found_and_rectified(looks):
+    cal = calibration(looks["tilted"], 'camera.mm_per_px="auto"')
+    assert cal.stretch is not None
+    q = np.linalg.det(np.array(cal.stretch)) / np.linalg.norm(np.array(cal.stretch), 2) ** 2
+    assert math.degrees(math.acos(q)) == pytest.approx(4.0, abs=0.5)
+
+
+def test_a_given_scale_is_warned_about_and_kept_or_refused_when_gross(scene, caplog):
+    path = scene[0]
+    with caplog.at_level(logging.WARNING, logger="granflow"):
+        cal = calibration(path, f"camera.mm_per_px={MM * 1.01}")
+    assert cal.mm_per_px == MM * 1.01 and cal.scale_method == "given"
+    said = caplog.text
+    assert "differ by" in said and f"{MM * 1.01:g}" in said  # both values, the given one used
+    with pytest.raises(InputError, match="disagrees with the walls"):
+        calibration(path, f"camera.mm_per_px={MM * 1.05}")
+
+
+def test_a_given_scales_difference_from_the_walls_is_in_the_error_budget(scene, tmp_path):
+    path = scene[0]
+    for name, scale in (("right", MM), ("off", MM * 1.01)):
+        result = CliRunner().invoke(main, ["piv", str(path), "-o", str(tmp_path / name), "-q",
+                                           "--set", f"camera.mm_per_px={scale}"])
+        assert result.exit_code == 0, result.output
+    with h5py.File(tmp_path / "right" / "piv.h5") as f, \
+            h5py.File(tmp_path / "off" / "piv.h5") as g:
+        right, off = f["profile/omega_err_scale"][()], g["profile/omega_err_scale"][()]
+        wrong = np.abs(g["profile/omega"][()] - f["profile/omega"][()])
+        total = g["profile/omega_err"][()]
+    assert np.nanmax(off) > 10 * np.nanmax(right)
+    # the 1 % error the walls point at is what the profile is off by, and its bars say so
+    assert np.nanmean(wrong <= 2 * total) > 0.9
+
+
+def test_auto_geometry_within_its_bound(scene, tmp_path):
+    path = scene[0]
+    result = CliRunner().invoke(main, ["piv", str(path), "-o", str(tmp_path), "-q", "--set",
+                                       'camera.mm_per_px="auto"'])
+    assert result.exit_code == 0, result.output
+    with h5py.File(tmp_path / "piv.h5") as f, h5py.File(path) as g:
+        p, t = f["profile"], g["truth"]
+        truth = ring_truth(t["r"][()], t["omega"][()], t["weight"][()],
+                           np.append(p["r_lo"][()], p["r_hi"][()][-1]))
+        err = (p["omega"][()] - truth) / OMEGA
+    assert np.sqrt(np.nanmean(err**2)) <= 0.002
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["beads_shadows", "beads_dark_walls"])
+def test_camera_scenes_round_cells_never_tilted_nor_silently_wrong(variant, tmp_path):
+    scene = camera_render(variant, 1, tmp_path / "scene", frames=30)
+    truth = json.loads((scene / "truth.json").read_text())
+    sets = camera_settings(truth)
+    for mode, camera in (("auto", ['camera.mm_per_px="auto"']),
+                         ("scale", [f"camera.mm_per_px={truth['mm_per_px']:.8g}"])):
+        out = tmp_path / mode
+        result = CliRunner().invoke(main, ["piv", str(scene / "frames.h5"), "-o", str(out),
+                                           *[a for s in sets + camera for a in ("--set", s)]])
+        said = result.output
+        assert "walls are ellipses" not in said
+        if mode == "scale":  # a correct scale is never what is refused
+            assert "disagrees with the walls" not in said
+        if result.exit_code == 2:  # refused: one line naming the key to set
+            last = said.strip().splitlines()[-1]
+            assert "camera.center_px" in last or "camera.mm_per_px" in last, said
+            continue
+        assert result.exit_code == 0, said
+        with h5py.File(out / "piv.h5") as f:
+            r, w = f["profile/r"][()], f["profile/omega_norm"][()]
+        prof = truth["profile"]
+        seen = np.interp(r, prof["r_mm"], prof.get("omega_norm_seen", prof["omega_norm"]))
+        assert np.sqrt(np.nanmean((w - seen) ** 2)) <= 0.005, said
