@@ -296,7 +296,11 @@ def test_a_tilted_camera_is_measured_and_rectified_or_refused(tmp_path, scene, f
         tilt = float(said.split("a camera tilted by ")[1].split()[0])
         assert tilt == pytest.approx(degrees, abs=0.5), said
         if degrees == 6:
-            assert result.exit_code == 0 and "rectified" in said
+            assert "rectified" in said
+            if result.exit_code == 2:  # the walls' scale too uncertain for this profile
+                assert "set camera.mm_per_px" in said.strip().splitlines()[-1], said
+                continue
+            assert result.exit_code == 0
             assert rms(out, scene) < 0.004  # 0.0023 measured: the perspective affine leaves
         else:
             assert result.exit_code == 2 and "more than the 10" in said

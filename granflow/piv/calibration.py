@@ -2,25 +2,29 @@
 
 The mean of the first frames washes the moving beads into a smooth annulus while the walls
 stay sharp circles. OpenCV's Hough transform finds a first circle near the expected outer
-radius; then, along 720 rays from that centre, the strongest radial edge within +-12 % of
-each wall's expected radius is located to sub-pixel precision, and a circle is fitted to
-those edge points with outliers trimmed. Rays that leave the frame are dropped, so a wall
-cut by the frame's edge is fitted over its visible arc. Both walls share the centre; their
-fits are averaged with weights (points kept / residual^2).
+radius; then, along 720 rays from that centre, the radial edge within +-12 % of each wall's
+expected radius that is coherent over 5 degrees of rays (grains at rest beside a wall are
+sharp in the mean frame too, but not along the circle) is located to sub-pixel precision on
+the ray, and a circle is fitted to those edge points with outliers trimmed. Rays that leave
+the frame are dropped, so a wall cut by the frame's edge is fitted over its visible arc.
+Both walls share the centre; their fits are averaged with weights (points kept /
+residual^2); its error includes how far apart the walls' edges put it.
 
 The walls' radii in pixels against the cell's radii in mm measure the scale. A wall is a
-band (a rim, a glued layer) with two edges, and the strongest edge need not be the one the
-grains touch; so each wall's radius is read from the mean frame averaged around the axis:
-where, coming from the annulus, the level crosses half way from the annulus's to the wall
-band's. Grains touching a wall cover little of it at first (a disc of diameter d touching
-it covers half its chord at 0.07 d from it; shading adds to that), so the crossing lies
-about 0.1 d inside the annulus (0.11-0.13 d measured on rendered scenes at 0.1-0.5 mm/px):
-that offset is taken off, and the scale is given an error of 0.05 d per wall. A wall whose
-crossing is not found keeps its strongest edge, with an error of half a bead.
+band (a rim, a face, a glued layer) with two edges, and the strongest edge need not be the
+one the grains touch; so each wall's radius is read from the mean frame averaged around the
+axis: where, coming from the annulus, the level crosses half way to the first extreme beyond
+it (a dark gap or face before a bright rim). That crossing lies inside the annulus by an
+offset that depends on how the walls look; the sum of the two walls' radii cancels the part
+common to both, and what remains, the difference between the walls, is estimated from how
+differently their transitions look (AxisFit.walls_unlike). A wall alone takes 0.1 d off,
+known to 0.1 d. A wall whose crossing is not found keeps its strongest edge, with an error
+of half a bead.
 
 Where the expected radii find no walls, the search is repeated over scales up to 4x either
 way, and only a pair of walls whose ratio is the cell's is taken for the cell. Walls that
-are ellipses (a tilted camera, frames stretched by their writer) are measured as such.
+are ellipses (a tilted camera, frames stretched by their writer) are measured as such, and
+called so only where both walls are the same ellipse beyond their errors.
 """
 
 from __future__ import annotations
