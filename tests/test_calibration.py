@@ -93,7 +93,7 @@ def test_a_given_scale_is_warned_about_and_kept_or_refused_when_gross(scene, cap
     said = caplog.text
     assert "differ by" in said and f"{MM * 1.01:g}" in said  # both values, the given one used
     with pytest.raises(InputError, match="disagrees with the walls"):
-        calibration(path, f"camera.mm_per_px={MM * 1.05}")
+        calibration(path, f"camera.mm_per_px={MM * 1.15}")
 
 
 def test_a_given_scales_difference_from_the_walls_is_in_the_error_budget(scene, tmp_path):

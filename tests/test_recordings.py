@@ -172,9 +172,9 @@ def test_the_inner_cylinders_rotation_checks_the_frame_rate_both_ways(tmp_path, 
 
 
 def test_the_scale_is_checked_against_the_walls(tmp_path, scene, frames):
-    said = piv(scene, tmp_path / "a", f"camera.mm_per_px={MM * 1.05}", code=2)
+    said = piv(scene, tmp_path / "a", f"camera.mm_per_px={MM * 1.15}", code=2)
     assert "disagrees with the walls" in said and "auto" in said
-    claimed = write_h5(tmp_path / "c.h5", frames[0], fps=60.0, mm_per_px=MM * 0.95)
+    claimed = write_h5(tmp_path / "c.h5", frames[0], fps=60.0, mm_per_px=MM * 0.85)
     assert "the recording's scale" in piv(claimed, tmp_path / "b", code=2)
     piv(scene, tmp_path / "auto", 'camera.mm_per_px="auto"')
     with h5py.File(tmp_path / "auto" / "piv.h5") as f:
@@ -297,8 +297,9 @@ def test_a_tilted_camera_is_measured_and_rectified_or_refused(tmp_path, scene, f
         assert tilt == pytest.approx(degrees, abs=0.5), said
         if degrees == 6:
             assert "rectified" in said
-            if result.exit_code == 2:  # the walls' scale too uncertain for this profile
-                assert "set camera.mm_per_px" in said.strip().splitlines()[-1], said
+            if result.exit_code == 2:  # the walls' geometry too uncertain for this profile
+                last = said.strip().splitlines()[-1]
+                assert "set camera.mm_per_px" in last or "set camera.center_px" in last, said
                 continue
             assert result.exit_code == 0
             assert rms(out, scene) < 0.004  # 0.0023 measured: the perspective affine leaves

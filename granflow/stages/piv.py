@@ -52,9 +52,10 @@ log = logging.getLogger(__name__)
 ELLIPSE_MIN = 0.001
 MAX_TILT_DEG = 10.0
 # a given scale is refused only where the walls put it further off than this: walls read
-# from correct scales stayed within 0.3 % on granflow's scenes and their variants, 1.1 %
-# on an independent renderer's (issue 21); closer, a warning gives both values
-GIVEN_SCALE_GROSS = 0.02
+# from correct scales stayed within 0.3 % on granflow's scenes and their variants, but
+# reached 3.7 % (bright walls) and 6.8 % (a camera 0.5 m above walls 30 mm high) on the
+# independent camera scenes (tests/camerascenes); closer, a warning gives both values
+GIVEN_SCALE_GROSS = 0.10
 # the walls' geometry is refused where its stated error costs the profile more than this
 # (rms over the rings, in units of the drive), or the axis is known worse than this (mm;
 # an axis 0.4 / 1 mm off costs 0.0031 / 0.0093 Omega rms on the default scene): twice the
