@@ -98,8 +98,9 @@ class AxisFit:
         the radii cancels where it is the same at both (it is how walls look, the same
         cell's inner and outer wall alike), and the difference of the radii measures
         (logged). What it does not cancel is the offset's difference between the walls,
-        taken from their appearance: the walls' transitions compared (walls_unlike), at
-        least WALLS_ALIKE_D. One wall alone takes GRAIN_EDGE_OFFSET_D off and has
+        taken from their appearance: the walls' transitions compared (walls_unlike), or
+        twice the common offset's departure from GRAIN_EDGE_OFFSET_D, at least
+        WALLS_ALIKE_D. One wall alone takes GRAIN_EDGE_OFFSET_D off and has
         GRAIN_EDGE_SYSTEMATIC_D of systematic error."""
         found = [(r_mm, r_px, err_px, grains, side) for r_mm, r_px, err_px, grains, side in (
             (r_inner, self.r_inner_px, self.r_inner_err_px, self.grain_edges[0], 1),
@@ -112,7 +113,11 @@ class AxisFit:
             unlike = self.walls_unlike(d_bulk / value)
             log.debug("walls: the grains' edge %.2f d inside the annulus (both walls); the "
                       "walls' transitions differ by %.3f d", offset / d_bulk, unlike)
-            asymmetry = max(WALLS_ALIKE_D, unlike) * d_bulk
+            # grains end inside the walls, about GRAIN_EDGE_OFFSET_D: crossings that put
+            # them elsewhere (outside: a wall's top seen in perspective, a bright face) are
+            # not the grains' edge at one wall at least, by about twice that departure
+            strange = 2 * abs(offset / d_bulk - GRAIN_EDGE_OFFSET_D)
+            asymmetry = max(WALLS_ALIKE_D, unlike, strange) * d_bulk
             rel = math.hypot(math.hypot(e_in, e_out) / (r_in + r_out),
                              asymmetry / (r_inner + r_outer))
             return float(value), float(value * rel)
