@@ -56,8 +56,9 @@ log = logging.getLogger(__name__)
 
 POINTS_DIR = "phase_points"
 # seconds per slip, per lattice node and per neighbour, on one core of the reference machine
-# (15 000 slips/s at 21 x 40 nodes with 16 neighbours); used only to refuse huge sweeps
-SECONDS_PER_NODE_STEP = 5.3e-9
+# (15 000 slips/s at 21 x 40 nodes with 16 neighbours before the padded-lattice kernel, which
+# bench_band measures 1.5x faster); used only to refuse huge sweeps
+SECONDS_PER_NODE_STEP = 3.5e-9
 CLASSIFY_SECONDS = 0.1  # the Eq. 3 selection of one point's profile
 
 
