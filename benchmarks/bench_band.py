@@ -29,6 +29,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_common import BASELINE_COMMIT  # noqa: E402
 from bench_common import RESULTS as OUT  # noqa: E402
 
 from granflow.band import (  # noqa: E402
@@ -43,8 +44,6 @@ from granflow.band.reference import reference_slips  # noqa: E402
 from granflow.cell import Cell  # noqa: E402
 from granflow.executor import ThreadExecutor  # noqa: E402
 from granflow.variational import bulk_band  # noqa: E402
-
-BASELINE_COMMIT = "7720709"  # the last commit with the lazy-deletion heap on edge lists
 
 
 def baseline_kernels(where: Path):

@@ -11,6 +11,9 @@ import argparse
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
+# the last commit before the padded-lattice band kernel and the block-mean PIV frame: what
+# bench_band and bench_piv measure their speed-ups against, in the same run
+BASELINE_COMMIT = "7720709"
 
 
 def options(doc: str) -> argparse.Namespace:

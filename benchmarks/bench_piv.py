@@ -10,10 +10,10 @@
    measuring two lengths (100 and 200 frames at 1 Mpx, 80 and 120 at 2830^2).
    The paper's case whole: a 600-frame 2830 x 2830 recording (rendered once into a
    temporary HDF5 file, uint8, chunked per frame), frames/s over the whole recording, fixed
-   cost included; this tree against `main` (a temporary git worktree of it), each run in
-   a subprocess (piv_timed.py) alternately, fastest of two; also the 1 Mpx recording of 200
-   frames. Wall and CPU seconds: the machine is shared, and its other load shows in wall
-   time only.
+   cost included; this tree against bench_common.BASELINE_COMMIT (a temporary git worktree),
+   each run in a subprocess (piv_timed.py) alternately, fastest of two; also the 1 Mpx
+   recording of 200 frames. Wall and CPU seconds: the machine is shared, and its other load
+   shows in wall time only.
 2. Memory: peak RSS growth from 100 to 1000 frames (it must stay flat).
 3. OpenPIV (extended_search_area_piv, 32 px windows, 50 % overlap, lag 4, vectors averaged
    over all pairs, then binned into the same rings) against granflow on the same frames:
@@ -36,6 +36,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from bench_common import BASELINE_COMMIT
 from bench_common import RESULTS as OUT
 
 from granflow import config
@@ -174,14 +175,15 @@ def render_recording(path: Path, mm_per_px: float, n: int, size_px: int = 0):
 
 
 @contextlib.contextmanager
-def main_tree():
-    """A temporary git worktree of `main` (None where there is none to make)."""
-    with tempfile.TemporaryDirectory(prefix="granflow-main-") as tmp:
-        tree = Path(tmp) / "main"
+def baseline_tree():
+    """A temporary git worktree of BASELINE_COMMIT (None where there is none to make)."""
+    with tempfile.TemporaryDirectory(prefix="granflow-baseline-") as tmp:
+        tree = Path(tmp) / "baseline"
         made = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach",
-                               str(tree), "main"], capture_output=True, text=True)
+                               str(tree), BASELINE_COMMIT], capture_output=True, text=True)
         if made.returncode:
-            print(f"no worktree of main ({made.stderr.strip()}): no baseline", flush=True)
+            print(f"no worktree of {BASELINE_COMMIT} ({made.stderr.strip()}): no baseline",
+                  flush=True)
             yield None
             return
         try:
@@ -210,10 +212,10 @@ def timed_stage(tree: Path | None, path: Path, scene, threads=2, max_frames=0) -
     return r
 
 
-def against_main(path: Path, scene, tree: Path | None, repeats: int = 2) -> dict:
-    """This tree and `main` on the same recording, alternately, fastest of `repeats`
+def against_baseline(path: Path, scene, tree: Path | None, repeats: int = 2) -> dict:
+    """This tree and BASELINE_COMMIT on the same recording, alternately, fastest of `repeats`
     (after a short run of each that compiles or loads its kernels' cache)."""
-    versions = {"this": None} if tree is None else {"main": tree, "this": None}
+    versions = {"this": None} if tree is None else {"baseline": tree, "this": None}
     for where in versions.values():
         timed_stage(where, path, scene, max_frames=10)
     best: dict = {}
@@ -232,9 +234,9 @@ def against_main(path: Path, scene, tree: Path | None, repeats: int = 2) -> dict
         print(f"  {name:4s}: {r['frames']} frames in {r['seconds']:.2f} s "
               f"({r['frames'] / r['seconds']:.1f} frames/s overall, {r['cpu_seconds']:.1f} "
               f"CPU s), RMS {err:.4f}", flush=True)
-    if "main" in out:
-        out["speedup"] = out["main"]["seconds"] / out["this"]["seconds"]
-        print(f"  {out['speedup']:.2f} x main's speed", flush=True)
+    if "baseline" in out:
+        out["speedup"] = out["baseline"]["seconds"] / out["this"]["seconds"]
+        print(f"  {out['speedup']:.2f} x {BASELINE_COMMIT}'s speed", flush=True)
     return out
 
 
@@ -266,17 +268,17 @@ def main():
     results["memory"] = memory_flat(cfg, scene, frames)
     print("peak RSS (MB) after 100 / 1000 frames: {peak_rss_mb_after_100:.0f} / "
           "{peak_rss_mb_after_1000:.0f}".format(**results["memory"]))
-    with tempfile.TemporaryDirectory(prefix="granflow-bench-") as tmp, main_tree() as tree:
+    with tempfile.TemporaryDirectory(prefix="granflow-bench-") as tmp, baseline_tree() as tree:
         small = Path(tmp) / "frames_1Mpx.h5"
         with h5py.File(small, "w") as f:
             f.create_dataset("frames", data=np.asarray(frames)).attrs["fps"] = scene.fps
         del frames
-        print("1 Mpx, 200 frames, this tree against main:", flush=True)
-        results["1Mpx_vs_main"] = against_main(small, scene, tree)
+        print(f"1 Mpx, 200 frames, this tree against {BASELINE_COMMIT}:", flush=True)
+        results["1Mpx_vs_baseline"] = against_baseline(small, scene, tree)
         big = Path(tmp) / "frames_2830px.h5"
         cfg, scene = render_recording(big, 0.07, 600, size_px=2830)
-        print("2830^2, 600 frames, this tree against main:", flush=True)
-        results["2830px_600_vs_main"] = against_main(big, scene, tree)
+        print(f"2830^2, 600 frames, this tree against {BASELINE_COMMIT}:", flush=True)
+        results["2830px_600_vs_baseline"] = against_baseline(big, scene, tree)
         with h5py.File(big, "r") as f:
             frames = list(f["frames"][:120])
     results["2830px"] = throughput(cfg, scene, frames, 80)
