@@ -112,6 +112,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python benchmarks/bench_band.py
+	$(BIN)/python benchmarks/bench_cache.py
 	$(BIN)/python benchmarks/bench_piv.py
 	$(BIN)/python benchmarks/piv_breakdown.py
 	$(BIN)/python benchmarks/piv_stability.py

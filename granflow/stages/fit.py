@@ -15,6 +15,8 @@ import h5py
 import numpy as np
 
 from granflow import plots
+from granflow.band import Lattice
+from granflow.band.cache import ResultCache
 from granflow.cell import roughness_eta
 from granflow.config import Config
 from granflow.context import RunContext, resolve_threads
@@ -26,9 +28,11 @@ from granflow.fit.mu_rel import (
     JointFit,
     ModelTable,
     MuRelFit,
+    data_error,
     fit_mu_rel,
     joint_mu_rel,
     model_tables,
+    table_slips,
 )
 from granflow.profiles import Profile, check_profile, read_profile
 from granflow.stages._outputs import inputs_count, provenance, publish
@@ -132,10 +136,21 @@ def load_items(specs: list[str], cfg: Config, n_params: int) -> list[Item]:
 
 def _tables(items: list[Item], cfg: Config, executor: Executor, ctx: RunContext
             ) -> dict[float, ModelTable]:
-    """One mu_rel table per distinct H; all their runs share the executor's workers."""
-    heights = {it.fill_height for it in items}
+    """One mu_rel table per distinct H, its slips per run sized by the most precise of
+    the profiles at that H (table_slips); all their runs share the executor's workers."""
+    slips = {}
+    for h in sorted({it.fill_height for it in items}):
+        lat = Lattice.of(cfg, h, cfg.model.mu_rel)  # the columns only: any mu_rel
+        errors = [data_error(it.profile.r, it.profile.omega_norm,
+                             DataNoise.of(it.profile, it.d_bulk), lat.r, lat.dr,
+                             cfg.zones.error_floor) for it in items if it.fill_height == h]
+        slips[h] = table_slips(errors, cfg)
+        log.info("fit: the mu_rel table at H = %g mm runs %d slips per run (the profiles' "
+                 "own error %.4f, fit.table_noise = %g)", h, slips[h], min(errors),
+                 cfg.fit.table_noise)
     bar = ctx.progress(None, "mu_rel table", "slips")  # the table tells its work (extend)
-    tables = model_tables(cfg, heights, executor, advance=bar.advance, more_work=bar.extend)
+    tables = model_tables(cfg, list(slips), executor, advance=bar.advance, more_work=bar.extend,
+                          slips=slips)
     bar.close()
     return tables
 
@@ -202,7 +217,14 @@ def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
     log.info("fit: %d profile(s) in %.1f s", len(results), seconds)
     series = _series(results, cfg) if len(results) > 1 else None
 
-    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed])
+    runs = sum(t.omega_norm.shape[0] * t.omega_norm.shape[1] for t in tables.values())
+    cached = sum(t.cached_runs for t in tables.values())
+    cache = ResultCache.from_config(cfg.run) if tables else None
+    if cache is not None:
+        log.info("fit: the mu_rel tables' %d band-model runs (%s)", runs,
+                 cache.summary(cached, runs))
+    prov = provenance(cfg, ctx, executor=executor, seeds=[cfg.model.seed], cache=cache,
+                      cached=cached, computed=runs - cached)
     with publish(out_dir, "fit", FILES, prov) as out:
         with out.h5() as f:
             _write(f, cfg, results, series, seconds)
@@ -357,7 +379,8 @@ def _write(f, cfg: Config, results: list[Result], series: Series | None, seconds
         g.attrs["table_points"] = pack([r.table.mu_rel.size for r in results])
         g.attrs["table_step"] = f_cfg.mu_rel_step
         g.attrs["replicas"] = f_cfg.replicas
-        g.attrs["slips_per_run"] = results[0].table.slips
+        g.attrs["slips_per_run"] = pack([r.table.slips for r in results])
+        g.attrs["table_noise"] = f_cfg.table_noise
     else:
         for key in ("value", "ci_low", "ci_high"):
             g.attrs[key] = pack([float("nan")] * len(results))
