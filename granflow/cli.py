@@ -79,6 +79,15 @@ def stage_command(help_short: str, name: str | None = None):
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)
                 sys.exit(2)
+            except OSError as exc:
+                from granflow.store import write_failure
+
+                if not write_failure(exc):
+                    raise
+                where = f": {exc.filename}" if exc.filename else ""
+                click.echo(f"granflow: error: cannot write{where} ({exc.strerror or exc})",
+                           err=True)
+                sys.exit(2)
             except Terminated:
                 click.echo("\ngranflow: terminated (SIGTERM); no result was written", err=True)
                 sys.exit(128 + signal.SIGTERM)

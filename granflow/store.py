@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import fcntl
+import json
 import logging
 import os
 import platform
@@ -73,6 +75,10 @@ def remove_dead_temporaries(directory: Path) -> list[Path]:
     directory = Path(directory)
     if not directory.is_dir():
         return removed
+    for path in sorted(directory.glob(".commit.*.tmp.json")):  # undo a killed commit first
+        m = _TEMP.match(path.name)
+        if m is not None and m["host"] == _HOST and not _process_alive(int(m["pid"])):
+            _Journal.recover(path, m["host"], int(m["pid"]))
     for path in directory.iterdir():
         m = _TEMP.match(path.name)
         if m is None or m["host"] != _HOST or _process_alive(int(m["pid"])):
@@ -174,6 +180,25 @@ def locked(directory: Path) -> Iterator[None]:
         os.close(fd)  # releases the lock
 
 
+@contextlib.contextmanager
+def folder_locked(directory: Path) -> Iterator[None]:
+    """Hold the lock of output folder `directory` (flock on the folder itself, so that no
+    file is added beside the results) for the block: a second run into the same folder is
+    refused at once. Like `locked`, it dies with its process."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"{directory} is in use by another granflow run; wait for it to "
+                             "finish or use another --out") from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
     import numba
     import scipy
@@ -204,10 +229,15 @@ def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
 
 class ResultSet:
     """The files of one result (HDF5, CSV, figures), each written to a temporary beside its
-    final name and all renamed into place together once every one is complete: an
-    interrupted or failed run leaves the earlier set whole (or none), never new data beside
-    an old figure. Members of the set this run does not write (`members`) are removed at
-    the commit, so that no figure of an earlier run is left beside the new data."""
+    final name and all put in place as one: an interrupted or failed run leaves the earlier
+    set whole (or none), never new data beside an old figure. Members of the set this run
+    does not write (`members`) are removed at the commit, so that no figure of an earlier
+    run is left beside the new data.
+
+    The commit is journalled: the earlier members are first renamed aside, then the new
+    ones into place; a rename that fails puts the earlier ones back, and a run killed in
+    the middle leaves its journal, from which the next run in the folder restores the
+    earlier set (`remove_dead_temporaries`)."""
 
     def __init__(self, out_dir: Path, members: tuple[str, ...] = ()):
         self.dir = Path(out_dir)
@@ -237,17 +267,39 @@ class ResultSet:
     def commit(self) -> None:
         for tmp in self.pending.values():
             _fsync(tmp)
-        replaced = [n for n in self.pending if (self.dir / n).exists()]
+        names = list(dict.fromkeys([*self.pending, *self.members]))
+        earlier = [n for n in names if (self.dir / n).exists()]
+        replaced = [n for n in earlier if n in self.pending]
         if replaced:
             log.warning("replacing the earlier %s in %s", ", ".join(replaced), self.dir)
-        for name, tmp in self.pending.items():
-            os.replace(tmp, self.dir / name)
-        for name in set(self.members) - set(self.pending):
-            stale = self.dir / name
-            if stale.exists():
-                log.info("removing %s of the earlier result", stale)
-                stale.unlink()
-        _fsync(self.dir, directory=True)
+        journal = _Journal(self.dir, names, earlier, self.pending)
+        journal.write("moving")
+        moved: list[str] = []
+        placed: list[str] = []
+        try:
+            for name in earlier:
+                os.replace(self.dir / name, journal.aside(name))
+                moved.append(name)
+            for name, tmp in self.pending.items():
+                os.replace(tmp, self.dir / name)
+                placed.append(name)
+            _fsync(self.dir, directory=True)
+        except OSError as exc:
+            for name in placed:  # back where they were written, for discard() to remove them
+                os.replace(self.dir / name, self.pending[name])
+            for name in moved:
+                os.replace(journal.aside(name), self.dir / name)
+            _fsync(self.dir, directory=True)
+            journal.remove()
+            self.discard()
+            raise InputError(f"the results could not be put in place in {self.dir} "
+                             f"({_describe(exc)}); the earlier ones are kept") from None
+        journal.write("done")  # from here on the new set stands: the earlier one goes
+        for name in earlier:
+            if name not in self.pending:
+                log.info("removing %s of the earlier result", self.dir / name)
+            journal.aside(name).unlink(missing_ok=True)
+        journal.remove()
         self.pending = {}
 
     def discard(self) -> None:
@@ -257,14 +309,96 @@ class ResultSet:
         self.pending = {}
 
 
+def _describe(exc: OSError) -> str:
+    """An OSError as '<reason>: <file>', without Python's [Errno N] prefix."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return f"{reason}: {exc.filename}" if exc.filename else reason
+
+
+# errors that mean the output folder cannot take the results (a full or read-only disk,
+# a quota): bad input to the run, reported as one line, not a crash
+WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM,
+                errno.EFBIG}
+
+
+def write_failure(exc: BaseException) -> bool:
+    """Whether `exc` is a failure to write into the output folder (h5py's errors carry
+    the errno in their text only)."""
+    if not isinstance(exc, OSError):
+        return False
+    if exc.errno in WRITE_ERRNOS:
+        return True
+    text = str(exc)
+    return any(os.strerror(e) in text for e in WRITE_ERRNOS)
+
+
+class _Journal:
+    """The record of one commit in progress, .commit.HOST-PID.tmp.json in the folder: the
+    set's members, which of them existed before (renamed aside to .NAME.HOST-PID.tmp.old)
+    and the state, "moving" (the earlier set is still whole, aside or in place) or "done"
+    (the new set is in place)."""
+
+    def __init__(self, directory: Path, names, earlier, pending, pid: int | None = None,
+                 host: str = _HOST):
+        self.dir, self.names, self.earlier = directory, list(names), list(earlier)
+        self.new = list(pending)
+        self.pid, self.host = pid or os.getpid(), host
+        self.path = directory / f".commit.{host}-{self.pid}.tmp.json"
+
+    def aside(self, name: str) -> Path:
+        return self.dir / f".{name}.{self.host}-{self.pid}.tmp.old"
+
+    def write(self, state: str) -> None:
+        tmp = temporary_name(self.path)
+        tmp.write_text(json.dumps({"state": state, "names": self.names,
+                                   "earlier": self.earlier, "new": self.new}))
+        _fsync(tmp)
+        os.replace(tmp, self.path)
+        _fsync(self.dir, directory=True)
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)
+        _fsync(self.dir, directory=True)
+
+    @classmethod
+    def recover(cls, path: Path, host: str, pid: int) -> None:
+        """Finish or undo the commit a killed run left: "done", its new set stays and the
+        earlier files aside go; "moving", the earlier set is put back and whatever of the
+        new set was already in place goes."""
+        try:
+            rec = json.loads(path.read_text())
+            journal = cls(path.parent, rec["names"], rec["earlier"], rec["new"], pid, host)
+            state = rec["state"]
+        except (OSError, ValueError, KeyError, TypeError):
+            log.warning("%s is unreadable; the result set in %s may be mixed", path,
+                        path.parent)
+            path.unlink(missing_ok=True)
+            return
+        for name in journal.names:
+            final, aside = journal.dir / name, journal.aside(name)
+            if state == "done":
+                aside.unlink(missing_ok=True)
+            elif name in journal.earlier and aside.exists():
+                os.replace(aside, final)
+            elif name not in journal.earlier and name in journal.new:
+                final.unlink(missing_ok=True)
+        log.warning("%s: %s the result set that a killed run was committing", path.parent,
+                    "completed" if state == "done" else "restored the earlier")
+        journal.remove()
+
+
 @contextlib.contextmanager
 def result_set(out_dir: Path, members: tuple[str, ...] = ()) -> Iterator[ResultSet]:
-    """A ResultSet committed when the block ends, discarded if it raises (Ctrl-C too)."""
+    """A ResultSet committed when the block ends, discarded if it raises (Ctrl-C too); a
+    block that cannot write into the folder (a full or read-only disk) is one InputError."""
     rs = ResultSet(out_dir, members)
     try:
         yield rs
-    except BaseException:
+    except BaseException as exc:
         rs.discard()
+        if write_failure(exc):
+            raise InputError(f"cannot write the results into {rs.dir} ({_describe(exc)}); "
+                             "nothing was replaced") from None
         raise
     rs.commit()
 

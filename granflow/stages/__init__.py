@@ -27,8 +27,12 @@ def run_stage(name: str, cfg, inputs, out_dir, ctx):
     import importlib
     from pathlib import Path
 
-    from granflow.store import check_output_dir
+    from granflow.store import check_output_dir, folder_locked
 
     out = Path(out_dir)
     check_output_dir(out)
-    return importlib.import_module(f"granflow.stages.{name}").run(cfg, list(inputs), out, ctx)
+    # one run per output folder: a second is refused at once rather than left to wait, as
+    # it would only compute the same files to replace the first's
+    with folder_locked(out):
+        return importlib.import_module(f"granflow.stages.{name}").run(cfg, list(inputs), out,
+                                                                      ctx)
