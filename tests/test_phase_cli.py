@@ -1,6 +1,7 @@
 """`granflow phase-diagram`: contract outputs, one zone detection with `granflow fit`,
 resuming an interrupted sweep, refusing a foreign one, and bad grids."""
 
+import json
 import os
 import shutil
 import signal
@@ -143,6 +144,39 @@ def test_a_damaged_stored_point_is_run_again_with_a_warning(small, tmp_path):
     with h5py.File(small / "phase.h5") as a, h5py.File(out / "phase.h5") as b:
         for key in ("omega_norm", "slips", "zones"):
             assert np.array_equal(a[key][()], b[key][()]), key
+
+
+def test_a_stored_point_of_another_point_or_config_is_run_again(small, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(small, out)
+    points = out / "phase_points"
+    a, b = points / "mu0.5_H20.npz", points / "mu0.8_H40.npz"
+    a.rename(points / "swap")  # two points saved under each other's names
+    b.rename(a)
+    (points / "swap").rename(b)
+    other = points / "mu1.1_H60.npz"
+    with np.load(other) as z:  # whole, but made with another seed
+        data = {k: z[k] for k in z.files}
+    key = json.loads(str(data["key"]))
+    key["arguments"]["seed"] += 1
+    data["key"] = np.array(json.dumps(key, sort_keys=True, separators=(",", ":")))
+    np.savez(other, **data)
+    kept = {p.name: p.stat().st_mtime_ns for p in points.glob("mu*.npz")
+            if p not in (a, b, other)}
+    (out / "phase.h5").unlink()
+    result = phase("-o", out, *SMALL)
+    assert result.exit_code == 0, result.output
+    assert "mu0.5_H20.npz is the point mu_rel = 0.8, H = 40.0 mm saved under another " \
+           "point's name; running it again" in result.output
+    assert "mu0.8_H40.npz is the point mu_rel = 0.5, H = 20.0 mm" in result.output
+    assert ("mu1.1_H60.npz is from another config or granflow (it differs in "
+            "arguments.seed); running it again") in result.output
+    for name, mtime in kept.items():
+        assert (points / name).stat().st_mtime_ns == mtime, f"{name} was run again"
+    with h5py.File(small / "phase.h5") as f, h5py.File(out / "phase.h5") as g:
+        for name in ("omega_norm", "omega_norm_err", "slips", "zones", "zone_fraction",
+                     "dissipation"):
+            assert np.array_equal(f[name][()], g[name][()]), name
 
 
 def test_a_second_run_on_the_same_folder_is_refused(small, tmp_path):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import logging
 import math
 import time
@@ -33,7 +34,7 @@ from granflow.band import (
     simulate_to_precision,
     zones_from_routes,
 )
-from granflow.band.cache import ResultCache
+from granflow.band.cache import ResultCache, point_key
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
 from granflow.config import Config, to_toml
@@ -112,12 +113,16 @@ class PointStore:
     """Finished points, one .npz each, written atomically; the sweep's fingerprint beside.
 
     Open it with `with store.opened():`, which holds the folder's lock (a second run on the
-    same folder is refused) and removes the temporaries of killed runs. A stored point that
-    cannot be read whole (a truncated or empty file, another layout) is run again.
+    same folder is refused) and removes the temporaries of killed runs. Each point file
+    carries the result cache's key of its point (its lattice with mu_rel and H, every
+    argument of the run, the model's version): a stored point whose key is not the one
+    asked for (saved under another point's name, made with another config or older code),
+    or that cannot be read whole (a truncated or empty file, another layout), is run again.
     """
 
     def __init__(self, directory: Path, cfg: Config):
         self.dir = directory
+        self.cfg = cfg
         self.fp = fingerprint(cfg)
         self.n_r = round((cfg.cell.r_outer - cfg.cell.r_inner)
                          / cfg.model.cell_size)
@@ -146,6 +151,11 @@ class PointStore:
                     tmp.write_text(to_toml(self.fp))
             yield self
 
+    def key(self, mu: float, h: float) -> str:
+        """What the point (mu, h) of this config is: the result cache's key of its run."""
+        return point_key(simulate_to_precision, Lattice.of(self.cfg, h, mu),
+                         **precision_settings(self.cfg))
+
     def load(self, mu: float, h: float) -> dict | None:
         path = self.dir / _point_name(mu, h)
         if not path.exists():
@@ -159,9 +169,17 @@ class PointStore:
                         path.name, str(exc) or type(exc).__name__)
             path.unlink(missing_ok=True)
             return None
+        stored = str(point.pop("key"))
+        if stored != self.key(mu, h):
+            log.warning("phase: stored point %s is %s; running it again", path.name,
+                        _mismatch(stored, self.key(mu, h)))
+            path.unlink(missing_ok=True)
+            return None
         return point
 
     def _check(self, point: dict) -> None:
+        if "key" not in point or point["key"].shape != ():
+            raise ValueError("no key of its point (a file of older granflow)")
         for key, shape in POINT_FIELDS.items():
             if key not in point:
                 raise ValueError(f"no '{key}'")
@@ -174,7 +192,26 @@ class PointStore:
         # the folder was cleaned once when the store was opened
         with atomic_path(self.dir / _point_name(mu, h), clean=False) as tmp, \
                 open(tmp, "wb") as fh:
-            np.savez(fh, **point)
+            np.savez(fh, key=np.array(self.key(mu, h)), **point)
+
+
+def _mismatch(stored: str, wanted: str) -> str:
+    """How a stored point's key differs from the one asked for, in words."""
+    try:
+        have, want = json.loads(stored), json.loads(wanted)
+        lat_have, lat_want = have["lattice"], want["lattice"]
+    except (ValueError, KeyError, TypeError):
+        return "not a point of this sweep (its key is unreadable)"
+    if (lat_have.get("mu_rel"), lat_have.get("fill_height")) != (lat_want["mu_rel"],
+                                                                 lat_want["fill_height"]):
+        return (f"the point mu_rel = {lat_have.get('mu_rel')}, H = "
+                f"{lat_have.get('fill_height')} mm saved under another point's name")
+    differs = sorted({f"{part}.{k}" for part in ("lattice", "arguments")
+                      for k in set(have.get(part, {})) | set(want[part])
+                      if have.get(part, {}).get(k) != want[part].get(k)}
+                     | {k for k in ("model_version", "entry_format", "compute")
+                        if have.get(k) != want[k]})
+    return f"from another config or granflow (it differs in {', '.join(differs)})"
 
 
 def precision_settings(cfg: Config) -> dict:
