@@ -18,7 +18,7 @@ import threading
 
 import click
 
-from granflow.errors import InputError
+from granflow.errors import ClusterLost, InputError
 
 log = logging.getLogger("granflow")
 
@@ -88,6 +88,9 @@ def stage_command(help_short: str, name: str | None = None):
                 click.echo(f"granflow: error: cannot write{where} ({exc.strerror or exc})",
                            err=True)
                 sys.exit(2)
+            except ClusterLost as exc:
+                click.echo(f"granflow: error: {exc}", err=True)
+                sys.exit(1)
             except Terminated:
                 click.echo("\ngranflow: terminated (SIGTERM); no result was written", err=True)
                 sys.exit(128 + signal.SIGTERM)

@@ -27,7 +27,7 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from typing import Any
 
 from granflow.context import resolve_threads
-from granflow.errors import InputError
+from granflow.errors import ClusterLost, InputError
 
 log = logging.getLogger(__name__)
 
@@ -182,7 +182,11 @@ class DaskExecutor(Executor):
                     advance(reported)
                 if on_result is not None:
                     on_result(k, results[k])
-        except BaseException:
+        except BaseException as exc:
+            if _scheduler_lost(exc, self.client):
+                # nothing left to tell the tasks: their scheduler is gone
+                raise ClusterLost(f"lost the Dask scheduler at {self.address} mid-run; the "
+                                  "finished results are kept") from None
             # running tasks see the flag within STOP_POLL_SECONDS; queued ones are dropped
             with contextlib.suppress(Exception):
                 stop.set()
@@ -191,15 +195,67 @@ class DaskExecutor(Executor):
         return results
 
 
+def _scheduler_lost(exc: BaseException, client) -> bool:
+    """Whether `exc` of a cluster run means its scheduler went away (a future cancelled for
+    the lost connection, a closed comm), not a task's own failure."""
+    from concurrent.futures import CancelledError
+
+    from distributed.comm.core import CommClosedError
+
+    if isinstance(exc, CancelledError):
+        return "connection-lost" in str(exc) or client.status != "running"
+    return isinstance(exc, CommClosedError) or (isinstance(exc, OSError)
+                                                and client.status != "running")
+
+
 def _connect(address: str, timeout: float):
+    """A client of the scheduler at `address`, or one line within `timeout` s: distributed
+    bounds the TCP connect by its timeout but not the handshake after it, which a listener
+    that is not a Dask scheduler (its dashboard port, any HTTP server) never answers; the
+    client is made in a thread so that the wait is bounded all the same."""
     import distributed
 
-    try:
-        return distributed.Client(address, timeout=f"{timeout}s", set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
+    made: dict = {}
+
+    def attempt() -> None:
+        try:
+            made["client"] = distributed.Client(address, timeout=f"{timeout}s",
+                                                set_as_default=False)
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
+            made["error"] = exc
+
+    # a daemon: a handshake that never ends must not keep the process from exiting
+    thread = threading.Thread(target=attempt, name="granflow-connect", daemon=True)
+    thread.start()
+    thread.join(timeout)
+    if thread.is_alive() and not _accepts(address):
+        raise InputError(f"cannot reach the Dask scheduler at {address} (run.scheduler) "
+                         f"within {timeout:g} s: nothing accepts connections there")
+    if thread.is_alive():
+        raise InputError(f"the listener at {address} (run.scheduler) did not answer as a Dask "
+                         f"scheduler within {timeout:g} s (run.connect_timeout): is it the "
+                         "scheduler's address (not its dashboard's port)?")
+    exc = made.get("error")
+    if isinstance(exc, OSError | TimeoutError | ValueError):
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise InputError(f"cannot reach the Dask scheduler at {address} (run.scheduler) "
                          f"within {timeout:g} s: {reason}") from None
+    if exc is not None:
+        raise exc
+    return made["client"]
+
+
+def _accepts(address: str) -> bool:
+    """Whether a TCP listener accepts connections at `address` (PROTOCOL://HOST:PORT)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(address if "://" in address else f"tcp://{address}")
+        socket.create_connection((parts.hostname, parts.port), timeout=1).close()
+    except (OSError, ValueError, TypeError):
+        return False
+    return True
 
 
 def _check_workers(client, address: str, timeout: float) -> None:
@@ -227,13 +283,31 @@ def _check_workers(client, address: str, timeout: float) -> None:
 def _quiet_teardown() -> Iterator[None]:
     """A run that stops on an exception (Ctrl-C, a lost scheduler) closes its client with
     calls still in flight, which tornado and distributed log as tracebacks: the exception
-    itself is the message, so their logs are silenced for the teardown."""
+    itself is the message, so their logs are silenced for the teardown. While it runs, the
+    client's own tracebacks of a lost connection (its reconnection attempts) are dropped
+    too: the run says in one line that the scheduler was lost."""
+    client_log = logging.getLogger("distributed.client")
+    client_log.addFilter(_no_connection_tracebacks)
     try:
         yield
     except BaseException:
-        for name in ("tornado", "distributed"):
-            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        # distributed gives some of its loggers their own level: each is silenced
+        for name in [*logging.root.manager.loggerDict, "tornado", "distributed"]:
+            if name.split(".")[0] in ("tornado", "distributed"):
+                logging.getLogger(name).setLevel(logging.CRITICAL + 1)
         raise
+    finally:
+        client_log.removeFilter(_no_connection_tracebacks)
+
+
+def _no_connection_tracebacks(record: logging.LogRecord) -> bool:
+    """False for a log record whose traceback is of a lost or refused connection."""
+    import asyncio
+
+    from distributed.comm.core import CommClosedError
+
+    exc = record.exc_info[1] if record.exc_info else None
+    return not isinstance(exc, asyncio.CancelledError | CommClosedError | OSError)
 
 
 @contextlib.contextmanager

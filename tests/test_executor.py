@@ -192,3 +192,21 @@ def test_a_scheduler_without_workers_is_refused(tmp_path):
     assert result.exit_code == 2, result.output
     assert "has no workers" in result.output
     assert not (tmp_path / "out" / "simulate.h5").exists()
+
+
+def test_a_scheduler_lost_mid_sweep_is_one_line_exit_1_and_the_points_are_kept(tmp_path):
+    cluster = Cluster(tmp_path / "c", workers=2)
+    try:
+        proc = _phase_process(tmp_path / "dask", cluster.address)
+        _wait_for_points(proc, tmp_path / "dask" / "phase_points", 1)
+        cluster.scheduler.send_signal(signal.SIGKILL)
+        cluster.scheduler.wait(timeout=30)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        cluster.stop()
+    assert proc.returncode == 1, err
+    assert "Traceback" not in err and " - ERROR - " not in err
+    assert err.strip().splitlines()[-1].startswith(
+        f"granflow: error: lost the Dask scheduler at {cluster.address} mid-run; the finished "
+        "results are kept in")
+    assert len(list((tmp_path / "dask" / "phase_points").glob("mu*.npz"))) >= 1

@@ -39,7 +39,7 @@ from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
 from granflow.config import Config, to_toml
 from granflow.context import RunContext, check_memory
-from granflow.errors import InputError
+from granflow.errors import ClusterLost, InputError
 from granflow.executor import Executor, open_executor
 from granflow.stages._outputs import provenance, publish
 from granflow.store import (
@@ -379,6 +379,8 @@ def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointSt
             log.warning("phase: interrupted; the finished points are kept in %s and a rerun "
                         "continues from them", store.dir)
             raise
+        except ClusterLost as exc:
+            raise ClusterLost(f"{exc} in {store.dir}; a rerun continues from them") from None
         bar.close()
         for key in points.keys() - classified.keys():
             classified[key] = _classify(points[key], cell, rules)

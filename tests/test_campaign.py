@@ -1,0 +1,86 @@
+"""The campaign of issue 22 as tests, the cases outside the PIV's time base and
+calibration: each input that used to hang, raise a traceback or give a wrong answer with
+exit 0 now gives one line on stderr and its exit code."""
+
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from granflow.cli import main
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [*map(str, args)])
+
+
+def last_line(output: str) -> str:
+    assert "Traceback" not in output, output
+    return output.strip().splitlines()[-1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def http_server():
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "http.server", "-b", "127.0.0.1",
+                             str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 30
+    while True:  # until it listens
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.1)
+    yield f"tcp://127.0.0.1:{port}"
+    proc.kill()
+    proc.wait()
+
+
+@pytest.fixture
+def silent_listener():
+    """A socket that accepts connections and never says a word."""
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    sock.listen(8)
+    accepted = []
+
+    def serve():
+        while True:
+            try:
+                accepted.append(sock.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=serve, daemon=True).start()
+    yield f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    sock.close()
+    for conn in accepted:
+        conn.close()
+
+
+@pytest.mark.parametrize("listener", ["http_server", "silent_listener"])
+def test_a_listener_that_is_not_a_dask_scheduler_fails_within_the_timeout(
+        listener, request, tmp_path):
+    address = request.getfixturevalue(listener)
+    cmd = [sys.executable, "-m", "granflow.cli", "simulate", "-o", str(tmp_path / "out"), "-q",
+           "--set", "model.cell_size=4", "--set", f'run.scheduler="{address}"', "--set",
+           "run.connect_timeout=2"]
+    # a hang is what is tested against: the child gets a minute, not forever
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert last_line(proc.stderr) == (
+        f"granflow: error: the listener at {address} (run.scheduler) did not answer as a Dask "
+        "scheduler within 2 s (run.connect_timeout): is it the scheduler's address (not its "
+        "dashboard's port)?")
+    assert not (tmp_path / "out" / "simulate.h5").exists()
