@@ -115,8 +115,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "piv": {
         "ring_width": _pos(1.0, "mm", "radial width of a ring"),
         "margin": Key("float", 0.0, "mm", "keep rings this far inside both walls", low=0.0),
-        "samples_per_grain": _pos(8.0, "1", "working resolution: pixels per d_bulk after "
-                                  "downscaling (the recording is never upsampled)"),
+        "samples_per_grain": Key("float", 8.0, "1", "working resolution: pixels per d_bulk "
+                                 "after downscaling (the recording is never upsampled); a bead "
+                                 "needs two to show texture", low=2.0, high=100.0),
         "prefilter": Key("float", 1.0, "px", "Gaussian anti-alias filter (working px) before "
                          "unwrapping; it removes the interpolation's pull towards zero shift",
                          low=0.0, high=5.0),
@@ -503,6 +504,40 @@ def load(path: str | Path | None = None, overrides: tuple[str, ...] = ()) -> Con
     return _build(validate(cfg), explicit)
 
 
+# beyond about 0.7 r_outer the shear zone closes below the surface (a dome) and the top
+# turns with the inner part; a few times r_outer is far past any fill worth sweeping
+MAX_FILL_PER_RADIUS = 4.0
+
+
+def _check_piv_geometry(p: dict, c: dict) -> None:
+    """Rings that fit between the walls, at least a working pixel wide; masks that leave
+    some of the circle in view."""
+    gap = c["r_outer"] - c["r_inner"] - 2 * p["margin"]
+    if gap <= 0:
+        raise InputError(f"piv.margin = {p['margin']:g} mm on both walls covers the whole gap "
+                         f"of {c['r_outer'] - c['r_inner']:g} mm")
+    if p["ring_width"] > gap:
+        raise InputError(f"piv.ring_width = {p['ring_width']:g} mm is wider than the "
+                         f"{gap:g} mm between the walls (less 2 x piv.margin)")
+    finest = c["d_bulk"] / (2 * p["samples_per_grain"])  # a working pixel is at least this
+    if p["ring_width"] < finest:
+        raise InputError(f"piv.ring_width = {p['ring_width']:g} mm is narrower than any "
+                         f"working pixel can be (cell.d_bulk / (2 piv.samples_per_grain) = "
+                         f"{finest:.3g} mm)")
+    seen = [k / 4 for k in range(4 * 360)]  # quarter degrees still in view
+    for lo, hi in p["mask_sectors"]:
+        if abs(hi - lo) >= 360:
+            raise InputError(f"piv.mask_sectors: [{lo:g}, {hi:g}] spans a full turn or more; a "
+                             "sector runs counter-clockwise from its first angle to its "
+                             "second and hides less than the whole circle")
+        if (hi - lo) % 360 == 0:
+            raise InputError(f"piv.mask_sectors: [{lo:g}, {hi:g}] is a sector of no width")
+        seen = [d for d in seen if (d - lo) % 360 > (hi - lo) % 360]  # as the sampler has it
+    if not seen:
+        raise InputError(f"piv.mask_sectors {p['mask_sectors']} hide the whole circle: "
+                         "nothing is left to measure")
+
+
 def validate(cfg: dict) -> dict:
     """Every key coerced and range-checked, then the checks across keys; plain data in and out."""
     out = defaults()
@@ -520,6 +555,7 @@ def validate(cfg: dict) -> dict:
     if (c["r_outer"] - c["r_inner"]) / ell < 3:
         raise InputError(f"the gap r_outer - r_inner = {c['r_outer'] - c['r_inner']:g} mm "
                          f"holds fewer than 3 lattice cells of {ell:g} mm")
+    deepest = MAX_FILL_PER_RADIUS * c["r_outer"]
     for key, heights in (("cell.fill_height", [c["fill_height"]]),
                          ("sweep.fill_height", out["sweep"]["fill_height"]),
                          ("phase.fill_height_range", out["phase"]["fill_height_range"]),
@@ -528,6 +564,12 @@ def validate(cfg: dict) -> dict:
             if round(h / ell) < 2:
                 raise InputError(f"{key}: fill height {h:g} mm is less than two lattice "
                                  f"cells of {ell:g} mm")
+            if h > deepest:
+                raise InputError(f"{key}: fill height {h:g} mm is more than "
+                                 f"{MAX_FILL_PER_RADIUS:g} x cell.r_outer = {deepest:g} mm; "
+                                 "far below the depth where the zone closes under the "
+                                 "surface, the lattice grows with nothing new to see")
+    _check_piv_geometry(out["piv"], c)
     if m["slips"] < m["batches"]:
         raise InputError(f"model.slips ({m['slips']}) must be at least model.batches "
                          f"({m['batches']})")

@@ -45,11 +45,28 @@ def test_resolved_config_round_trips_through_toml(cfg):
     (("camera.center_px=[1]",), '"auto" or [x, y]'),
     (("model.slips=10", "model.batches=20"), "at least model.batches"),
     (("nonsense",), "expects KEY=VALUE"),
+    # absurd sizes and masks (issue 22): refused before any work
+    (("sweep.fill_height=[1e6]",), "fill height 1e+06 mm is more than 4 x cell.r_outer"),
+    (("cell.fill_height=400",), "cell.fill_height: fill height 400 mm is more than"),
+    (("phase.fill_height_range=[10, 1000]",), "phase.fill_height_range: fill height 1000"),
+    (("piv.samples_per_grain=1e-6",), "piv.samples_per_grain must be >= 2, got 1e-06"),
+    (("piv.ring_width=1e-6",), "piv.ring_width = 1e-06 mm is narrower than any working pixel"),
+    (("piv.ring_width=50",), "piv.ring_width = 50 mm is wider than the 42 mm between"),
+    (("piv.margin=21",), "piv.margin = 21 mm on both walls covers the whole gap of 42 mm"),
+    (("piv.mask_sectors=[[0, 360]]",), "[0, 360] spans a full turn or more"),
+    (("piv.mask_sectors=[[-90, 300]]",), "[-90, 300] spans a full turn or more"),
+    (("piv.mask_sectors=[[10, 10]]",), "[10, 10] is a sector of no width"),
+    (("piv.mask_sectors=[[0, 200], [190, 5]]",), "hide the whole circle"),
 ])
 def test_bad_values_are_refused_with_a_clear_message(overrides, message):
     with pytest.raises(InputError, match=None) as err:
         config.load(None, overrides)
     assert message in str(err.value)
+
+
+def test_masks_that_leave_part_of_the_circle_are_taken():
+    for sectors in ("[[350, 10]]", "[[0, 359]]", "[[0, 180], [180, 350]]", "[[-30, 30]]"):
+        assert config.load(None, (f"piv.mask_sectors={sectors}",)).piv.mask_sectors
 
 
 def test_bad_files(tmp_path):
