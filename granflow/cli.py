@@ -36,6 +36,23 @@ def _setup_logging(quiet: bool, verbose: int) -> None:
     root.propagate = False
 
 
+def _exit_past_stuck_hdf5(code: int) -> None:
+    """Exit at once if an HDF5 file could not be closed (its last write failed on a full
+    disk): the HDF5 library would flush it again at exit and crash (SIGSEGV). Its
+    temporary is already removed; nothing else is pending."""
+    h5py = sys.modules.get("h5py")
+    if h5py is None:
+        return
+    from granflow.store import abandoned_temporary
+
+    if not any(abandoned_temporary(os.fsdecode(fid.name))
+               for fid in h5py.h5f.get_obj_ids(types=h5py.h5f.OBJ_FILE)):
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM (a batch queue's time limit): ends the run as Ctrl-C does, with the same
     clean-up (finished points kept, no half-written result)."""
@@ -78,6 +95,7 @@ def stage_command(help_short: str, name: str | None = None):
                 run_stage(fn.__name__, cfg, fn(**kwargs), out_dir, ctx)
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)
+                _exit_past_stuck_hdf5(2)
                 sys.exit(2)
             except OSError as exc:
                 from granflow.store import write_failure

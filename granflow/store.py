@@ -95,6 +95,14 @@ def remove_dead_temporaries(directory: Path) -> list[Path]:
     return removed
 
 
+def abandoned_temporary(path: str) -> bool:
+    """Whether `path` is a temporary of this process that is gone (removed after a failed
+    write)."""
+    m = _TEMP.match(os.path.basename(path))
+    return (m is not None and m["host"] == _HOST and int(m["pid"]) == os.getpid()
+            and not os.path.exists(path))
+
+
 def temporary_name(final: Path) -> Path:
     """The hidden temporary beside `final` that this process writes it to."""
     return final.with_name(f".{final.stem}.{_HOST}-{os.getpid()}.tmp{final.suffix}")
@@ -311,8 +319,12 @@ class ResultSet:
 
 def _describe(exc: OSError) -> str:
     """An OSError as '<reason>: <file>', without Python's [Errno N] prefix."""
-    reason = exc.strerror or str(exc) or type(exc).__name__
-    return f"{reason}: {exc.filename}" if exc.filename else reason
+    text = str(exc)
+    # h5py's errors hold the errno and the file in a long text of HDF5's: the gist only
+    reason = os.strerror(exc.errno) if exc.errno else (exc.strerror or text
+                                                        or type(exc).__name__)
+    name = exc.filename or (m[1] if (m := re.search(r"filename = '([^']*)'", text)) else "")
+    return f"{reason}: {name}" if name else reason
 
 
 # errors that mean the output folder cannot take the results (a full or read-only disk,

@@ -173,3 +173,25 @@ def test_two_piv_runs_into_one_folder_one_result_and_one_refusal(tmp_path, scene
     assert "Traceback" not in refused
     assert sorted(p.name for p in out.iterdir()) == ["piv.h5", "piv.png", "profile.csv"]
     store.open_result(out / "piv.h5", "piv").close()
+
+
+def test_synth_on_a_full_disk_exits_2_with_one_line_not_a_crash(tmp_path):
+    """HDF5 cannot close a file whose writes failed (it crashed at exit, SIGSEGV)."""
+    out = tmp_path / "tiny"
+    out.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(out)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        proc = subprocess.run([sys.executable, "-m", "granflow.cli", "synth", "-o", str(out),
+                               "-q", "--set", "synth.frames=10", "--set",
+                               "camera.mm_per_px=0.5"], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 2, proc.stderr
+        line = proc.stderr.strip().splitlines()[-1]
+        assert line.startswith(f"granflow: error: cannot write the results into {out} (No "
+                               "space left on device: ") and line.endswith("nothing was replaced")
+        assert "Traceback" not in proc.stderr
+        assert list(out.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(out)], check=True)
