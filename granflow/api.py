@@ -43,11 +43,16 @@ def synth(out_dir: str | Path, config: Config | None = None, *, progress: bool =
     return _run("synth", config, (), out_dir, progress)
 
 
-def measure(recording: str | Path, out_dir: str | Path, config: Config | None = None, *,
+def measure(recording, out_dir: str | Path, config: Config | None = None, *,
             progress: bool = True) -> Path:
     """The surface profile omega(r) of a recording (video, image folder or glob, TIFF,
-    FILE.h5[:/DATASET]) by angular cross-correlation PIV -> piv.h5 (`granflow piv`)."""
-    return _run("piv", config, (str(recording),), out_dir, progress, call="measure")
+    FILE.h5[:/DATASET]; or frames held in Python: a (T, Y, X) array, a sequence of 2-D
+    frames, a granflow FrameSource) by angular cross-correlation PIV -> piv.h5
+    (`granflow piv`). Frames from Python carry no frame rate or scale: camera.fps and
+    camera.mm_per_px give them."""
+    if isinstance(recording, str | Path):
+        recording = str(recording)
+    return _run("piv", config, (recording,), out_dir, progress, call="measure")
 
 
 def simulate(out_dir: str | Path, config: Config | None = None, *,

@@ -84,3 +84,35 @@ def test_a_listener_that_is_not_a_dask_scheduler_fails_within_the_timeout(
         "scheduler within 2 s (run.connect_timeout): is it the scheduler's address (not its "
         "dashboard's port)?")
     assert not (tmp_path / "out" / "simulate.h5").exists()
+
+
+@pytest.fixture(scope="module")
+def small_scene(tmp_path_factory):
+    from scenes import render
+
+    return render(tmp_path_factory.mktemp("scene"), "camera.mm_per_px=0.5", "synth.frames=12")
+
+
+def test_measure_takes_an_array_and_a_sequence_of_frames(small_scene, tmp_path):
+    """The same frames as an HDF5 file, a (T, Y, X) array and a list of 2-D frames: one
+    profile (the file's frame rate, scale and axis given to the others through the config)."""
+    import h5py
+    import numpy as np
+
+    import granflow
+
+    with h5py.File(small_scene) as f:
+        frames = f["frames"][()]
+        attrs = dict(f["frames"].attrs)
+    cfg = granflow.load_config(camera={"fps": float(attrs["fps"]),
+                                       "mm_per_px": float(attrs["mm_per_px"]),
+                                       "center_px": [float(v) for v in attrs["center_px"]]})
+    results = {}
+    for name, recording in (("file", small_scene), ("array", frames),
+                            ("list", list(frames))):
+        path = granflow.measure(recording, tmp_path / name, cfg, progress=False)
+        with h5py.File(path) as f:
+            results[name] = f["profile/omega"][()]
+    assert np.all(np.isfinite(results["file"]))
+    np.testing.assert_array_equal(results["array"], results["file"])
+    np.testing.assert_array_equal(results["list"], results["file"])

@@ -270,14 +270,19 @@ def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
     inputs_count("piv", inputs, 1, 1, "one recording")
     ctx = ctx or RunContext()
     threads = resolve_threads(cfg.run.threads)
-    input_spec = str(inputs[0])
-    m = measure(cfg, input_spec, ctx, threads)
+    recording = inputs[0]
+    # frames held in Python (an array, a list of frames) are measured as they are
+    input_spec = (str(recording) if isinstance(recording, str | Path)
+                  else "frames given in Python")
+    m = measure(cfg, recording, ctx, threads)
     return write(cfg, m, input_spec, out_dir, ctx, threads)
 
 
-def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Measurement:
+def measure(cfg: Config, recording, ctx: RunContext, threads: int) -> Measurement:
+    """The profile of `recording`: a path or spec `open_frames` takes, or frames from
+    Python."""
     p, c = cfg.piv, cfg.cell
-    source = open_frames(input_spec)
+    source = open_frames(str(recording) if isinstance(recording, Path) else recording)
     info = source.info
     fps = frame_rate(cfg, info)
     n_frames = info.count
