@@ -45,6 +45,24 @@ def check_drive(r: np.ndarray, omega_norm: np.ndarray, err: np.ndarray | None, w
                          f"mm, faster than the drive beyond its errors; {causes}")
 
 
+# a profile is carried by the drive: the surface may rest (bands taking the inner route)
+# but never turns backwards; below this share of -Omega beyond its errors it does
+MAX_BACKWARDS = 0.1
+
+
+def check_carried(p: Profile) -> None:
+    """Refuse a profile that turns against the drive, which no Eq. 3 profile describes (its
+    fit would 'converge' at an enormous chi^2), naming the likely causes."""
+    sigma = np.zeros_like(p.omega_norm) if p.omega_norm_err is None else p.omega_norm_err
+    low = int(np.argmin(p.omega_norm + 3 * sigma))
+    if p.omega_norm[low] + 3 * sigma[low] < -MAX_BACKWARDS:
+        raise InputError(
+            f"{p.source}: omega turns against the drive (down to {p.omega_norm[low]:.3g} "
+            f"Omega, at r = {p.r[low]:.4g} mm), which no split-bottom profile does: a drive "
+            "turning clockwise as displayed read with the wrong sign (piv.direction, a "
+            "mirrored camera), or cell.omega of the wrong sign")
+
+
 def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int,
                   omega: float | None = None) -> None:
     """One clear error for a profile that cannot be fitted."""
@@ -68,6 +86,7 @@ def check_profile(p: Profile, r_inner: float, r_outer: float, min_points: int,
     if p.omega_norm_err is not None and np.any(p.omega_norm_err < 0):
         raise InputError(f"{name}: negative values in omega_err")
     if omega is not None:
+        check_carried(p)
         check_drive(p.r, p.omega_norm, p.omega_norm_err, name,
                     f"is cell.omega = {omega:g} rad/s this profile's drive, and is its omega "
                     "in rad/s (a table of omega/Omega read as rad/s looks like this)?")

@@ -179,6 +179,7 @@ def _bad_tables(tmp_path):
     pd.DataFrame({"radius": R, "omega": good["omega"]}).to_csv(tmp_path / "col.csv",
                                                                index=False)
     cases["missing_column"] = tmp_path / "col.csv"
+    case("backwards", omega=-good["omega"])  # a clockwise drive read with the wrong sign
     (tmp_path / "garbage.h5").write_bytes(b"\x00\x01not hdf5" * 10)
     cases["unreadable"] = tmp_path / "garbage.h5"
     cases["missing"] = tmp_path / "nope.csv"
@@ -188,7 +189,8 @@ def _bad_tables(tmp_path):
 EXPECT = {"nan": "NaN", "inf": "infinite", "outside": "outside the gap",
           "decreasing": "increasing", "negative_err": "negative", "few": "fewer than",
           "missing_column": "missing column", "unreadable": "not a readable HDF5",
-          "missing": "no such"}
+          "missing": "no such",
+          "backwards": "omega turns against the drive (down to -1 Omega"}
 
 
 @pytest.mark.parametrize("name", list(EXPECT))
