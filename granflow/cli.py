@@ -125,7 +125,39 @@ def stage_command(help_short: str, name: str | None = None):
     return wrap
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """The command group, its usage errors one line on stderr (last, after any log) instead
+    of click's block of usage, hint and error."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            with self.make_context(prog_name or "granflow",
+                                   list(sys.argv[1:] if args is None else args),
+                                   **extra) as ctx:
+                self.invoke(ctx)
+        except click.exceptions.NoArgsIsHelpError as exc:  # bare `granflow`: the help
+            click.echo(exc.ctx.get_help(), err=True)
+            sys.exit(exc.exit_code)
+        except click.UsageError as exc:
+            name = exc.ctx.command_path if exc.ctx is not None else "granflow"
+            click.echo(f"granflow: error: {exc.format_message()} (see '{name} --help')",
+                       err=True)
+            sys.exit(exc.exit_code)
+        except click.exceptions.Exit as exc:  # --help, --version
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            click.echo(f"granflow: error: {exc.format_message()}", err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("granflow: aborted", err=True)
+            sys.exit(1)
+        sys.exit(0)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(version=None, prog_name="granflow", package_name="granflow")
 def main():
     """granflow: slow granular flow in a split-bottom Couette cell.

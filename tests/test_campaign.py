@@ -116,3 +116,17 @@ def test_measure_takes_an_array_and_a_sequence_of_frames(small_scene, tmp_path):
     assert np.all(np.isfinite(results["file"]))
     np.testing.assert_array_equal(results["array"], results["file"])
     np.testing.assert_array_equal(results["list"], results["file"])
+
+
+@pytest.mark.parametrize(("args", "line"), [
+    (["piv"], "granflow: error: Missing argument 'INPUT'. (see 'granflow piv --help')"),
+    (["piv", "x", "--sett", "a=1"], "granflow: error: No such option '--sett'. (Did you "
+     "mean one of: '--quiet', '--set'?) (see 'granflow piv --help')"),
+    (["fitt"], "granflow: error: No such command 'fitt'. Did you mean 'fit'? (see 'granflow "
+     "--help')"),
+])
+def test_a_usage_error_is_one_line_not_clicks_usage_block(args, line):
+    proc = subprocess.run([sys.executable, "-m", "granflow.cli", *args], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == line
