@@ -31,10 +31,19 @@ def physical_memory_bytes() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
+def duration(seconds: float) -> str:
+    """A time in the unit that suits it, with three digits at most (an estimate of 1e300 s
+    is no number of minutes to print in full)."""
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.3g} s"
+
+
 def check_memory(need: int, fraction: float, advice: str) -> None:
     """Refuse, before allocating, work estimated to need more than `fraction` of RAM."""
     avail = fraction * physical_memory_bytes()
     if need > avail:
         raise InputError(
-            f"this run needs about {need / 2**30:.1f} GiB, more than run.memory_fraction = "
-            f"{fraction:g} of this machine's memory ({avail / 2**30:.1f} GiB); {advice}")
+            f"this run needs about {need / 2**30:.3g} GiB, more than run.memory_fraction = "
+            f"{fraction:g} of this machine's memory ({avail / 2**30:.3g} GiB); {advice}")

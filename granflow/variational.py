@@ -126,9 +126,9 @@ def band_from(cell: Cell, fill_height: float, r_start: float, h_start: float = 0
     free surface. Without `guess`, several straight starts to the surface are tried (the
     problem is smooth but not convex)."""
     if not 0 < fill_height:
-        raise InputError(f"fill height must be positive, got {fill_height}")
+        raise InputError(f"fill height must be positive, got {fill_height:g}")
     if not 0 <= h_start < fill_height:
-        raise InputError(f"start height {h_start} outside [0, {fill_height})")
+        raise InputError(f"start height {h_start:g} outside [0, {fill_height:g})")
     h = np.linspace(h_start, fill_height, n + 1)
     if guess is not None:
         starts = [np.clip(guess, cell.r_inner, cell.r_outer)]

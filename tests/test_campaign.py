@@ -130,3 +130,18 @@ def test_a_usage_error_is_one_line_not_clicks_usage_block(args, line):
                           text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip() == line
+
+
+def test_an_absurd_sweep_is_refused_up_front_in_one_short_line(tmp_path):
+    deep = invoke("phase-diagram", "-o", tmp_path / "a", "--set", "sweep.fill_height=[1e6]")
+    assert deep.exit_code == 2
+    assert last_line(deep.output).startswith("granflow: error: sweep.fill_height: fill height "
+                                             "1e+06 mm is more than 4 x cell.r_outer")
+    # a cost estimate of ~1e17 s: printed with a few digits, not in full
+    dear = invoke("phase-diagram", "-o", tmp_path / "b", "--set", "sweep.fill_height=[390]",
+                  "--set", "sweep.mu_rel=[0.8]", "--set", "phase.precision=1e-150", "--set",
+                  "phase.max_slips=1000000000000000000", "--set", "run.threads=2")
+    assert dear.exit_code == 2
+    line = last_line(dear.output)
+    assert "is estimated to take about 2.01e+09 days on" in line and len(line) < 250
+    assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())

@@ -37,9 +37,9 @@ class Ageing:
 
     def __post_init__(self):
         if not (math.isfinite(self.rate) and self.rate >= 0):
-            raise InputError(f"ageing rate must be finite and >= 0, got {self.rate}")
+            raise InputError(f"ageing rate must be finite and >= 0, got {self.rate:g}")
         if not (math.isfinite(self.time) and self.time > 0):
-            raise InputError(f"ageing time must be finite and > 0 s, got {self.time}")
+            raise InputError(f"ageing time must be finite and > 0 s, got {self.time:g}")
 
 
 class TimeRun:
@@ -52,7 +52,7 @@ class TimeRun:
     def __init__(self, lattice: Lattice, *, omega: float, ageing: Ageing, slip_angle: float,
                  seed: int, transient: int):
         if not (math.isfinite(omega) and omega > 0):
-            raise InputError(f"the drive must be a positive angular velocity, got {omega} rad/s")
+            raise InputError(f"the drive must be a positive angular velocity, got {omega:g} rad/s")
         self.lattice = lattice
         self.omega = float(omega)
         self.slip_seconds = slip_angle / self.omega

@@ -38,7 +38,7 @@ from granflow.band.cache import ResultCache, point_key
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
 from granflow.config import Config, to_toml
-from granflow.context import RunContext, check_memory
+from granflow.context import RunContext, check_memory, duration
 from granflow.errors import ClusterLost, InputError
 from granflow.executor import Executor, open_executor
 from granflow.stages._outputs import provenance, publish
@@ -315,7 +315,7 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
             if seconds_est > p.max_seconds:
                 raise InputError(
                     f"this sweep of {len(grid.points())} points is estimated to take about "
-                    f"{seconds_est / 60:.0f} min on {executor.workers} workers, more than "
+                    f"{duration(seconds_est)} on {executor.workers} workers, more than "
                     f"phase.max_seconds = {p.max_seconds:g} s; coarsen the grid or "
                     "phase.precision, or pass --force")
             check_memory(memory_est, cfg.run.memory_fraction,
