@@ -1,7 +1,8 @@
 """The `granflow` command line: one click group, shared stage options, exit codes, logging.
 
-Exit codes: 0 done; 2 bad usage, bad input or bad config (one line on stderr); 1 any other
-failure; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). Stage modules are imported
+Exit codes: 0 done; 2 bad usage, bad input or bad config, a full or read-only disk (one
+line on stderr); 1 a Dask scheduler lost mid-run (one line), or any other failure; 130
+interrupted (Ctrl-C), 143 terminated (SIGTERM). Stage modules are imported
 inside the commands, so that `granflow --help` starts without loading numba or compiling
 anything.
 """
