@@ -10,8 +10,8 @@
 - mu_rel fit at H = 80 mm: the largest relative error over four band-model profiles with
   known mu_rel (0.4, 0.5, 0.8, 1.1; 100 000 slips, their own stream) over table points,
   their refinement (fit.mu_rel_step; 0: the uniform grid) and slips per table run; and
-  four noisy profiles (1 500 slips) fitted with the full table and with the table
-  fit.table_noise sizes to their errors (the choice granflow fit makes).
+  four noisy profiles (1 500 slips), each fitted with the full table and with the table
+  fit.table_noise = 0.5 sizes to its errors (not in the quick version).
 
 Each chart: error against seconds, the target as a line, the default as a red star.
 Writes pareto_{piv,band,mu_rel}.png and pareto.json into benchmarks/results (or --out).
@@ -45,6 +45,8 @@ from granflow.fit.mu_rel import (  # noqa: E402
     table_slips,
 )
 
+# the fit.table_noise the noisy rows size their tables with (off by default: docs/fit.md)
+SIZED_NOISE = 0.5
 # where the untimed reference runs are kept (run.cache's default place); every timed run
 # computes its points
 CACHE = ResultCache.from_config(config.load().run)
@@ -158,24 +160,33 @@ def timed_fits(cfg, h, profiles, truths, slips=None):
 
 
 def sized_rows(quick: bool, h: float, ell: float, truths):
-    """Noisy profiles (1 500 slips: a recording ten times noisier than the default table)
-    fitted with the full table (fit.table_noise = 0) and with the one sized to them."""
+    """Noisy profiles (1 500 slips: a recording ten times noisier than the default table),
+    each fitted alone as a lab fits its recordings: with the full table (fit.table_noise =
+    0), and with the table fit.table_noise sizes to it (one table per size; the seconds
+    are those of every table the four fits needed)."""
     profiles = truth_profiles(h, ell, truths, 1500, seed=98)
     errors = [data_error(r, w, DataNoise(realisation=e), r, r[1] - r[0],
                          config.SCHEMA["zones"]["error_floor"].default)
               for r, w, e in profiles]
     rows = []
-    for noise in (0.0, config.SCHEMA["fit"]["table_noise"].default):
+    for noise in (0.0, SIZED_NOISE):
         cfg = config.load(None, (f"model.cell_size={ell}", f"fit.table_noise={noise}",
                                  "run.cache=off"))
-        slips = table_slips(errors, cfg)
-        seconds, table, errs, fits = timed_fits(cfg, h, profiles, truths, {h: slips})
-        label = (f"{table.mu_rel.size} × {slips // 1000}k"
-                 + (" (sized)" if noise else " (full)"))
-        rows.append({"label": label, "group": "noisy profiles (1 500 slips): table sized",
+        sizes = [table_slips([e], cfg) for e in errors]
+        seconds, fits, errs = 0.0, [None] * len(truths), [None] * len(truths)
+        for slips in sorted(set(sizes)):
+            own = [k for k, s in enumerate(sizes) if s == slips]
+            took, _, e, f = timed_fits(cfg, h, [profiles[k] for k in own],
+                                       [truths[k] for k in own], {h: slips})
+            seconds += took
+            for k, ek, fk in zip(own, e, f, strict=True):
+                errs[k], fits[k] = ek, fk
+        label = ("full, " if not noise else "sized, ") + "/".join(
+            f"{s // 1000}k" for s in sizes)
+        rows.append({"label": label, "group": "noisy profiles (1 500 slips), each alone",
                      "seconds": seconds, "error": max(errs), "errors": errs,
-                     "default": False, "table_noise": noise, "slips": slips,
-                     "profile_error": min(errors),
+                     "default": False, "table_noise": noise, "slips": sizes,
+                     "profile_errors": errors,
                      "fits": [{"truth": mu, "value": f.value, "ci_low": f.ci_low,
                                "ci_high": f.ci_high}
                               for f, mu in zip(fits, truths, strict=True)]})
@@ -212,7 +223,8 @@ def mu_rows(quick: bool):
                      "error": max(errs), "errors": errs, "default": is_default})
         print(f"mu_rel table {label}: {seconds:.1f} s, errors "
               + ", ".join(f"{100 * x:.2f} %" for x in errs), flush=True)
-    return rows + sized_rows(quick, h, ell, truths)
+    # the noisy rows cost two more tables: make all's quick chart goes without them
+    return rows + ([] if quick else sized_rows(quick, h, ell, truths))
 
 
 def main() -> None:
