@@ -145,3 +145,13 @@ def test_an_absurd_sweep_is_refused_up_front_in_one_short_line(tmp_path):
     line = last_line(dear.output)
     assert "is estimated to take about 2.01e+09 days on" in line and len(line) < 250
     assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())
+
+
+def test_a_drive_read_backwards_names_piv_direction_not_a_negative_frame_rate(small_scene,
+                                                                             tmp_path):
+    result = invoke("piv", small_scene, "-o", tmp_path, "-q", "--set", 'piv.direction="cw"')
+    assert result.exit_code == 2
+    line = last_line(result.output)
+    assert "the inner cylinder's top turns backwards, at -" in line
+    assert line.endswith('set piv.direction = "auto" (or the other of "ccw" and "cw")')
+    assert "camera.fps = -" not in line

@@ -81,13 +81,20 @@ def check(reading: DriveReading | None, fps: float, fps_from: str, drive: float,
         log.info("piv: the inner cylinder's top turns at %.3f Omega (at rest: not the drive); "
                  "the frame rate is not checked against it", w)
         return
+    if w < 0 and abs(w + 1) <= max(3 * err, TOLERANCE):
+        raise InputError(f"{where}: the inner cylinder's top turns backwards, at {w:.4f} +- "
+                         f"{err:.4f} Omega: the drive turns the other way than piv.direction "
+                         'says; set piv.direction = "auto" (or the other of "ccw" and "cw")')
     if abs(w - 1) > max(3 * err, TOLERANCE):
-        raise InputError(f"{where}: the inner cylinder's top turns at {w:.4f} +- {err:.4f} "
+        # a frame rate off by a factor of two or more is not a rate to suggest: frames out
+        # of order or of two recordings give such readings
+        fix = (f"camera.fps = {fps / w:.4g} would make it turn at Omega" if 0.5 < w < 2 else
+               "far from any plausible rate: frames out of order or of two recordings?")
+        raise InputError(f"{where}: the inner cylinder's top turns at {w:.4g} +- {err:.4g} "
                          f"Omega by {fps_from} {fps:g} fps, not at the drive: the frame rate "
-                         f"or cell.omega = {drive:g} rad/s is off by {100 * (w - 1):+.1f} % "
-                         f"(camera.fps = {fps / w:.4g} would make it turn at Omega), or the "
-                         "axis is, or something static over the top needs piv.mask "
-                         "(piv.drive_check = false skips this check)")
+                         f"or cell.omega = {drive:g} rad/s is off by {100 * (w - 1):+.3g} % "
+                         f"({fix}), or the axis is, or something static over the top needs "
+                         "piv.mask (piv.drive_check = false skips this check)")
     if abs(w - 1) > max(3 * err, WARN):
         log.warning("piv: the inner cylinder's top turns at %.4f +- %.4f Omega by %s %g fps: "
                     "%.1f %% off, within what the method's resolution allows (%g %%); check "
