@@ -155,3 +155,30 @@ def test_a_drive_read_backwards_names_piv_direction_not_a_negative_frame_rate(sm
     assert "the inner cylinder's top turns backwards, at -" in line
     assert line.endswith('set piv.direction = "auto" (or the other of "ccw" and "cw")')
     assert "camera.fps = -" not in line
+
+
+def test_ctrl_c_during_one_deep_point_stops_the_run_at_once(tmp_path):
+    """One long point (H = 390 mm, 4 x r_outer, the deepest allowed): the stop flag reaches
+    the kernel between its progress reports, and the continuum minimum beside it is not
+    waited for (it used to run 8 more minutes after "interrupted")."""
+    import signal
+
+    from processes import interruptible
+
+    cmd = [sys.executable, "-m", "granflow.cli", "phase-diagram", "-o", str(tmp_path),
+           "--set", "sweep.fill_height=[390]", "--set", "sweep.mu_rel=[0.8]", "--set",
+           "phase.precision=0.002", "--set", "run.cache=off", "--force"]
+    proc = interruptible(cmd, stderr=subprocess.PIPE, text=True)
+    line = ""
+    while "to run" not in line:  # the sweep has started its point
+        line = proc.stderr.readline()
+        assert line or proc.poll() is None, "phase-diagram ended before it could be stopped"
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    sent = time.monotonic()
+    _, err = proc.communicate(timeout=60)
+    waited = time.monotonic() - sent
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and last_line(err).endswith("no result was written")
+    # a bound on a hang, not a speed figure: the process exits within seconds, not minutes
+    assert waited < 10, waited
