@@ -195,3 +195,25 @@ def test_synth_on_a_full_disk_exits_2_with_one_line_not_a_crash(tmp_path):
         assert list(out.iterdir()) == []
     finally:
         subprocess.run(["umount", str(out)], check=True)
+
+
+def test_the_report_is_one_set_too(tmp_path, scene, monkeypatch):
+    runs = tmp_path / "runs"
+    assert CliRunner().invoke(main, ["piv", str(scene), "-o", str(runs / "piv-synth"),
+                                     "-q"]).exit_code == 0
+    out = runs / "report"
+    result = CliRunner().invoke(main, ["report", str(runs), "-o", str(out), "-q"])
+    assert result.exit_code == 0, result.output
+    before = _contents(out)
+    assert {"index.html", "piv-synth.png"} <= set(before)
+    assert "piv-synth.png" in before["index.html"].decode()
+    from granflow.stages import report
+
+    def broken(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(report, "_html", broken)  # the page fails after the figures
+    result = CliRunner().invoke(main, ["report", str(runs), "-o", str(out), "-q"])
+    assert result.exit_code == 2, result.output
+    assert "No space left on device" in result.output.strip().splitlines()[-1]
+    assert _contents(out) == before

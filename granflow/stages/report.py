@@ -21,7 +21,7 @@ from granflow.config import Config
 from granflow.context import RunContext
 from granflow.errors import InputError
 from granflow.stages._outputs import inputs_count
-from granflow.store import atomic_path, open_result, save_figure
+from granflow.store import ResultSet, open_result, result_set
 from granflow.zones import Eq3
 
 log = logging.getLogger(__name__)
@@ -56,7 +56,7 @@ def _truth(piv_path: Path) -> str:
     return f"{stored['model']['mu_rel']:g}"
 
 
-def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
+def _fit_figures(run: Path, out: ResultSet) -> tuple[list[Figure], list[tuple]]:
     """The profile figures and the table of fitted against rendered mu_rel."""
     path = run / "fit" / "fit.h5"
     if not path.exists():
@@ -88,7 +88,7 @@ def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
                     "model": mu["model"][()] if mu else None,
                     "label": f"H = {g.attrs['fill_height']:g} mm"})
         command = _command(f)
-    save_figure(plots.report_profiles(profiles, ri, ro), out / "fig1c_2a_profiles.png")
+    out.figure(plots.report_profiles(profiles, ri, ro), "fig1c_2a_profiles.png")
     figs.append(Figure("fig1c_2a_profiles.png",
                        f"Fig. 1c and 2a: {len(profiles)} recording"
                        f"{'s' if len(profiles) != 1 else ''} of one material measured by "
@@ -102,7 +102,7 @@ def _fit_figures(run: Path, out: Path) -> tuple[list[Figure], list[tuple]]:
                           ("fit.png", "Each fit in detail: data, Eq. 3 and its zones, the band "
                            "model, residuals, χ²(μ_rel) (first six profiles)")):
         if (run / "fit" / name).exists():
-            shutil.copy(run / "fit" / name, out / name)
+            shutil.copy(run / "fit" / name, out.path(name))
             figs.append(Figure(name, caption + "."))
     return figs, rows
 
@@ -146,7 +146,7 @@ def _radii(f) -> tuple[float, float]:
     return stored["cell"]["r_inner"], stored["cell"]["r_outer"]
 
 
-def _identifiability(phase_h5: Path, out: Path, cfg: Config, noise: float = 0.003
+def _identifiability(phase_h5: Path, out: ResultSet, cfg: Config, noise: float = 0.003
                      ) -> Figure | None:
     """The relative error a fit of mu_rel would have at each grid point, from how the
     model's profile changes with mu_rel there (smoothing splines along mu_rel per column):
@@ -173,7 +173,7 @@ def _identifiability(phase_h5: Path, out: Path, cfg: Config, noise: float = 0.00
             slope[:, j] = make_smoothing_spline(mu, omega[:, b, j], w=w).derivative()(mu)
         sigma = 1.0 / np.sqrt(np.sum(slope**2 / (meas_var + model_var[:, b]), axis=1))
         rel[:, b] = sigma / mu
-    save_figure(plots.mu_identifiability(mu, h, rel), out / "mu_identifiability.png")
+    out.figure(plots.mu_identifiability(mu, h, rel), "mu_identifiability.png")
     return Figure("mu_identifiability.png",
                   "Where μ_rel stops being identifiable: the predicted relative error of a "
                   "fitted μ_rel from the sensitivity of the phase grid's profiles to μ_rel, "
@@ -191,8 +191,16 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
     runs = Path(inputs[0])
     if not runs.is_dir():
         raise InputError(f"no such run directory: {runs}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    # the page and every figure it shows are one result set: all in place or none
+    with result_set(Path(out_dir)) as out:
+        _page(cfg, runs, out)
+    path = Path(out_dir) / "index.html"
+    log.info("wrote %s", path)
+    return path
+
+
+def _page(cfg: Config, runs: Path, out: ResultSet) -> None:
+    """index.html and the figures it shows, into the set `out`."""
     sections: list[tuple[str, list[Figure], str]] = []
 
     piv = []
@@ -201,7 +209,7 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
                         "walls)")):
         png = runs / name / "piv.png"
         if png.exists():
-            shutil.copy(png, out / f"{name}.png")
+            shutil.copy(png, out.path(f"{name}.png"))
             with open_result(runs / name / "piv.h5", "piv") as f:
                 command = _command(f)
             piv.append(Figure(f"{name}.png", f"granflow piv of {what}. Run: "
@@ -256,7 +264,7 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
                                     "outer-wall zone against H; R_c(H); μ_rel*(H)")):
             if not (runs / "phase" / name).exists():
                 continue
-            shutil.copy(runs / "phase" / name, out / name)
+            shutil.copy(runs / "phase" / name, out.path(name))
             phase_figs.append(Figure(name, f"{caption}. Run: <code>{html.escape(command)}"
                                            "</code>"))
         ident = _identifiability(phase_h5, out, cfg)
@@ -266,7 +274,7 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
 
     sim = runs / "simulate" / "simulate.png"
     if sim.exists():
-        shutil.copy(sim, out / "simulate.png")
+        shutil.copy(sim, out.path("simulate.png"))
         sections.append(("Band-model profiles (granflow simulate)",
                          [Figure("simulate.png", "Band-model profiles and strain rates at "
                                  "several H for three μ_rel (configs/simulate-sweep.toml).")],
@@ -277,7 +285,7 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
         with open_result(dyn_h5, "dynamics") as f:
             command, omega_c = _command(f), float(f.attrs["omega_c"])
             drives = f["omega_drive"][()]
-        shutil.copy(runs / "dynamics" / "dynamics.png", out / "dynamics.png")
+        shutil.copy(runs / "dynamics" / "dynamics.png", out.path("dynamics.png"))
         found = f"Ω_c = {omega_c:.2g} rad/s" if np.isfinite(omega_c) else "no Ω_c bracketed"
         sections.append(("Slow driving (granflow dynamics)", [Figure(
             "dynamics.png", "Fig. 5: the long-time profile at a fast drive beside the plain "
@@ -295,7 +303,7 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
                                           "<code>make all</code>; <code>make bench</code> "
                                           "draws the full one.)")):
             if (folder / name).exists():
-                shutil.copy(folder / name, out / name)
+                shutil.copy(folder / name, out.path(name))
                 bench.append(Figure(name, caption + tag))
                 if tag:
                     quick.append(name)
@@ -306,12 +314,9 @@ def run(cfg: Config, inputs: Sequence = ("runs",), out_dir: str | Path = "runs/r
             if quick or missing else "")
     sections.append(("Speed against accuracy, and where methods fail", bench, note))
 
-    path = out / "index.html"
-    with atomic_path(path) as tmp:
-        tmp.write_text(_html(sections, shlex.join(["granflow", "report", str(runs)])),
-                       encoding="utf-8")
-    log.info("wrote %s", path)
-    return path
+    out.path("index.html").write_text(_html(sections, shlex.join(["granflow", "report",
+                                                                  str(runs)])),
+                                      encoding="utf-8")
 
 
 BENCH_FIGURES = (
