@@ -236,11 +236,11 @@ def _write_provenance(f: h5py.File, stage: str, prov: Provenance) -> None:
 
 
 class ResultSet:
-    """The files of one result (HDF5, CSV, figures), each written to a temporary beside its
-    final name and all put in place as one: an interrupted or failed run leaves the earlier
-    set whole (or none), never new data beside an old figure. Members of the set this run
-    does not write (`members`) are removed at the commit, so that no figure of an earlier
-    run is left beside the new data.
+    """The files of one result (HDF5, CSV, figures; a folder of frames too), each written to
+    a temporary beside its final name and all put in place as one: an interrupted or failed
+    run leaves the earlier set whole (or none), never new data beside an old figure. Members
+    of the set this run does not write (`members`) are removed at the commit, so that no
+    figure of an earlier run is left beside the new data.
 
     The commit is journalled: the earlier members are first renamed aside, then the new
     ones into place; a rename that fails puts the earlier ones back, and a run killed in
@@ -306,15 +306,22 @@ class ResultSet:
         for name in earlier:
             if name not in self.pending:
                 log.info("removing %s of the earlier result", self.dir / name)
-            journal.aside(name).unlink(missing_ok=True)
+            _remove(journal.aside(name))
         journal.remove()
         self.pending = {}
 
     def discard(self) -> None:
         for tmp in self.pending.values():
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
+            _remove(tmp)
         self.pending = {}
+
+
+def _remove(path: Path) -> None:
+    """Remove a member's file or folder (a folder of frames), if it is there."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _describe(exc: OSError) -> str:
@@ -389,11 +396,11 @@ class _Journal:
         for name in journal.names:
             final, aside = journal.dir / name, journal.aside(name)
             if state == "done":
-                aside.unlink(missing_ok=True)
+                _remove(aside)
             elif name in journal.earlier and aside.exists():
                 os.replace(aside, final)
             elif name not in journal.earlier and name in journal.new:
-                final.unlink(missing_ok=True)
+                _remove(final)
         log.warning("%s: %s the result set that a killed run was committing", path.parent,
                     "completed" if state == "done" else "restored the earlier")
         journal.remove()

@@ -217,3 +217,27 @@ def test_the_report_is_one_set_too(tmp_path, scene, monkeypatch):
     assert result.exit_code == 2, result.output
     assert "No space left on device" in result.output.strip().splitlines()[-1]
     assert _contents(out) == before
+
+
+def test_a_folder_of_frames_is_a_member_like_the_files(tmp_path, monkeypatch):
+    names = ("r.h5", "frames_png")
+
+    def write(value):
+        with publish(tmp_path, "synth", names, PROV) as res:
+            with res.h5() as f:
+                put(f, "a", [value], "1")
+            folder = res.temporary("frames_png")
+            folder.mkdir()
+            (folder / "frame_00000.png").write_text(f"frame {value}")
+
+    write(1)
+    before = _contents(tmp_path / "frames_png")
+    _failing_replace(monkeypatch, "frames_png")
+    with pytest.raises(InputError, match="earlier ones are kept"):
+        write(2)
+    monkeypatch.undo()
+    assert _contents(tmp_path / "frames_png") == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
+    write(3)
+    assert _contents(tmp_path / "frames_png") == {"frame_00000.png": b"frame 3"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,7 +18,7 @@ from granflow.synthetic.scene import Renderer, build_scene, source_profile
 
 log = logging.getLogger(__name__)
 
-FILES = ("frames.h5", "frames.mkv")
+FILES = ("frames.h5", "frames.mkv", "frames_png")
 
 
 def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
@@ -60,8 +59,7 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
             if not video.isOpened():
                 raise InputError("OpenCV cannot write FFV1 video on this machine")
         if s.png:
-            png_dir = out_dir / ".frames_png.tmp"
-            shutil.rmtree(png_dir, ignore_errors=True)
+            png_dir = out.temporary("frames_png")  # a member of the set, as the files are
             png_dir.mkdir()
         for k in range(n_frames):
             img = renderer.frame(k)
@@ -95,11 +93,5 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
                                    f"({source.source})")
         if video is not None:
             video.release()
-    if png_dir is not None:
-        final = out_dir / "frames_png"
-        if final.exists():
-            log.warning("replacing the earlier %s", final)
-            shutil.rmtree(final)
-        png_dir.rename(final)
     return out.path
 
