@@ -185,8 +185,8 @@ class DaskExecutor(Executor):
         except BaseException as exc:
             if _scheduler_lost(exc, self.client):
                 # nothing left to tell the tasks: their scheduler is gone
-                raise ClusterLost(f"lost the Dask scheduler at {self.address} mid-run; the "
-                                  "finished results are kept") from None
+                raise ClusterLost(f"lost the Dask scheduler at {self.address} mid-run "
+                                  "(run.scheduler)") from None
             # running tasks see the flag within STOP_POLL_SECONDS; queued ones are dropped
             with contextlib.suppress(Exception):
                 stop.set()

@@ -278,8 +278,6 @@ class ResultSet:
         names = list(dict.fromkeys([*self.pending, *self.members]))
         earlier = [n for n in names if (self.dir / n).exists()]
         replaced = [n for n in earlier if n in self.pending]
-        if replaced:
-            log.warning("replacing the earlier %s in %s", ", ".join(replaced), self.dir)
         journal = _Journal(self.dir, names, earlier, self.pending)
         journal.write("moving")
         moved: list[str] = []
@@ -303,6 +301,8 @@ class ResultSet:
             raise InputError(f"the results could not be put in place in {self.dir} "
                              f"({_describe(exc)}); the earlier ones are kept") from None
         journal.write("done")  # from here on the new set stands: the earlier one goes
+        if replaced:  # said once it is so: a commit that fails replaces nothing
+            log.warning("replaced the earlier %s in %s", ", ".join(replaced), self.dir)
         for name in earlier:
             if name not in self.pending:
                 log.info("removing %s of the earlier result", self.dir / name)

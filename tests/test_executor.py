@@ -207,6 +207,6 @@ def test_a_scheduler_lost_mid_sweep_is_one_line_exit_1_and_the_points_are_kept(t
     assert proc.returncode == 1, err
     assert "Traceback" not in err and " - ERROR - " not in err
     assert err.strip().splitlines()[-1].startswith(
-        f"granflow: error: lost the Dask scheduler at {cluster.address} mid-run; the finished "
-        "results are kept in")
+        f"granflow: error: lost the Dask scheduler at {cluster.address} mid-run "
+        "(run.scheduler); the finished points are kept in")
     assert len(list((tmp_path / "dask" / "phase_points").glob("mu*.npz"))) >= 1

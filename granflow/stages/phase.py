@@ -380,7 +380,8 @@ def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointSt
                         "continues from them", store.dir)
             raise
         except ClusterLost as exc:
-            raise ClusterLost(f"{exc} in {store.dir}; a rerun continues from them") from None
+            raise ClusterLost(f"{exc}; the finished points are kept in {store.dir} and a "
+                              "rerun continues from them") from None
         bar.close()
         for key in points.keys() - classified.keys():
             classified[key] = _classify(points[key], cell, rules)
