@@ -1,7 +1,8 @@
 """The `granflow` command line: one click group, shared stage options, exit codes, logging.
 
-Exit codes: 0 done; 2 bad usage, bad input or bad config (one line on stderr); 1 any other
-failure; 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). Stage modules are imported
+Exit codes: 0 done; 2 bad usage, bad input or bad config, a full or read-only disk (one
+line on stderr); 1 a Dask scheduler lost mid-run (one line), or any other failure; 130
+interrupted (Ctrl-C), 143 terminated (SIGTERM). Stage modules are imported
 inside the commands, so that `granflow --help` starts without loading numba or compiling
 anything.
 """
@@ -18,7 +19,7 @@ import threading
 
 import click
 
-from granflow.errors import InputError
+from granflow.errors import ClusterLost, InputError
 
 log = logging.getLogger("granflow")
 
@@ -34,6 +35,23 @@ def _setup_logging(quiet: bool, verbose: int) -> None:
     root.handlers[:] = [handler]
     root.setLevel(level)
     root.propagate = False
+
+
+def _exit_past_stuck_hdf5(code: int) -> None:
+    """Exit at once if an HDF5 file could not be closed (its last write failed on a full
+    disk): the HDF5 library would flush it again at exit and crash (SIGSEGV). Its
+    temporary is already removed; nothing else is pending."""
+    h5py = sys.modules.get("h5py")
+    if h5py is None:
+        return
+    from granflow.store import abandoned_temporary
+
+    if not any(abandoned_temporary(os.fsdecode(fid.name))
+               for fid in h5py.h5f.get_obj_ids(types=h5py.h5f.OBJ_FILE)):
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 class Terminated(KeyboardInterrupt):
@@ -78,7 +96,20 @@ def stage_command(help_short: str, name: str | None = None):
                 run_stage(fn.__name__, cfg, fn(**kwargs), out_dir, ctx)
             except InputError as exc:
                 click.echo(f"granflow: error: {exc}", err=True)
+                _exit_past_stuck_hdf5(2)
                 sys.exit(2)
+            except OSError as exc:
+                from granflow.store import write_failure
+
+                if not write_failure(exc):
+                    raise
+                where = f": {exc.filename}" if exc.filename else ""
+                click.echo(f"granflow: error: cannot write{where} ({exc.strerror or exc})",
+                           err=True)
+                sys.exit(2)
+            except ClusterLost as exc:
+                click.echo(f"granflow: error: {exc}", err=True)
+                sys.exit(1)
             except Terminated:
                 click.echo("\ngranflow: terminated (SIGTERM); no result was written", err=True)
                 sys.exit(128 + signal.SIGTERM)
@@ -95,7 +126,39 @@ def stage_command(help_short: str, name: str | None = None):
     return wrap
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """The command group, its usage errors one line on stderr (last, after any log) instead
+    of click's block of usage, hint and error."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
+             **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        try:
+            with self.make_context(prog_name or "granflow",
+                                   list(sys.argv[1:] if args is None else args),
+                                   **extra) as ctx:
+                self.invoke(ctx)
+        except click.exceptions.NoArgsIsHelpError as exc:  # bare `granflow`: the help
+            click.echo(exc.ctx.get_help(), err=True)
+            sys.exit(exc.exit_code)
+        except click.UsageError as exc:
+            name = exc.ctx.command_path if exc.ctx is not None else "granflow"
+            click.echo(f"granflow: error: {exc.format_message()} (see '{name} --help')",
+                       err=True)
+            sys.exit(exc.exit_code)
+        except click.exceptions.Exit as exc:  # --help, --version
+            sys.exit(exc.exit_code)
+        except click.ClickException as exc:
+            click.echo(f"granflow: error: {exc.format_message()}", err=True)
+            sys.exit(exc.exit_code)
+        except click.Abort:
+            click.echo("granflow: aborted", err=True)
+            sys.exit(1)
+        sys.exit(0)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(version=None, prog_name="granflow", package_name="granflow")
 def main():
     """granflow: slow granular flow in a split-bottom Couette cell.

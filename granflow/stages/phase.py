@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import logging
 import math
 import time
@@ -33,12 +34,12 @@ from granflow.band import (
     simulate_to_precision,
     zones_from_routes,
 )
-from granflow.band.cache import ResultCache
+from granflow.band.cache import ResultCache, point_key
 from granflow.band.lattice import BYTES_PER_NODE
 from granflow.cell import Cell
 from granflow.config import Config, to_toml
-from granflow.context import RunContext, check_memory
-from granflow.errors import InputError
+from granflow.context import RunContext, check_memory, duration
+from granflow.errors import ClusterLost, InputError
 from granflow.executor import Executor, open_executor
 from granflow.stages._outputs import provenance, publish
 from granflow.store import (
@@ -113,12 +114,16 @@ class PointStore:
     """Finished points, one .npz each, written atomically; the sweep's fingerprint beside.
 
     Open it with `with store.opened():`, which holds the folder's lock (a second run on the
-    same folder is refused) and removes the temporaries of killed runs. A stored point that
-    cannot be read whole (a truncated or empty file, another layout) is run again.
+    same folder is refused) and removes the temporaries of killed runs. Each point file
+    carries the result cache's key of its point (its lattice with mu_rel and H, every
+    argument of the run, the model's version): a stored point whose key is not the one
+    asked for (saved under another point's name, made with another config or older code),
+    or that cannot be read whole (a truncated or empty file, another layout), is run again.
     """
 
     def __init__(self, directory: Path, cfg: Config):
         self.dir = directory
+        self.cfg = cfg
         self.fp = fingerprint(cfg)
         self.n_r = round((cfg.cell.r_outer - cfg.cell.r_inner)
                          / cfg.model.cell_size)
@@ -147,6 +152,11 @@ class PointStore:
                     tmp.write_text(to_toml(self.fp))
             yield self
 
+    def key(self, mu: float, h: float) -> str:
+        """What the point (mu, h) of this config is: the result cache's key of its run."""
+        return point_key(simulate_to_precision, Lattice.of(self.cfg, h, mu),
+                         **precision_settings(self.cfg))
+
     def load(self, mu: float, h: float) -> dict | None:
         path = self.dir / _point_name(mu, h)
         if not path.exists():
@@ -160,9 +170,17 @@ class PointStore:
                         path.name, str(exc) or type(exc).__name__)
             path.unlink(missing_ok=True)
             return None
+        stored = str(point.pop("key"))
+        if stored != self.key(mu, h):
+            log.warning("phase: stored point %s is %s; running it again", path.name,
+                        _mismatch(stored, self.key(mu, h)))
+            path.unlink(missing_ok=True)
+            return None
         return point
 
     def _check(self, point: dict) -> None:
+        if "key" not in point or point["key"].shape != ():
+            raise ValueError("no key of its point (a file of older granflow)")
         for key, shape in POINT_FIELDS.items():
             if key not in point:
                 raise ValueError(f"no '{key}'")
@@ -175,7 +193,26 @@ class PointStore:
         # the folder was cleaned once when the store was opened
         with atomic_path(self.dir / _point_name(mu, h), clean=False) as tmp, \
                 open(tmp, "wb") as fh:
-            np.savez(fh, **point)
+            np.savez(fh, key=np.array(self.key(mu, h)), **point)
+
+
+def _mismatch(stored: str, wanted: str) -> str:
+    """How a stored point's key differs from the one asked for, in words."""
+    try:
+        have, want = json.loads(stored), json.loads(wanted)
+        lat_have, lat_want = have["lattice"], want["lattice"]
+    except (ValueError, KeyError, TypeError):
+        return "not a point of this sweep (its key is unreadable)"
+    if (lat_have.get("mu_rel"), lat_have.get("fill_height")) != (lat_want["mu_rel"],
+                                                                 lat_want["fill_height"]):
+        return (f"the point mu_rel = {lat_have.get('mu_rel')}, H = "
+                f"{lat_have.get('fill_height')} mm saved under another point's name")
+    differs = sorted({f"{part}.{k}" for part in ("lattice", "arguments")
+                      for k in set(have.get(part, {})) | set(want[part])
+                      if have.get(part, {}).get(k) != want[part].get(k)}
+                     | {k for k in ("model_version", "entry_format", "compute")
+                        if have.get(k) != want[k]})
+    return f"from another config or granflow (it differs in {', '.join(differs)})"
 
 
 def precision_settings(cfg: Config) -> dict:
@@ -279,7 +316,7 @@ def run(cfg: Config, inputs: Sequence = (), out_dir: str | Path = "runs/latest",
             if seconds_est > p.max_seconds:
                 raise InputError(
                     f"this sweep of {len(grid.points())} points is estimated to take about "
-                    f"{seconds_est / 60:.0f} min on {executor.workers} workers, more than "
+                    f"{duration(seconds_est)} on {executor.workers} workers, more than "
                     f"phase.max_seconds = {p.max_seconds:g} s; coarsen the grid or "
                     "phase.precision, or pass --force")
             check_memory(memory_est, cfg.run.memory_fraction,
@@ -343,6 +380,9 @@ def _sweep(cfg: Config, grid: Grid, cell: Cell, rules: ZoneRules, store: PointSt
             log.warning("phase: interrupted; the finished points are kept in %s and a rerun "
                         "continues from them", store.dir)
             raise
+        except ClusterLost as exc:
+            raise ClusterLost(f"{exc}; the finished points are kept in {store.dir} and a "
+                              "rerun continues from them") from None
         bar.close()
         for key in points.keys() - classified.keys():
             classified[key] = _classify(points[key], cell, rules)
