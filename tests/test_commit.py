@@ -117,22 +117,26 @@ def test_a_full_disk_while_writing_is_one_line_and_replaces_nothing(tmp_path, mo
     assert _contents(tmp_path) == before
 
 
-def test_piv_on_a_full_disk_exits_2_with_one_line(tmp_path, scene):
-    """A real full file system: a 64 kB tmpfs (the test needs root to mount it)."""
+@pytest.fixture
+def full_disk(tmp_path):
+    """A real file system with next to no room: a 64 kB tmpfs (mounting it needs root)."""
     out = tmp_path / "tiny"
     out.mkdir()
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(out)],
                       capture_output=True).returncode != 0:
         pytest.skip("cannot mount a tmpfs here")
-    try:
-        result = CliRunner().invoke(main, ["piv", str(scene), "-o", str(out), "-q"])
-        assert result.exit_code == 2, result.output
-        lines = result.output.strip().splitlines()
-        assert lines[-1].startswith("granflow: error:") and "No space left" in lines[-1]
-        assert "Traceback" not in result.output
-        assert list(out.iterdir()) == []  # nothing half written
-    finally:
-        subprocess.run(["umount", str(out)], check=True)
+    yield out
+    subprocess.run(["umount", str(out)], check=True)
+
+
+def test_piv_on_a_full_disk_exits_2_with_one_line(full_disk, scene):
+    out = full_disk
+    result = CliRunner().invoke(main, ["piv", str(scene), "-o", str(out), "-q"])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert lines[-1].startswith("granflow: error:") and "No space left" in lines[-1]
+    assert "Traceback" not in result.output
+    assert list(out.iterdir()) == []  # nothing half written
 
 
 def test_piv_whose_commit_fails_keeps_the_earlier_set_with_one_line(tmp_path, scene,
@@ -175,26 +179,18 @@ def test_two_piv_runs_into_one_folder_one_result_and_one_refusal(tmp_path, scene
     store.open_result(out / "piv.h5", "piv").close()
 
 
-def test_synth_on_a_full_disk_exits_2_with_one_line_not_a_crash(tmp_path):
+def test_synth_on_a_full_disk_exits_2_with_one_line_not_a_crash(full_disk):
     """HDF5 cannot close a file whose writes failed (it crashed at exit, SIGSEGV)."""
-    out = tmp_path / "tiny"
-    out.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(out)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a tmpfs here")
-    try:
-        proc = subprocess.run([sys.executable, "-m", "granflow.cli", "synth", "-o", str(out),
-                               "-q", "--set", "synth.frames=10", "--set",
-                               "camera.mm_per_px=0.5"], capture_output=True, text=True,
-                              timeout=300)
-        assert proc.returncode == 2, proc.stderr
-        line = proc.stderr.strip().splitlines()[-1]
-        assert line.startswith(f"granflow: error: cannot write the results into {out} (No "
-                               "space left on device: ") and line.endswith("nothing was replaced")
-        assert "Traceback" not in proc.stderr
-        assert list(out.iterdir()) == []
-    finally:
-        subprocess.run(["umount", str(out)], check=True)
+    out = full_disk
+    proc = subprocess.run([sys.executable, "-m", "granflow.cli", "synth", "-o", str(out),
+                           "-q", "--set", "synth.frames=10", "--set", "camera.mm_per_px=0.5"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"granflow: error: cannot write the results into {out} (No "
+                           "space left on device: ") and line.endswith("nothing was replaced")
+    assert "Traceback" not in proc.stderr
+    assert list(out.iterdir()) == []
 
 
 def test_the_report_is_one_set_too(tmp_path, scene, monkeypatch):
