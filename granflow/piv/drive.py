@@ -73,13 +73,19 @@ def check(reading: DriveReading | None, fps: float, fps_from: str, drive: float,
           where: str) -> None:
     """Refuse a recording whose inner cylinder does not turn at cell.omega by its frame rate."""
     if reading is None:
-        log.info("piv: the inner cylinder's top shows no usable texture: the frame rate is not "
-                 "checked against the drive")
+        log.warning("piv: the inner cylinder's top shows no usable texture: the frame rate and "
+                    "cell.omega are not checked against the drive (omega scales with both)")
         return
     w, err = reading.omega_norm, reading.err
     if abs(w) < AT_REST:
-        log.info("piv: the inner cylinder's top turns at %.3f Omega (at rest: not the drive); "
-                 "the frame rate is not checked against it", w)
+        # a cover at rest reads zero to its error; anything else is misread (a top the PIV
+        # cannot follow, static marks over it)
+        at_rest = abs(w) <= max(3 * err, 0.01)
+        log.warning("piv: the inner cylinder's top turns at %.3f +- %.3f Omega: %s; the frame "
+                    "rate and cell.omega are not checked against the drive", w, err,
+                    "a cover at rest, not the drive" if at_rest else
+                    "neither at rest nor at the drive, so misread (static marks over it need "
+                    "piv.mask)")
         return
     if abs(w - 1) > max(3 * err, TOLERANCE):
         raise InputError(f"{where}: the inner cylinder's top turns at {w:.4f} +- {err:.4f} "

@@ -37,7 +37,9 @@ from granflow.piv.correlation import (
 )
 from granflow.piv.drive import DriveCheck, DriveReading
 from granflow.piv.drive import check as check_drive_rotation
+from granflow.piv.marks import StaticMarks, StaticSector
 from granflow.piv.polar import Calibration, PolarSampler, check_axis
+from granflow.piv.timebase import TimeBase, Verdict, frame_list
 from granflow.profiles import check_drive
 from granflow.stages._outputs import Outputs, inputs_count, provenance, publish
 from granflow.store import mark_nxdata, put
@@ -257,6 +259,8 @@ class Measurement:
     to_omega: float = 1.0  # rad/s per sample per frame
     omega_err_scale: np.ndarray | None = None  # from a scale the walls measured
     drive: DriveReading | None = None  # the inner cylinder's top, in units of the drive
+    time_base: str = "checked"  # or why it could not be
+    static_sectors: list[StaticSector] | None = None
 
     @property
     def omega_err(self) -> np.ndarray:
@@ -328,7 +332,7 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
         try:
             drive = DriveCheck(info.shape, cal, c, p, lags, n_frames, hidden)
         except InputError as exc:  # the top is not in view
-            log.info("piv: no drive check (%s)", exc)
+            log.warning("piv: the frame rate is not checked against the drive: %s", exc)
 
     drive_frames = 0 if drive is None else drive.frames
 
@@ -339,17 +343,32 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
         top = drive.sampler.working_spectrum(work, 1) if k < drive_frames else None
         return sampler.working_spectrum(work, 1), top
 
+    timebase = TimeBase(sampler)
+    marks = StaticMarks(sampler)
     bar = ctx.progress(n_frames, "piv", "frames")
     for spec, top in _in_order(spectra, itertools.islice(iter(source), n_frames), threads):
         if top is not None:
             drive.add_spectrum(top)
         acc.add_spectrum(spec)
+        timebase.add_spectrum(spec)
+        marks.add_spectrum(spec)
+        if timebase.choosing:  # the fastest rings of the frames so far
+            early = estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), rules,
+                                   acc.contrast())
+            timebase.choose(early.shift, early.flag == 0)
         bar.advance()
     bar.close()
     if acc.frames < 3:
         raise InputError(f"{info.description}: only {acc.frames} frame(s) could be read")
     contrast = acc.contrast()
     est = estimate_all(acc, rules)
+    if timebase.probes is None and not timebase.not_checked:  # fewer pairs than its buffer
+        timebase.choose(est.shift, est.flag == 0)
+    verdict = timebase.verdict()
+    check_time_base(verdict, info.description)
+    static_sectors = marks.sectors(est.shift, np.array([acc.band_power(k)
+                                                        for k in range(sampler.n_rings)]))
+    warn_static(static_sectors, sampler)
     if sampler.background is not None:
         # the median keeps the texture of grains that travel few beads over the recording,
         # and taking it away biases them: only rings whose grains travel far are kept
@@ -391,7 +410,50 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
                      * cal.mm_per_px_walls_err / cal.mm_per_px)
     return Measurement(info, cal, fps, sampler, acc.frames, est, contrast, sign, omega,
                        est.shift_err * to_omega, radius_error(sampler, omega), series,
-                       to_omega, scale_err, reading)
+                       to_omega, scale_err, reading, verdict.not_checked or "checked",
+                       static_sectors)
+
+
+def check_time_base(v: Verdict, where: str) -> None:
+    """Refuse a recording whose frames are not one interval apart (frames counted from 0),
+    or warn that this could not be checked."""
+    if v.not_checked:
+        log.warning("piv: the time base (repeated, dropped or foreign frames) is not checked: "
+                    "%s", v.not_checked)
+        return
+    if v.collapsed or v.backwards:
+        bad = sorted(v.collapsed + v.backwards)
+        raise InputError(f"{where}: frame(s) {frame_list(bad)} do not follow from their "
+                         "predecessors (their correlation collapses, or the flow runs "
+                         "backwards from them): frames of another source (a second camera's, "
+                         "mirrored?) or out of order; give one camera's frames in recording "
+                         "order")
+    if v.repeated:
+        raise InputError(f"{where}: frame(s) {frame_list(v.repeated)} repeat their predecessors "
+                         f"(no shift where the fastest rings move {v.shift:.2f} samples per "
+                         "frame): duplicates of the camera or grabber, which would slow the "
+                         "profile; remove them from the recording")
+    if v.after_gap:
+        frames = [t for t, _ in v.after_gap]
+        spans = ", ".join(f"{a:.1f}" for _, a in v.after_gap[:8])
+        raise InputError(f"{where}: frame(s) {frame_list(frames)} follow their predecessors "
+                         f"after {spans} frame intervals: frames were dropped, which would "
+                         "speed the profile; give a recording without gaps (or cut it at "
+                         "them)")
+
+
+def warn_static(sectors: list[StaticSector], sampler: PolarSampler) -> None:
+    """One warning for the static marks found, with the piv.mask_sectors that hides them."""
+    if not sectors:
+        return
+    where = "; ".join(f"{x.lo_deg:g}-{x.hi_deg:g} deg over r = "
+                      f"{sampler.ring_edges[min(x.rings)]:.0f}-"
+                      f"{sampler.ring_edges[max(x.rings) + 1]:.0f} mm" for x in sectors)
+    keys = ", ".join(f"[{x.lo_deg:g}, {x.hi_deg:g}]" for x in sectors)
+    log.warning("piv: static texture where the grains move (%s): marks over the surface (a "
+                "sticker, a screw, a reflection) pull those rings towards zero; hide them with "
+                "piv.mask_sectors = [%s] (counter-clockwise as displayed), or piv.mask",
+                where, keys)
 
 
 def write(cfg: Config, m: Measurement, input_spec: str, out_dir: str | Path, ctx: RunContext,
@@ -468,6 +530,10 @@ def _write_piv(out: Outputs, cfg: Config, m: Measurement, truth, realisation) ->
         cg.attrs["direction_sign"] = m.sign
         f.attrs["input"] = m.info.description
         f.attrs["frames"] = m.frames
+        f.attrs["time_base"] = m.time_base
+        if m.static_sectors:
+            f.attrs["static_sectors_deg"] = np.array([[x.lo_deg, x.hi_deg]
+                                                      for x in m.static_sectors])
         if m.series is not None:
             sg = f.create_group("series")
             put(sg, "t", m.series[0], "s", long_name="window centre")
