@@ -62,7 +62,7 @@ def _rms(out, truth_file) -> float:
 def test_clean_scene_passes_the_time_base_silently(scene, tmp_path):
     result, out = _piv(str(scene[0]), tmp_path)
     assert result.exit_code == 0, result.output
-    assert "time base" not in result.output
+    assert "time base" not in result.output and "static" not in result.output
     assert _rms(out, scene[0]) < CLEAN_RMS
 
 
@@ -105,3 +105,58 @@ def test_textureless_top_warns_under_quiet(scene, tmp_path):
     assert result.exit_code == 0, result.output
     assert "top shows no usable texture" in result.output
     assert "not checked against the drive" in result.output
+
+
+@pytest.mark.slow
+def test_frames_in_name_order_are_refused(scene, tmp_path):
+    # frame_1, frame_10, frame_11, ... frame_2: a folder listed by name, not by number
+    order = sorted(range(60), key=str)
+    assert "do not follow" in _refused(_edited(scene, tmp_path, scene[1][order]), tmp_path)
+
+
+@pytest.mark.slow
+def test_static_sticker_is_warned_and_its_sectors_fix_it(scene, tmp_path):
+    # 42 x 18 mm across the gap at 0 degrees (to the right of the axis), 0.3 mm/px
+    frames = scene[1].copy()
+    cx, cy = scene[2]["center_px"]
+    x0, x1 = int(cx + 57 / 0.3), int(cx + 99 / 0.3)
+    y0, y1 = int(cy - 9 / 0.3), int(cy + 9 / 0.3)
+    frames[:, y0:y1, x0:x1] = 140
+    frames[:, y0:y1:6, x0:x1] = 60
+    spec = _edited(scene, tmp_path, frames)
+    result, out = _piv(spec, tmp_path)
+    assert result.exit_code == 0, result.output
+    assert "static texture" in result.output, result.output
+    with h5py.File(out / "piv.h5") as f:
+        sectors = f.attrs["static_sectors_deg"]
+    assert sectors.shape == (1, 2)
+    lo, hi = sectors[0]
+    assert 340 < lo < 352 and 8 < hi < 20  # the sticker spans -9 to 9 degrees at r = 57 mm
+    assert _rms(out, spec) > 2 * CLEAN_RMS  # what the warning is for
+    masked, out = _piv(spec, tmp_path / "masked", "--set",
+                       f"piv.mask_sectors=[[{lo:g}, {hi:g}]]")
+    assert masked.exit_code == 0 and "static texture" not in masked.output, masked.output
+    assert _rms(out, spec) < CLEAN_RMS
+
+
+@pytest.mark.slow
+def test_clockwise_drive_against_the_direction_names_the_direction(scene, tmp_path):
+    mirrored = _edited(scene, tmp_path, scene[1][:, :, ::-1])  # the drive turns clockwise
+    msg = _refused(mirrored, tmp_path, "--set", "piv.direction=ccw")
+    assert 'set piv.direction = "cw"' in msg and "camera.fps" not in msg, msg
+
+
+def test_blank_recording_is_refused_as_blank_not_for_its_scale(tmp_path):
+    spec = tmp_path / "black.h5"
+    with h5py.File(spec, "w") as f:
+        f.create_dataset("frames", data=np.zeros((12, 200, 200), np.uint8)).attrs["fps"] = 60.0
+    msg = _refused(str(spec), tmp_path)
+    assert "blank" in msg and "mm_per_px" not in msg, msg
+
+
+def test_frames_last_hdf5_layout_is_refused_as_a_layout(tmp_path):
+    spec = tmp_path / "yxt.h5"
+    with h5py.File(spec, "w") as f:
+        f.create_dataset("frames", data=np.zeros((200, 200, 12), np.uint8)).attrs["fps"] = 60.0
+    msg = _refused(str(spec), tmp_path)
+    assert "numpy.moveaxis" in msg and "mm_per_px" not in msg, msg

@@ -285,6 +285,11 @@ class ArrayFrames(FrameSource):
             yield _grey(np.asarray(self.frames[k]), f"{self.info.description} frame {k}")
 
 
+# frames NARROW times longer than wide cannot show the round cell: an HDF5 dataset's axes
+# in another order
+NARROW = 4
+
+
 class HDF5Frames(FrameSource):
     def __init__(self, path: Path, dataset: str | None):
         import h5py
@@ -301,6 +306,13 @@ class HDF5Frames(FrameSource):
                                      f"has shape {ds.shape}")
                 attrs = {**f.attrs, **ds.attrs}
                 where = f"{path}:{name}"
+                rows, cols = int(ds.shape[1]), int(ds.shape[2])
+                if max(rows, cols) > NARROW * min(rows, cols):  # the layout, before the scale
+                    raise InputError(f"{where} has shape {ds.shape}, read as (frames, rows, "
+                                     f"columns): {ds.shape[0]} frames of {cols} x {rows} px, "
+                                     "too narrow to hold a round cell; a (rows, columns, "
+                                     "frames) dataset must be stored frames first "
+                                     "(numpy.moveaxis(data, -1, 0))")
                 centre = attrs.get("center_px")
                 if centre is not None:
                     try:

@@ -70,8 +70,9 @@ class DriveCheck:
 
 
 def check(reading: DriveReading | None, fps: float, fps_from: str, drive: float,
-          where: str) -> None:
-    """Refuse a recording whose inner cylinder does not turn at cell.omega by its frame rate."""
+          where: str, sign: float = 1.0, direction: str = "auto") -> None:
+    """Refuse a recording whose inner cylinder does not turn at cell.omega by its frame rate
+    (`sign`: that of the profile, by piv.direction = `direction`)."""
     if reading is None:
         log.warning("piv: the inner cylinder's top shows no usable texture: the frame rate and "
                     "cell.omega are not checked against the drive (omega scales with both)")
@@ -87,6 +88,14 @@ def check(reading: DriveReading | None, fps: float, fps_from: str, drive: float,
                     "neither at rest nor at the drive, so misread (static marks over it need "
                     "piv.mask)")
         return
+    if w < 0:  # no frame rate turns it round
+        top = "counter-clockwise" if w * sign > 0 else "clockwise"
+        fix = (f'set piv.direction = "{"ccw" if w * sign > 0 else "cw"}" (or "auto")'
+               if direction != "auto" else "the frames are mirrored or out of order, or the "
+               "axis is wrong")
+        raise InputError(f"{where}: the inner cylinder's top turns at {w:.4f} +- {err:.4f} "
+                         f"Omega, against the piv.direction = \"{direction}\" the profile is "
+                         f"signed by: the drive turns {top} as displayed; {fix}")
     if abs(w - 1) > max(3 * err, TOLERANCE):
         raise InputError(f"{where}: the inner cylinder's top turns at {w:.4f} +- {err:.4f} "
                          f"Omega by {fps_from} {fps:g} fps, not at the drive: the frame rate "

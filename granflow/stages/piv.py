@@ -59,6 +59,7 @@ PIV_FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
 # their texture)
 BACKGROUND_FRAMES = 48
 MIN_TRAVEL_BEADS = 10.0
+DARK = 0.02  # a first frame whose brightest pixel is below this share of full scale is blank
 
 
 def _setting(cfg: Config, key: str, from_file):
@@ -290,6 +291,7 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
     if n_frames is not None and n_frames < 3:
         raise InputError(f"{info.description} has {n_frames} frame(s); the shortest lag "
                          "needs at least 3")
+    check_not_blank(next(iter(source), None), info.description)
     cal = calibrate(cfg, source, info)
     mm = cal.mm_per_px
     hidden = read_mask(p.mask, info.shape)
@@ -389,7 +391,7 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
                          "radii against the recording")
     fps_from = "given" if "camera.fps" in cfg.explicit else "the recording's"
     reading = None if drive is None else drive.reading(fps, sign, c.omega)
-    check_drive_rotation(reading, fps, fps_from, c.omega, info.description)
+    check_drive_rotation(reading, fps, fps_from, c.omega, info.description, sign, p.direction)
     omega_drive = c.omega
     check_drive(sampler.ring_r, omega / omega_drive,
                 np.hypot(est.shift_err * to_omega, radius_error(sampler, omega)) / omega_drive,
@@ -412,6 +414,22 @@ def measure(cfg: Config, input_spec: str, ctx: RunContext, threads: int) -> Meas
                        est.shift_err * to_omega, radius_error(sampler, omega), series,
                        to_omega, scale_err, reading, verdict.not_checked or "checked",
                        static_sectors)
+
+
+def check_not_blank(frame: np.ndarray | None, where: str) -> None:
+    """Refuse a recording whose first frame shows nothing, before any wall or scale is
+    sought in it."""
+    if frame is None:
+        raise InputError(f"{where}: no frame could be read")
+    rms, top = float(frame.std()), float(frame.max())
+    if frame.dtype.kind in "ui":  # in counts
+        blank = rms < 1.0 or top < DARK * np.iinfo(frame.dtype).max
+    else:
+        blank = not rms > 1e-6 * abs(top)
+    if blank:
+        raise InputError(f"{where}: the first frame is blank (mean {float(frame.mean()):.3g}, "
+                         f"rms {rms:.3g}, max {top:.3g}): no light, a "
+                         "lens cap, or an exposure far too short; nothing to measure")
 
 
 def check_time_base(v: Verdict, where: str) -> None:
