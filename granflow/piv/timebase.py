@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 from granflow.piv.polar import PolarSampler
 
@@ -36,6 +37,7 @@ REPEAT_BELOW, DROP_ABOVE, COLLAPSE = 0.5, 1.5, 0.3
 # the pairs tell zero and two intervals from one if their spans lie within this of whole
 # intervals (robust std)
 SCATTER = 0.15
+LOCAL_PAIRS = 21  # the local time base: the median span of this many pairs around
 
 
 @dataclass
@@ -145,6 +147,12 @@ class TimeBase:
         if not typical > 0:
             return Verdict([], [], [], [], "the frames do not correlate in the fastest rings",
                            self.fastest)
+        # in intervals of the local time base: a flow that speeds up or slows down over the
+        # recording (a transient, a dynamics scene) moves the span of every pair alike; of
+        # |span|, so that frames running backwards stay so; where most pairs around stand
+        # still, the time base of the first pairs
+        local = median_filter(np.abs(span), LOCAL_PAIRS, mode="nearest")
+        span = span / np.where(local > 0.5, local, 1.0)
         # the pairs resolve the time base if their spans lie close to whole intervals
         # (robust std; spans that chance sets lie anywhere, 0.37 for a uniform residual)
         scatter = 1.4826 * float(np.median(np.abs(span - np.round(span))))
