@@ -45,8 +45,8 @@ class StaticMarks:
         self.frames = 0
 
     def add_spectrum(self, spec: np.ndarray) -> None:
-        if self.sum is None:
-            self.sum = np.zeros(spec.shape, dtype=np.complex128)
+        if self.sum is None:  # single precision: a mean good to 1e-3 of the texture's rms
+            self.sum = np.zeros(spec.shape, dtype=np.complex64)  # over 10^4 frames
         self.sum += spec
         self.frames += 1
 

@@ -27,8 +27,8 @@ from scipy.ndimage import median_filter
 from granflow.piv.polar import PolarSampler
 
 BUFFER_PAIRS = 16
-PROBES = 6  # fastest rings whose correlation is summed (those within half the fastest's)
-INTERVALS = np.arange(-32, 33) / 8  # -4 to 4 frame intervals
+PROBES = 4  # fastest rings whose correlation is summed (those within half the fastest's)
+INTERVALS = np.arange(-16, 17) / 4  # -4 to 4 frame intervals, refined by a parabola
 # a pair is a repeat within half an interval of none, spans a dropped frame above one and a
 # half, runs backwards below minus a half (the other camera's mirrored frames, frames out
 # of order); it does not follow from its predecessor where its correlation is below this
@@ -98,7 +98,7 @@ class TimeBase:
             rows = slice(s.ring_start[k], s.ring_start[k + 1])
             band = slice(s.mode_lo[k], s.mode_hi[k] + 1)
             x = (spec[rows, band] * np.conj(self.previous[rows, band])).sum(axis=0)
-            curve += 2 * (self.basis[j] @ x).real
+            curve += 2 * _dot(self.basis[j], x).real
             norm += math.sqrt(power[j] * self.previous_power[j])
         self.curves.append(curve / norm if norm > 0 else curve)
         self.previous, self.previous_power = spec, power
@@ -120,9 +120,9 @@ class TimeBase:
         for k in self.probes:
             modes = np.arange(s.mode_lo[k], s.mode_hi[k] + 1)
             phase = 2 * math.pi * np.outer(INTERVALS * shift[k], modes) / s.n_theta
-            self.basis.append(np.exp(1j * phase))
+            self.basis.append(np.exp(1j * phase).astype(np.complex64))
         for cross, norm in self.buffer:
-            curve = sum(2 * (b @ cross[k, s.mode_lo[k]:s.mode_hi[k] + 1]).real
+            curve = sum(2 * _dot(b, cross[k, s.mode_lo[k]:s.mode_hi[k] + 1]).real
                         for b, k in zip(self.basis, self.probes, strict=True))
             total = norm[self.probes].sum()
             self.curves.append(curve / total if total > 0 else curve)
@@ -184,3 +184,10 @@ def frame_list(frames: list[int], most: int = 8) -> str:
         items += [f"{run[0]} to {run[-1]}"] if len(run) > 3 else [str(t) for t in run]
     text = ", ".join(items[:most])
     return text if len(items) <= most else f"{text}, ... ({len(frames)} frames)"
+
+
+def _dot(basis: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """basis @ x without BLAS: a matrix-vector product this small is quicker summed in
+    numpy than through a BLAS whose threads wait on the frames' workers (45 ms a call
+    measured, against 0.05)."""
+    return (basis * x).sum(axis=1)
