@@ -51,6 +51,7 @@ class Verdict:
     backwards: list[int]
     not_checked: str = ""  # why the time base could not be checked
     shift: float = math.nan  # the fastest probe ring's shift per frame, samples
+    still: list[int] | None = None  # frames where the fastest rings stood still: unchecked
 
 
 class TimeBase:
@@ -149,25 +150,30 @@ class TimeBase:
                            self.fastest)
         # in intervals of the local time base: a flow that speeds up or slows down over the
         # recording (a transient, a dynamics scene) moves the span of every pair alike; of
-        # |span|, so that frames running backwards stay so; where most pairs around stand
-        # still, the time base of the first pairs
-        local = median_filter(np.abs(span), LOCAL_PAIRS, mode="nearest")
-        span = span / np.where(local > 0.5, local, 1.0)
+        # |span|, so that frames running backwards stay so. Where most pairs around stand
+        # still, the fastest rings of the first pairs have stopped (the flow switched):
+        # repeated frames cannot be told from that, and those pairs are not classified
+        local = median_filter(np.abs(span), LOCAL_PAIRS, mode="reflect")
+        still = local <= 0.5
+        span = span / np.where(still, 1.0, local)
         # the pairs resolve the time base if their spans lie close to whole intervals
         # (robust std; spans that chance sets lie anywhere, 0.37 for a uniform residual)
-        scatter = 1.4826 * float(np.median(np.abs(span - np.round(span))))
+        scatter = 1.4826 * float(np.median(np.abs(span - np.round(span))[~still])
+                                 if not still.all() else np.inf)
         if not scatter < SCATTER:
             return Verdict([], [], [], [], f"the pairs' spans scatter by {scatter:.2f} frame "
                            f"intervals (the fastest rings move {self.fastest:.2f} samples per "
                            "frame), too much to tell a repeated or dropped frame", self.fastest)
         frame = np.arange(1, len(best) + 1)  # pair t - 1, t is named by its frame t
         collapsed = height < COLLAPSE * typical
-        repeated = ~collapsed & (np.abs(span) < REPEAT_BELOW)
-        gap = ~collapsed & (span > DROP_ABOVE)
-        backwards = ~collapsed & (span < -REPEAT_BELOW)
+        seen = ~collapsed & ~still
+        repeated = seen & (np.abs(span) < REPEAT_BELOW)
+        gap = seen & (span > DROP_ABOVE)
+        backwards = seen & (span < -REPEAT_BELOW)
         return Verdict(frame[repeated].tolist(),
                        [(int(t), float(a)) for t, a in zip(frame[gap], span[gap], strict=True)],
-                       frame[collapsed].tolist(), frame[backwards].tolist(), "", self.fastest)
+                       frame[collapsed].tolist(), frame[backwards].tolist(), "", self.fastest,
+                       frame[~collapsed & still].tolist())
 
 
 def frame_list(frames: list[int], most: int = 8) -> str:

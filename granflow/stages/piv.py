@@ -439,6 +439,10 @@ def check_time_base(v: Verdict, where: str) -> None:
         log.warning("piv: the time base (repeated, dropped or foreign frames) is not checked: "
                     "%s", v.not_checked)
         return
+    if v.still:
+        log.warning("piv: the time base is not checked over frame(s) %s: the rings fastest at "
+                    "the start stand still there (the flow switched?), so repeated frames "
+                    "cannot be told from it", frame_list(v.still))
     if v.collapsed or v.backwards:
         bad = sorted(v.collapsed + v.backwards)
         raise InputError(f"{where}: frame(s) {frame_list(bad)} do not follow from their "
