@@ -70,9 +70,8 @@ class DriveCheck:
 
 
 def check(reading: DriveReading | None, fps: float, fps_from: str, drive: float,
-          where: str, sign: float = 1.0, direction: str = "auto") -> None:
-    """Refuse a recording whose inner cylinder does not turn at cell.omega by its frame rate
-    (`sign`: that of the profile, by piv.direction = `direction`)."""
+          where: str) -> None:
+    """Refuse a recording whose inner cylinder does not turn at cell.omega by its frame rate."""
     if reading is None:
         log.warning("piv: the inner cylinder's top shows no usable texture: the frame rate and "
                     "cell.omega are not checked against the drive (omega scales with both)")
@@ -88,21 +87,20 @@ def check(reading: DriveReading | None, fps: float, fps_from: str, drive: float,
                     "neither at rest nor at the drive, so misread (static marks over it need "
                     "piv.mask)")
         return
-    if w < 0:  # no frame rate turns it round
-        top = "counter-clockwise" if w * sign > 0 else "clockwise"
-        fix = (f'set piv.direction = "{"ccw" if w * sign > 0 else "cw"}" (or "auto")'
-               if direction != "auto" else "the frames are mirrored or out of order, or the "
-               "axis is wrong")
-        raise InputError(f"{where}: the inner cylinder's top turns at {w:.4f} +- {err:.4f} "
-                         f"Omega, against the piv.direction = \"{direction}\" the profile is "
-                         f"signed by: the drive turns {top} as displayed; {fix}")
+    if w < 0 and abs(w + 1) <= max(3 * err, TOLERANCE):
+        raise InputError(f"{where}: the inner cylinder's top turns backwards, at {w:.4f} +- "
+                         f"{err:.4f} Omega: the drive turns the other way than piv.direction "
+                         'says; set piv.direction = "auto" (or the other of "ccw" and "cw")')
     if abs(w - 1) > max(3 * err, TOLERANCE):
-        raise InputError(f"{where}: the inner cylinder's top turns at {w:.4f} +- {err:.4f} "
+        # a frame rate off by a factor of two or more is not a rate to suggest: frames out
+        # of order or of two recordings give such readings
+        fix = (f"camera.fps = {fps / w:.4g} would make it turn at Omega" if 0.5 < w < 2 else
+               "far from any plausible rate: frames out of order or of two recordings?")
+        raise InputError(f"{where}: the inner cylinder's top turns at {w:.4g} +- {err:.4g} "
                          f"Omega by {fps_from} {fps:g} fps, not at the drive: the frame rate "
-                         f"or cell.omega = {drive:g} rad/s is off by {100 * (w - 1):+.1f} % "
-                         f"(camera.fps = {fps / w:.4g} would make it turn at Omega), or the "
-                         "axis is, or something static over the top needs piv.mask "
-                         "(piv.drive_check = false skips this check)")
+                         f"or cell.omega = {drive:g} rad/s is off by {100 * (w - 1):+.3g} % "
+                         f"({fix}), or the axis is, or something static over the top needs "
+                         "piv.mask (piv.drive_check = false skips this check)")
     if abs(w - 1) > max(3 * err, WARN):
         log.warning("piv: the inner cylinder's top turns at %.4f +- %.4f Omega by %s %g fps: "
                     "%.1f %% off, within what the method's resolution allows (%g %%); check "
