@@ -2,6 +2,7 @@
 calibration: each input that used to hang, raise a traceback or give a wrong answer with
 exit 0 now gives one line on stderr and its exit code."""
 
+import re
 import socket
 import subprocess
 import sys
@@ -143,7 +144,9 @@ def test_an_absurd_sweep_is_refused_up_front_in_one_short_line(tmp_path):
                   "phase.max_slips=1000000000000000000", "--set", "run.threads=2")
     assert dear.exit_code == 2
     line = last_line(dear.output)
-    assert "is estimated to take about 2.01e+09 days on" in line and len(line) < 250
+    # (its value follows phase.SECONDS_PER_NODE_STEP, the kernel's measured speed)
+    took = re.search(r"is estimated to take about (\d\.\d{1,2}e\+\d{2}) days on", line)
+    assert took and 1e8 < float(took.group(1)) < 1e10 and len(line) < 250, line
     assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())
 
 
