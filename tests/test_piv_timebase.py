@@ -146,17 +146,14 @@ def test_clockwise_drive_against_the_direction_names_the_direction(scene, tmp_pa
     assert "set piv.direction" in msg and "camera.fps" not in msg, msg
 
 
-def test_blank_recording_is_refused_as_blank_not_for_its_scale(tmp_path):
-    spec = tmp_path / "black.h5"
+@pytest.mark.parametrize("frames, cause", [
+    (np.zeros((12, 200, 200), np.uint8), "blank"),  # an all-black recording
+    (np.zeros((200, 200, 12), np.uint8), "numpy.moveaxis"),  # a (Y, X, T) layout
+], ids=["blank", "frames-last"])
+def test_a_blank_or_frames_last_recording_is_refused_for_that_not_for_its_scale(
+        tmp_path, frames, cause):
+    spec = tmp_path / "frames.h5"
     with h5py.File(spec, "w") as f:
-        f.create_dataset("frames", data=np.zeros((12, 200, 200), np.uint8)).attrs["fps"] = 60.0
+        f.create_dataset("frames", data=frames).attrs["fps"] = 60.0
     msg = _refused(str(spec), tmp_path)
-    assert "blank" in msg and "mm_per_px" not in msg, msg
-
-
-def test_frames_last_hdf5_layout_is_refused_as_a_layout(tmp_path):
-    spec = tmp_path / "yxt.h5"
-    with h5py.File(spec, "w") as f:
-        f.create_dataset("frames", data=np.zeros((200, 200, 12), np.uint8)).attrs["fps"] = 60.0
-    msg = _refused(str(spec), tmp_path)
-    assert "numpy.moveaxis" in msg and "mm_per_px" not in msg, msg
+    assert cause in msg and "mm_per_px" not in msg, msg
