@@ -202,6 +202,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                               "where its grains sit: this times d_bulk times |d omega/dr| "
                               "(0.077 measured on rendered scenes; 0 leaves it out)",
                               low=0.0, high=1.0),
+        "radial_response": Key("bool", True, "", "compare a PIV profile with the model as "
+                               "its rings read it (granflow.fitting.response: the ring, the "
+                               "working frame's blur, a bead's footprint, the walls)"),
     },
     "phase": {
         "mu_rel_range": Key("float_list", [0.4, 1.2], "1", "[low, high] of mu_rel when "

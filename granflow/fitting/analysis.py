@@ -111,7 +111,8 @@ def fit_profile(item: FitItem, cfg: Config, *, table: ModelTable | None = None
     if table is not None:
         mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, item.d_bulk), table,
                         error_floor=rules.error_floor,
-                        grain_sampling=cfg.fit.grain_sampling)
+                        grain_sampling=cfg.fit.grain_sampling,
+                        response=p.response if cfg.fit.radial_response else None)
         if mu.identifiable:
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
                      mu.value, mu.ci_low, mu.ci_high, item.fill_height)

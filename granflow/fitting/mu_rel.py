@@ -34,6 +34,7 @@ from scipy.optimize import brentq, minimize_scalar
 from granflow.band import ERROR_PER_SLIP, Lattice, PointResult, recorded_slips, simulate_point
 from granflow.band.cache import ResultCache
 from granflow.config import SCHEMA
+from granflow.fitting.response import RadialResponse
 
 if TYPE_CHECKING:
     from granflow.config import Config
@@ -358,13 +359,19 @@ class _Misfit:
     independent."""
 
     def __init__(self, surrogate: Surrogate, table: ModelTable, rc, data, noise: DataNoise,
-                 cols, error_floor: float, grain_sampling: float):
+                 cols, error_floor: float, grain_sampling: float,
+                 reading: np.ndarray | None = None):
         self.s, self.table, self.rc, self.data, self.cols = surrogate, table, rc, data, cols
         self.noise, self.floor, self.grain_sampling = noise, error_floor, grain_sampling
+        self.reading = reading  # (compared points, columns): the PIV's reading of the model
         self.inv, self.dof = None, 0
 
     def model_at(self, mu):
         values, errs = self.s(mu)
+        if self.reading is not None:
+            # the model as the PIV would read it (granflow.fitting.response); its error
+            # taken as the weighted mean of the columns' (they are strongly correlated)
+            return values @ self.reading.T, errs @ np.abs(self.reading).T
         if self.cols is None:
             values = np.stack([np.interp(self.rc, self.s.r, v) for v in values])
             errs = np.stack([np.interp(self.rc, self.s.r, e) for e in errs])
@@ -422,16 +429,24 @@ DELTA_CHI2 = {68: 1.0, 95: 3.841}
 def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
                error_floor: float = SCHEMA["zones"]["error_floor"].default,
                grain_sampling: float = SCHEMA["fit"]["grain_sampling"].default,
-               fine: int = 2001) -> MuRelFit:
+               response: RadialResponse | None = None, fine: int = 2001) -> MuRelFit:
     """Fit mu_rel to the profile omega/Omega(r) with the table.
 
     chi^2(mu) against the pooled table with the full covariance of the residual (_Misfit),
     fixed at a first estimate of mu_rel and refitted once with it fixed at the result; the
     value is its minimum, the 68 % and 95 % intervals where it rises by 1 and 3.84, times
     max(1, chi^2/dof) where the model does not describe the data within their errors.
+    With the `response` of the rings r (a PIV profile's), the model is compared as the PIV
+    reads it: passed through the rings' response and averaged onto the columns as the data.
     """
     err = noise.measurement
     rc, data, data_err, cols = onto_columns(r, omega, err, table.r, table.cell_size)
+    reading = None
+    if response is not None:
+        rings = response.matrix(table.r)
+        reading = rings if cols is None else np.stack(
+            [onto_columns(r, rings[:, j], err, table.r, table.cell_size)[1]
+             for j in range(table.r.size)], axis=1)
     on_cols = DataNoise(measurement=data_err, grain_size=noise.grain_size)
     if noise.realisation is not None:
         on_cols.realisation = _onto(r, noise.realisation, rc, cols)
@@ -445,7 +460,7 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
 
     def fitted(surrogate: Surrogate, mu_cov: float):
         misfit = _Misfit(surrogate, table, rc, data, on_cols, cols, error_floor,
-                         grain_sampling)
+                         grain_sampling, reading)
         misfit.fix_covariance(mu_cov)
         return misfit, misfit.minimum(grid)
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from granflow.config import SCHEMA
 from granflow.errors import InputError
+from granflow.fitting.response import RadialResponse
 from granflow.io.hdf5 import open_hdf5
 
 
@@ -26,6 +27,7 @@ class Profile:
     err_kind: str = "measurement"
     subsets: np.ndarray | None = None  # (subsets, points) omega/Omega of independent parts
     realisation_err: np.ndarray | None = None  # noise of the flow a recording follows
+    response: RadialResponse | None = None  # what a PIV profile's rings read of the flow
 
 
 # how far omega may exceed the drive beyond 3 of its standard errors before a profile is
@@ -130,8 +132,12 @@ def _from_piv(res, path: Path, omega: float) -> Profile:
     subsets = res.omega_subsets[:, ok] / omega if res.omega_subsets is not None else None
     real = (res.omega_err_realisation[ok] / omega
             if res.omega_err_realisation is not None else None)
+    c = res.config.cell
+    response = RadialResponse(res.r_lo[ok], res.r_hi[ok], c.r_inner, c.r_outer,
+                              res.calibration.mm_per_px * res.working_scale,
+                              res.config.piv.prefilter, c.d_bulk)
     return Profile(res.r[ok], res.omega[ok] / omega, res.omega_err[ok] / omega, str(path),
-                   subsets=subsets, realisation_err=real)
+                   subsets=subsets, realisation_err=real, response=response)
 
 
 def read_profile(path: str | Path, omega: float,

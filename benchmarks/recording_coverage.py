@@ -1,0 +1,303 @@
+"""mu_rel intervals on recordings of both scene families, and the PIV's radial response
+(issue 21 part 4; run by `make bench`).
+
+Recordings of known mu_rel: a band-model profile of 100 000 slips (its own stream, through
+the result cache) drawn by one of two renderers and measured by `granflow piv` with the
+truth's scale and axis given (the user's calibration: the automatic geometry is measured
+elsewhere, benchmarks/calibration_corpus.py):
+
+- "synth": granflow's own renderer (configs/series-scene.toml: 60 frames at 0.25 mm/px);
+- "camera": tests/camerascenes, written apart from granflow (a pinhole camera above the
+  cell, several appearance variants, 40 frames of 512 px), following the same profile.
+
+mu_rel low (0.4-0.6) and high (0.9-1.2), H where the default tables are in the result
+cache (35, 50, 65, 80 mm). The recordings are kept in --work (resumable); then
+
+1. the radial response: each ring's omega against the truth the renderer drew, the truth
+   passed through the response the fit models (granflow.fitting.response: the ring's box,
+   the working pixel's prefilter, a bead's footprint) and through none, and the footprint
+   width that fits best, per family with its spread over recordings;
+2. coverage: each recording fitted with the default table at its H with the response in
+   the measurement model and without it (fit.radial_response = false): the share of 68 %
+   and 95 % intervals holding the truth, with its binomial error, by family and region.
+
+Results: recording_coverage.json in --out. --quick: four recordings (one H), two per family.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from bench_common import RESULTS
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from camerascenes import VARIANTS  # noqa: E402
+from camerascenes import render as camera_render  # noqa: E402
+
+import granflow  # noqa: E402
+from granflow import config  # noqa: E402
+from granflow.band import Lattice, simulate_point  # noqa: E402
+from granflow.band.cache import ResultCache  # noqa: E402
+from granflow.executor import ThreadExecutor  # noqa: E402
+from granflow.fitting.mu_rel import DataNoise, fit_mu_rel, model_tables  # noqa: E402
+from granflow.fitting.profiles import read_profile  # noqa: E402
+
+EXECUTOR = ThreadExecutor(2)
+HEIGHTS = (35.0, 50.0, 65.0, 80.0)
+LOW, HIGH = (0.4, 0.6), (0.9, 1.2)
+CAMERA_VARIANTS = ("beads_dark_walls", "beads_bright_walls", "beads_mixed_greys",
+                   "beads_shadows")
+OMEGA = 0.15
+
+
+def cases(quick: bool) -> list[dict]:
+    """Family, mu_rel, H and seed of every recording: per family and H two low and two high
+    mu_rel (one each with --quick, at one H)."""
+    rng = np.random.default_rng(21)
+    heights = HEIGHTS[1:2] if quick else HEIGHTS
+    per = 1 if quick else 2
+    out = []
+    for h in heights:
+        for family in ("synth", "camera"):
+            for region, (lo, hi) in (("low", LOW), ("high", HIGH)):
+                for k in range(per):
+                    seed = 400_000 + 1000 * int(h) + 100 * (family == "camera") \
+                        + 10 * (region == "high") + k
+                    out.append({"family": family, "region": region, "H": h,
+                                "mu_rel": round(float(rng.uniform(lo, hi)), 4), "seed": seed,
+                                "variant": CAMERA_VARIANTS[(k + 2 * (region == "high")
+                                                            + int(h)) % 4]
+                                if family == "camera" else "series-scene"})
+    return out
+
+
+def truth_profile(case: dict):
+    cache = ResultCache.from_config(config.load().run)
+    lat = Lattice(57.0, 99.0, case["H"], 2.0, case["mu_rel"], 16)
+    return cache.seeded(simulate_point, slips=100_000, transient=500, batches=20)(
+        (lat, case["seed"]))
+
+
+def record(case: dict, work: Path) -> Path:
+    """The recording of one case, measured: work/<name>/piv.h5 beside truth.csv (the band
+    profile on its columns) and, for the camera family, the renderer's truth.json."""
+    name = f"{case['family']}_H{case['H']:g}_mu{case['mu_rel']:g}_s{case['seed']}"
+    d = work / name
+    if (d / "piv.h5").exists():
+        return d
+    d.mkdir(parents=True, exist_ok=True)
+    p = truth_profile(case)
+    csv = d / "truth.csv"
+    np.savetxt(csv, np.column_stack([p.lattice.r, OMEGA * p.omega_norm,
+                                     OMEGA * p.omega_norm_err]),
+               delimiter=",", header="r_mm,omega,omega_err", comments="")
+    if case["family"] == "synth":
+        cfg = config.load(str(REPO / "configs/series-scene.toml"),
+                          (f"synth.profile='{csv}'", f"cell.fill_height={case['H']}",
+                           f"model.mu_rel={case['mu_rel']}", f"synth.seed={case['seed']}"))
+        frames = granflow.synth(d / "synth", cfg, progress=False)
+        granflow.measure(frames, d, config.load(), progress=False)
+        return d
+    # the camera renderer's table profile: the columns, held constant to the walls as
+    # synth's interpolation holds them
+    table = d / "camera_profile.csv"
+    r = np.concatenate([[57.0], p.lattice.r, [99.0]])
+    w = np.concatenate([p.omega_norm[:1], p.omega_norm, p.omega_norm[-1:]])
+    np.savetxt(table, np.column_stack([r, w]), delimiter=",", header="r_mm,omega_norm",
+               comments="")
+    spec = {**VARIANTS[case["variant"]], "omega": OMEGA,
+            "profile": {"kind": "table", "file": str(table)}}
+    camera_render(spec, case["seed"], d / "camera")
+    truth = json.loads((d / "camera" / "truth.json").read_text())
+    axis = f"[{truth['center_px'][0]:.4f}, {truth['center_px'][1]:.4f}]"
+    cfg = config.load(None, (f"cell.r_inner={truth['r_inner']}",
+                             f"cell.r_outer={truth['r_outer']}",
+                             f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
+                             f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}",
+                             f"camera.center_px={axis}",
+                             f"camera.mm_per_px={truth['mm_per_px']:.8g}"))
+    granflow.measure(d / "camera" / "frames.h5", d, cfg, progress=False)
+    (d / "camera" / "frames.h5").unlink()  # 10 MB a recording; the truth stays
+    return d
+
+
+def generate(quick: bool, work: Path) -> list[dict]:
+    done = []
+    for case in cases(quick):
+        t = time.perf_counter()
+        try:
+            d = record(case, work)
+        except Exception as exc:  # a recording refused is a result to report, not a stop
+            print(f"{case}: {type(exc).__name__}: {exc}", flush=True)
+            continue
+        done.append({**case, "dir": str(d)})
+        print(f"{d.name}: {time.perf_counter() - t:.0f} s", flush=True)
+    return done
+
+
+FOOTPRINTS = np.round(np.arange(0.0, 2.01, 0.25), 2)
+
+
+def drawn_truth(case: dict):
+    """omega/Omega(r) as the renderer drew it: synth interpolates the columns linearly
+    (granflow.synthetic.scene), the camera renderer through its table by PCHIP."""
+    d = Path(case["dir"])
+    if case["family"] == "synth":
+        cols = np.loadtxt(d / "truth.csv", delimiter=",", skiprows=1)
+        return lambda r: np.interp(r, cols[:, 0], cols[:, 1] / OMEGA)
+    prof = json.loads((d / "camera" / "truth.json").read_text())["profile"]
+    return lambda r: np.interp(r, prof["r_mm"], prof["omega_norm"])
+
+
+def measured(case: dict):
+    prof = read_profile(Path(case["dir"]) / "piv.h5", OMEGA)
+    if prof.realisation_err is None:  # the camera's recordings: the truth's own error
+        cols = np.loadtxt(Path(case["dir"]) / "truth.csv", delimiter=",", skiprows=1)
+        prof.realisation_err = np.interp(prof.r, cols[:, 0], cols[:, 2] / OMEGA)
+    return prof
+
+
+def response_study(done: list[dict]) -> dict:
+    """Each ring's omega against the drawn truth read at the ring's centre and through the
+    response with footprints FOOTPRINTS (in units of d_bulk / 2): chi^2 per ring, rms
+    over the steep rings (|d omega/dr| d_bulk > 0.05), and the footprint fitting best."""
+    fine = np.linspace(57.0, 99.0, 8401)
+    rows = []
+    for case in done:
+        prof, truth = measured(case), drawn_truth(case)
+        err = np.hypot(prof.omega_norm_err, prof.realisation_err)
+        steep = np.abs(np.gradient(truth(fine), fine))
+        steep = np.interp(prof.r, fine, steep) * prof.response.d_bulk > 0.05
+        point = truth(prof.r)
+        row = {"family": case["family"], "region": case["region"], "H": case["H"],
+               "mu_rel": case["mu_rel"], "rings": int(prof.r.size),
+               "steep_rings": int(steep.sum()),
+               "point": {"chi2_per_ring": float(np.mean(((prof.omega_norm - point) / err) ** 2)),
+                         "rms_steep": float(np.sqrt(np.mean((prof.omega_norm - point)[steep] ** 2)))
+                         if steep.any() else None},
+               "footprints": {}}
+        for c in FOOTPRINTS:
+            resp = dataclasses.replace(prof.response, footprint=float(c))
+            pred = resp.read(fine, truth(fine))
+            dev = prof.omega_norm - pred
+            row["footprints"][str(c)] = {
+                "chi2_per_ring": float(np.mean((dev / err) ** 2)),
+                "rms_steep": float(np.sqrt(np.mean(dev[steep] ** 2))) if steep.any() else None,
+                "rms_wall_rings": float(np.sqrt(np.mean(dev[[0, 1, -2, -1]] ** 2)))}
+        chi = [row["footprints"][str(c)]["chi2_per_ring"] for c in FOOTPRINTS]
+        k = int(np.argmin(chi))
+        if 0 < k < len(FOOTPRINTS) - 1:  # the parabola's vertex through the three nearest
+            y0, y1, y2 = chi[k - 1:k + 2]
+            step = FOOTPRINTS[1] - FOOTPRINTS[0]
+            row["best_footprint"] = float(FOOTPRINTS[k] + 0.5 * step * (y0 - y2)
+                                          / (y0 - 2 * y1 + y2))
+        else:
+            row["best_footprint"] = float(FOOTPRINTS[k])
+        rows.append(row)
+    summary = {}
+    for family in ("synth", "camera", "both"):
+        sel = [r for r in rows if family in ("both", r["family"])]
+        if not sel:
+            continue
+        best = np.array([r["best_footprint"] for r in sel])
+        summary[family] = {
+            "n": len(sel), "best_footprint_mean": float(best.mean()),
+            "best_footprint_sd": float(best.std(ddof=1)) if len(sel) > 1 else None,
+            "best_footprint_err": float(best.std(ddof=1) / np.sqrt(len(sel)))
+            if len(sel) > 1 else None,
+            "chi2_per_ring": {name: float(np.mean([r[name]["chi2_per_ring"] if name == "point"
+                                                   else r["footprints"][name]["chi2_per_ring"]
+                                                   for r in sel]))
+                              for name in ("point", *map(str, FOOTPRINTS))},
+            "rms_steep": {name: float(np.sqrt(np.nanmean([
+                (r["point"] if name == "point" else r["footprints"][name])["rms_steep"] ** 2
+                for r in sel if r["steep_rings"]]))) for name in ("point", *map(str, FOOTPRINTS))},
+        }
+        s = summary[family]
+        print(f"response, {family}: n {s['n']}, best footprint {s['best_footprint_mean']:.2f} "
+              f"+- {s['best_footprint_err'] or 0:.2f} (sd {s['best_footprint_sd'] or 0:.2f}); "
+              f"chi2/ring point {s['chi2_per_ring']['point']:.2f}, footprint 1: "
+              f"{s['chi2_per_ring']['1.0']:.2f}; rms steep point {s['rms_steep']['point']:.4f}"
+              f", footprint 1: {s['rms_steep']['1.0']:.4f}", flush=True)
+    return {"rows": rows, "summary": summary}
+
+
+def coverage(done: list[dict]) -> dict:
+    """Every recording fitted with the default table at its H, with and without the
+    response; the shares of intervals holding the truth by family and region."""
+    tables = {}
+    rows = []
+    for case in done:
+        h = case["H"]
+        if h not in tables:
+            t = time.perf_counter()
+            tables[h] = model_tables(config.load(), [h], EXECUTOR)[h]
+            print(f"table at H = {h:g} mm: {time.perf_counter() - t:.0f} s", flush=True)
+        prof = measured(case)
+        noise = DataNoise.of(prof, prof.response.d_bulk)
+        for model, response in (("before", None), ("after", prof.response)):
+            f = fit_mu_rel(prof.r, prof.omega_norm, noise, tables[h], response=response)
+            rows.append({**{k: case[k] for k in ("family", "region", "H", "mu_rel", "seed",
+                                                  "variant")}, "model": model,
+                         "value": f.value, "ci_low": f.ci_low, "ci_high": f.ci_high,
+                         "ci95_low": f.ci95_low, "ci95_high": f.ci95_high,
+                         "identifiable": bool(f.identifiable), "chi2_dof": f.chi2_min / f.dof,
+                         "pull": (f.value - case["mu_rel"]) / (0.5 * (f.ci_high - f.ci_low))
+                         if f.identifiable else None})
+    result = {}
+    for model in ("before", "after"):
+        for family in ("synth", "camera", "both"):
+            for region in ("low", "high", "all"):
+                sel = [r for r in rows if r["model"] == model and family in ("both", r["family"])
+                       and region in ("all", r["region"])]
+                if sel:
+                    result[f"{model}, {family}, {region}"] = share(sel)
+    for key, s in result.items():
+        print(f"{key:22s}: n {s['n']:2d}, 68 % {s['hold68']:2d} ({100 * s['coverage68']:.0f} "
+              f"+- {100 * s['coverage68_err']:.0f} %), 95 % {s['hold95']:2d} "
+              f"({100 * s['coverage95']:.0f} +- {100 * s['coverage95_err']:.0f} %), "
+              f"mean pull {s['mean_pull']:+.2f}, median chi2/dof {s['median_chi2_dof']:.2f}",
+              flush=True)
+    return {"rows": rows, "summary": result}
+
+
+def share(rows: list[dict]) -> dict:
+    """Counts and shares of intervals holding the truth; the binomial error of the share at
+    the nominal rate (68 %, 95 %), and the mean pull."""
+    n = len(rows)
+    h68 = sum(r["ci_low"] <= r["mu_rel"] <= r["ci_high"] for r in rows)
+    h95 = sum(r["ci95_low"] <= r["mu_rel"] <= r["ci95_high"] for r in rows)
+    pulls = [r["pull"] for r in rows if r["pull"] is not None]
+    return {"n": n, "hold68": int(h68), "hold95": int(h95), "coverage68": h68 / n,
+            "coverage68_err": float(np.sqrt(0.68 * 0.32 / n)), "coverage95": h95 / n,
+            "coverage95_err": float(np.sqrt(0.95 * 0.05 / n)),
+            "mean_pull": float(np.mean(pulls)) if pulls else float("nan"),
+            "median_chi2_dof": float(np.median([r["chi2_dof"] for r in rows]))}
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    out = Path(sys.argv[sys.argv.index("--out") + 1]) if "--out" in sys.argv else RESULTS
+    work = Path(sys.argv[sys.argv.index("--work") + 1]) if "--work" in sys.argv else \
+        out / ("recordings_quick" if quick else "recordings")
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    done = generate(quick, work)
+    if "--generate-only" in sys.argv:
+        return
+    result = {"cases": done, "response": response_study(done), "coverage": coverage(done),
+              "seconds": time.perf_counter() - start}
+    name = "recording_coverage_quick.json" if quick else "recording_coverage.json"
+    (out / name).write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "2")
+    main()
