@@ -133,6 +133,7 @@ bench: $(DEV_STAMP)
 	$(BIN)/python benchmarks/bench_phase.py
 	$(BIN)/python benchmarks/bench_scaling.py
 	$(BIN)/python benchmarks/mu_rel_coverage.py
+	$(BIN)/python benchmarks/recording_coverage.py
 	$(BIN)/python benchmarks/pareto.py
 	$(BIN)/python benchmarks/bench_dynamics.py
 	$(BIN)/python benchmarks/classic_cell.py

@@ -17,9 +17,12 @@ cache (35, 50, 65, 80 mm). The recordings are kept in --work (resumable); then
    passed through the response the fit models (granflow.fitting.response: the ring's box,
    the working pixel's prefilter, a bead's footprint) and through none, and the footprint
    width that fits best, per family with its spread over recordings;
-2. coverage: each recording fitted with the default table at its H with the response in
-   the measurement model and without it (fit.radial_response = false): the share of 68 %
-   and 95 % intervals holding the truth, with its binomial error, by family and region.
+2. coverage: each recording fitted with the default table at its H in four measurement
+   models: "before" (main's: no response, piv.h5's scale error taken as independent per
+   ring), "response" (the model read through the rings), "common scale" (the scale error
+   as one error common to all rings) and "after" (both, the fit's default now): the share
+   of 68 % and 95 % intervals holding the truth, with its binomial error, by family and
+   region (mu_rel low 0.4-0.6, high 0.9-1.2).
 
 Results: recording_coverage.json in --out. --quick: four recordings (one H), two per family.
 """
@@ -29,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -104,6 +108,7 @@ def record(case: dict, work: Path) -> Path:
                            f"model.mu_rel={case['mu_rel']}", f"synth.seed={case['seed']}"))
         frames = granflow.synth(d / "synth", cfg, progress=False)
         granflow.measure(frames, d, config.load(), progress=False)
+        shutil.rmtree(d / "synth")  # 35 MB a recording; piv.h5 keeps what the fit needs
         return d
     # the camera renderer's table profile: the columns, held constant to the walls as
     # synth's interpolation holds them
@@ -241,8 +246,12 @@ def coverage(done: list[dict]) -> dict:
             tables[h] = model_tables(config.load(), [h], EXECUTOR)[h]
             print(f"table at H = {h:g} mm: {time.perf_counter() - t:.0f} s", flush=True)
         prof = measured(case)
-        noise = DataNoise.of(prof, prof.response.d_bulk)
-        for model, response in (("before", None), ("after", prof.response)):
+        split = DataNoise.of(prof, prof.response.d_bulk)  # the scale error common to all
+        folded = dataclasses.replace(split, measurement=prof.omega_norm_err, systematic=None)
+        for model, noise, response in (("before", folded, None),
+                                       ("response", folded, prof.response),
+                                       ("common scale", split, None),
+                                       ("after", split, prof.response)):
             f = fit_mu_rel(prof.r, prof.omega_norm, noise, tables[h], response=response)
             rows.append({**{k: case[k] for k in ("family", "region", "H", "mu_rel", "seed",
                                                   "variant")}, "model": model,
@@ -252,7 +261,7 @@ def coverage(done: list[dict]) -> dict:
                          "pull": (f.value - case["mu_rel"]) / (0.5 * (f.ci_high - f.ci_low))
                          if f.identifiable else None})
     result = {}
-    for model in ("before", "after"):
+    for model in MODELS:
         for family in ("synth", "camera", "both"):
             for region in ("low", "high", "all"):
                 sel = [r for r in rows if r["model"] == model and family in ("both", r["family"])
@@ -266,6 +275,9 @@ def coverage(done: list[dict]) -> dict:
               f"mean pull {s['mean_pull']:+.2f}, median chi2/dof {s['median_chi2_dof']:.2f}",
               flush=True)
     return {"rows": rows, "summary": result}
+
+
+MODELS = ("before", "response", "common scale", "after")
 
 
 def share(rows: list[dict]) -> dict:

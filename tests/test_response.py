@@ -106,3 +106,27 @@ def test_a_profile_read_through_the_rings_gives_its_mu_rel_back_only_with_the_re
     wide = fit_mu_rel(ring_r, data, noise, table,
                       response=dataclasses.replace(resp, footprint=2.0), **kw)
     assert abs(wide.value - truth) > abs(with_r.value - truth)
+
+
+def test_a_scale_error_common_to_all_rings_is_carried_as_one():
+    """A PIV profile measured at a scale off by its stated error: every ring reads the flow
+    at r (1 + eps). Carried as one error common to all rings (DataNoise.systematic), the
+    interval holds the truth and is narrower than with the same error taken independently
+    per ring, which the fit cannot tell from noise."""
+    rng = np.random.default_rng(12)
+    table = front_table(rng)
+    truth, eps = 0.7, 0.004
+    k = int(np.argmin(abs(table.mu_rel - truth)))
+    resp = rings(0.0)
+    ring_r = 0.5 * (EDGES[:-1] + EDGES[1:])
+    fine = np.linspace(57.0, 99.0, 8401)
+    flow = np.interp(fine, table.r, table.omega_norm[0, k])
+    data = resp.read(fine, np.interp(fine * (1 + eps), fine, flow))
+    stat = np.full(ring_r.size, 0.002)
+    common = ring_r * eps * np.abs(np.gradient(resp.read(fine, flow), ring_r))
+    kw = {"error_floor": 1e-3, "grain_sampling": 0.0, "response": resp}
+    one = fit_mu_rel(ring_r, data, DataNoise(measurement=stat, systematic=common), table, **kw)
+    each = fit_mu_rel(ring_r, data, DataNoise(measurement=np.hypot(stat, common)), table, **kw)
+    assert one.ci95_low <= truth <= one.ci95_high
+    assert one.chi2_min / one.dof < 1.0
+    assert one.ci_high - one.ci_low < 0.8 * (each.ci_high - each.ci_low)

@@ -318,6 +318,9 @@ class DataNoise:
     subsets: np.ndarray | None = None  # (S, points): independent parts of the measurement
     realisation: np.ndarray | None = None
     grain_size: float | None = None  # mm: a profile measured on the grains (grain_sampling)
+    # the measurement's part common to every point (a PIV scale error: r * sigma_s / s *
+    # |d omega/dr|), fully correlated along r, with the sign of the model's slope
+    systematic: np.ndarray | None = None
 
     @classmethod
     def of(cls, profile, grain_size: float) -> DataNoise:
@@ -325,7 +328,10 @@ class DataNoise:
         of `grain_size` (d_bulk)."""
         if profile.err_kind == "realisation":
             return cls(realisation=profile.omega_norm_err)
-        return cls(measurement=profile.omega_norm_err, subsets=profile.subsets,
+        err, common = profile.omega_norm_err, profile.scale_err
+        if err is not None and common is not None:
+            err = np.sqrt(np.maximum(err**2 - common**2, 0.0))
+        return cls(measurement=err, subsets=profile.subsets, systematic=common,
                    realisation=profile.realisation_err, grain_size=grain_size)
 
 
@@ -391,6 +397,11 @@ class _Misfit:
             slope = np.abs(np.gradient(model, self.rc))
             independent = independent + (self.grain_sampling * n.grain_size * slope) ** 2
         cov = np.diag(independent)
+        if n.systematic is not None:
+            # a scale error moves every radius by the same share: each point by its own
+            # slope's sign times the stated size
+            common = n.systematic * np.sign(np.gradient(model, self.rc))
+            cov += np.outer(common, common)
         if n.measurement is not None:
             rho_m = np.eye(self.rc.size) if n.subsets is None else shrunk_correlation(
                 n.subsets)
@@ -448,6 +459,9 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
             [onto_columns(r, rings[:, j], err, table.r, table.cell_size)[1]
              for j in range(table.r.size)], axis=1)
     on_cols = DataNoise(measurement=data_err, grain_size=noise.grain_size)
+    if noise.systematic is not None:
+        on_cols.systematic = onto_columns(r, noise.systematic, err, table.r,
+                                          table.cell_size)[1]
     if noise.realisation is not None:
         on_cols.realisation = _onto(r, noise.realisation, rc, cols)
     if noise.subsets is not None and err is not None:

@@ -28,6 +28,8 @@ class Profile:
     subsets: np.ndarray | None = None  # (subsets, points) omega/Omega of independent parts
     realisation_err: np.ndarray | None = None  # noise of the flow a recording follows
     response: RadialResponse | None = None  # what a PIV profile's rings read of the flow
+    # the part of omega_norm_err common to every ring (a PIV profile's scale error)
+    scale_err: np.ndarray | None = None
 
 
 # how far omega may exceed the drive beyond 3 of its standard errors before a profile is
@@ -136,8 +138,9 @@ def _from_piv(res, path: Path, omega: float) -> Profile:
     response = RadialResponse(res.r_lo[ok], res.r_hi[ok], c.r_inner, c.r_outer,
                               res.calibration.mm_per_px * res.working_scale,
                               res.config.piv.prefilter, c.d_bulk)
+    scale = res.omega_err_scale[ok] / omega if res.omega_err_scale is not None else None
     return Profile(res.r[ok], res.omega[ok] / omega, res.omega_err[ok] / omega, str(path),
-                   subsets=subsets, realisation_err=real, response=response)
+                   subsets=subsets, realisation_err=real, response=response, scale_err=scale)
 
 
 def read_profile(path: str | Path, omega: float,

@@ -26,7 +26,7 @@ from scipy.special import ndtr
 
 # the footprint's radius in units of d_bulk / 2, measured against the truth the renderers
 # drew (benchmarks/recording_coverage.py): see docs/fit.md, "The PIV's radial response"
-FOOTPRINT = 1.0
+FOOTPRINT = 0.0
 STEP = 0.02  # mm: the grid of grain centres the response is integrated on
 
 
