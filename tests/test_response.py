@@ -74,7 +74,7 @@ def test_the_matrix_reads_the_columns_profile_as_read_does():
 def front_table(rng) -> ModelTable:
     """An analytic table: a steep zone at the outer wall whose width grows with mu_rel,
     noise of 1e-4 and batches of it (its correlation along r: none)."""
-    mus = np.linspace(0.3, 1.6, 27)
+    mus = np.round(np.linspace(0.3, 1.6, 14), 6)
     r = np.arange(58.0, 99.0, 2.0)
     width = 2.0 + 4.0 * (mus - 0.3)
     omega = np.exp(-(99.0 - r[None, :]) / 30.0) - 0.9 * np.exp(
