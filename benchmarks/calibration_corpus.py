@@ -11,8 +11,9 @@ CORPUS_FROM=calibration_corpus.json the runs recorded there are summarised and c
 again, without measuring. With CORPUS_CALIBRATION=1 only the calibration is measured
 (granflow.piv.geometry.calibrate in process, axis "auto", scale "auto" and given), on both
 families: the camera scenes and granflow's own scene with tests/scenes.py's departures
-(vignetting, a bright rim, shadows, tilted views); written to calibration_only.json, a
-minute a scene where the whole corpus takes ten.
+(vignetting, a bright rim, shadows, tilted views); written to calibration_only.{json,png}
+(the pulls of scale and axis per variant, the refusals by key), a minute a scene where the
+whole corpus takes ten; CORPUS_FROM=calibration_only.json charts such a record again.
 """
 
 from __future__ import annotations
@@ -333,10 +334,7 @@ def summarise_calibration(runs: list[dict]) -> dict:
                      "other": 0}
             for r in mine:
                 if r["refused"]:
-                    key = ("no cell found" if "found no cell" in r["refused"] else
-                           next((k for k in ("camera.mm_per_px", "camera.center_px")
-                                 if r["refused"].rstrip().endswith(k)), "other"))
-                    names[key] += 1
+                    names[refusal_key(r["refused"])] += 1
             entry = {"runs": len(mine), "refused": names,
                      "false_tilts": sum(1 for r in mine if r["round"] and r["tilt"]),
                      "tilts_missed": sum(1 for r in kept if not r["round"] and not r["tilt"]),
@@ -348,6 +346,52 @@ def summarise_calibration(runs: list[dict]) -> dict:
                     "within_2": float(np.mean(np.abs(pulls) < 2))}
             out[f"{family} / {mode}"] = entry
     return out
+
+
+def chart_calibration(runs: list[dict], path: Path, quick: bool) -> None:
+    """Per variant of both families, the pulls of the walls' scale and of the axis (x and
+    y) in both modes, and the refusals by the key they name (at the top, clipped at +-6)."""
+    names = list(dict.fromkeys((r["family"], r["variant"]) for r in runs))
+    fig, axes = plt.subplots(3, 1, figsize=(max(12, 0.32 * len(names) + 3), 10), sharex=True)
+    modes = {"auto": ("C0", -0.15), "scale given": ("C1", 0.15)}
+    marks = {"camera.center_px": "x", "camera.mm_per_px": "+", "no cell found": "s",
+             "other": "d"}
+    for ax, q in zip(axes, ("scale", "axis_x", "axis_y"), strict=True):
+        ax.axhspan(-2, 2, color="0.9", zorder=0)
+        for mode, (colour, dx) in modes.items():
+            for r in (r for r in runs if r["mode"] == mode):
+                x = names.index((r["family"], r["variant"])) + dx
+                if r["refused"]:
+                    key = refusal_key(r["refused"])
+                    ax.plot(x, 6.6, marks[key], color=colour, ms=5, mfc="none")
+                else:
+                    ax.plot(x, float(np.clip(r["pulls"][q], -6, 6)), "o", color=colour,
+                            ms=4, mfc="none" if r["tilt"] else colour)
+        ax.set_ylim(-6.5, 7.2)
+        ax.set_ylabel(f"pull of the {q.replace('_', ' ')}")
+        ax.axvline(sum(f == "granflow" for f, _ in names) - 0.5, color="k", lw=0.8)
+    for mode, (colour, _) in modes.items():
+        axes[0].plot([], [], "o", color=colour, label=f"{mode} (hollow: a tilt found)")
+    for key, m in marks.items():
+        axes[0].plot([], [], m, color="k", mfc="none", label=f"refused: {key}")
+    axes[0].legend(fontsize=7, ncol=3, loc="lower left")
+    axes[0].set_title("calibration alone, both families: (measured - truth) / stated error "
+                      "(grey: within +-2; left of the line granflow's scenes, right the "
+                      "camera scenes" + (", quick: seeds 1, 2)" if quick else ")"))
+    axes[-1].set_xticks(range(len(names)))
+    axes[-1].set_xticklabels([f"{v}" + ("" if f == "camera" else " (granflow)")
+                              for f, v in names], rotation=70, ha="right", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def refusal_key(message: str) -> str:
+    """The key a calibration's refusal names (or that it found no cell)."""
+    if "found no cell" in message:
+        return "no cell found"
+    return next((k for k in ("camera.mm_per_px", "camera.center_px")
+                 if message.rstrip().endswith(k)), "other")
 
 
 def main():
@@ -368,9 +412,14 @@ def main():
                 {"quick": args.quick, "seeds": seeds, "complete": complete,
                  "summary": summarise_calibration(runs), "runs": runs}, indent=1))
 
-        with tempfile.TemporaryDirectory(prefix="calibration_only_") as work:
-            runs = calibration_corpus(seeds, 30, Path(work), say, record)
+        if os.environ.get("CORPUS_FROM"):
+            recorded = json.loads(Path(os.environ["CORPUS_FROM"]).read_text())
+            runs, seeds, args.quick = recorded["runs"], recorded["seeds"], recorded["quick"]
+        else:
+            with tempfile.TemporaryDirectory(prefix="calibration_only_") as work:
+                runs = calibration_corpus(seeds, 30, Path(work), say, record)
         record(runs, complete=True)
+        chart_calibration(runs, args.out / "calibration_only.png", args.quick)
         print(json.dumps(summarise_calibration(runs), indent=1))
         return
     seeds = [1, 2] if args.quick else [1, 2, 3, 4, 5]

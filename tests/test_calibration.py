@@ -20,7 +20,7 @@ from granflow import config
 from granflow.cli import main
 from granflow.errors import InputError
 from granflow.frames.readers import open_frames
-from granflow.piv.calibration import lit_shift_px, texture_edge_px, witnessed_error
+from granflow.piv.calibration import lit_shift_px, texture_edge_px, witnessed_scale
 from granflow.piv.geometry import calibrate
 from granflow.synthetic.truth import ring_truth
 
@@ -214,27 +214,33 @@ def test_the_grains_texture_ends_where_the_grains_end_whatever_the_wall_looks_li
     assert abs(edge - r_wall) < 0.3 * d
 
 
-def test_walls_scale_error_widened_by_its_witness_only_where_they_disagree():
+def test_walls_scale_moved_or_widened_by_its_witness_only_where_they_disagree():
     # R_o = 99 mm, d = d_wall = 2 mm, at 0.2 mm/px: R_o at 495 px. The texture ending at
     # 494.5 px (0.05 d inside: beads) or 504 px (at the glued layer's far side) is no reason;
-    # ending 3 % inside where the walls put R_o, the error covers the difference
+    # ending 3 % inside where the walls put R_o, the walls' crossings are on the wall and R_o
+    # is taken at the texture's end, to 0.3 d; ending 3 % beyond (more than the glued layer
+    # explains), the walls' value stays and its error covers the difference
     for edge in (494.5, 504.0):
-        assert witnessed_error(0.2, 0.0002, 99.0, edge, 2.0, 2.0) == 0.0002
-    wide = witnessed_error(0.2, 0.0002, 99.0, 495 / 1.03, 2.0, 2.0)
-    assert wide == pytest.approx(0.2 * 0.03 / 1.03, rel=1e-6)
-    assert witnessed_error(0.2, 0.0002, 99.0, math.nan, 2.0, 2.0) == 0.0002
+        assert witnessed_scale(0.2, 0.0002, 99.0, edge, 2.0, 2.0) == (0.2, 0.0002)
+    value, err = witnessed_scale(0.2, 0.0002, 99.0, 495 / 1.03, 2.0, 2.0)
+    assert value == pytest.approx(0.2 * 1.03, rel=1e-9)
+    assert err == pytest.approx(value * 0.3 * 2.0 / 99.0, rel=1e-9)
+    value, err = witnessed_scale(0.2, 0.0002, 99.0, 495 * 1.03, 2.0, 2.0)
+    assert value == 0.2 and err == pytest.approx(0.2 * 0.03, rel=1e-6)
+    assert witnessed_scale(0.2, 0.0002, 99.0, math.nan, 2.0, 2.0) == (0.2, 0.0002)
 
 
-def test_camera_scene_bright_walls_scale_error_covers_the_truth(tmp_path):
-    # bright walls put the walls' crossings on the walls' tops seen in perspective (3.6 %
-    # off, stated 0.2 % before); their grains' texture says so, and the walls' error covers
-    # the truth: auto's cost rule (piv.measurement) then refuses naming camera.mm_per_px,
-    # and the correct scale given is kept
+def test_camera_scene_bright_walls_scale_taken_where_the_grains_texture_ends(tmp_path):
+    # bright walls put the walls' crossings on the walls' tops seen in perspective (2-3.6 %
+    # off); their grains' texture ends inside them, so R_o is taken there, to 0.3 d (0.6 %
+    # of R_o): the value within 1 % and its error covering the truth; auto's cost rule
+    # (piv.measurement) then refuses naming camera.mm_per_px, and the correct scale given is
+    # kept
     scene = camera_render("beads_bright_walls", 2, tmp_path / "scene", frames=12)
     truth = json.loads((scene / "truth.json").read_text())
     sets = camera_settings(truth) + ['camera.center_px="auto"']
     auto = calibration(scene / "frames.h5", *sets, 'camera.mm_per_px="auto"')
-    assert abs(auto.mm_per_px_walls / truth["mm_per_px"] - 1) > 0.02  # the crossings' error
+    assert abs(auto.mm_per_px_walls / truth["mm_per_px"] - 1) < 0.01
     assert abs(auto.mm_per_px_walls - truth["mm_per_px"]) < 1.5 * auto.mm_per_px_walls_err
     cal = calibration(scene / "frames.h5", *sets, f"camera.mm_per_px={truth['mm_per_px']}")
     assert cal.scale_method == "given" and cal.stretch is None

@@ -213,9 +213,11 @@ def texture_edge_px(frames: list[np.ndarray], centre: tuple[float, float], r_wal
     over the circle and the frames, smoothed across radii at TEXTURE_SMOOTH_D. A round
     wall (a face, a rim, a top seen in perspective, bright or dark) is the same all
     along its circle and has none, grains moving or at rest have it. Coming from the
-    annulus (a tenth to a third of the gap from the wall), the edge is the first radius
-    where it falls half way to its least level beyond three beads past the wall's
-    expected radius `r_wall_px`. NaN where that is not in view or not found."""
+    annulus (from a third of the gap in from `r_wall_px`, the wall's crossing: a crossing
+    on a wall's top seen in perspective lies beads beyond the grains' end, further than a
+    tenth of the gap for a close camera), the edge is the first radius where it falls half
+    way from its level a tenth to a third of the gap in to its least level beyond three
+    beads past `r_wall_px`. NaN where that is not in view or not found."""
     import cv2
     from scipy.ndimage import gaussian_filter1d
 
@@ -248,7 +250,7 @@ def texture_edge_px(frames: list[np.ndarray], centre: tuple[float, float], r_wal
     if not (np.isfinite(level[beside]).any() and np.isfinite(level[beyond]).any()):
         return math.nan
     half = 0.5 * (float(np.nanmedian(level[beside])) + float(np.nanmin(level[beyond])))
-    start = int(np.flatnonzero(beside)[0])
+    start = int(np.flatnonzero(beside)[-1])  # the deepest radius beside the wall
     for k in range(start, 0, -1):  # radii run from beyond the wall into the annulus
         if not math.isfinite(level[k - 1]):
             return math.nan
@@ -270,25 +272,35 @@ def _smooth_finite(values: np.ndarray, sigma: float) -> np.ndarray:
     return out
 
 
-def witnessed_error(value: float, err: float, r_outer: float, r_texture_px: float,
-                    d_bulk: float, d_wall: float) -> float:
-    """The walls' scale's error (mm per px) widened by its witness, the outer wall's
-    texture edge (texture_edge_px). The texture ends where the grains end, or, where the
-    wall is a layer of glued beads as textured as the grains, up to d_wall beyond: R_o lies
-    from TEXTURE_EDGE_D inside that edge to d_wall + TEXTURE_EDGE_D outside it. Where the
-    R_o the walls' scale puts is outside that span, the walls' edges are not where the
-    grains end (a wall's top in perspective, a bright face), and the error covers the
-    difference from the texture's edge."""
+def witnessed_scale(value: float, err: float, r_outer: float, r_texture_px: float,
+                    d_bulk: float, d_wall: float) -> tuple[float, float]:
+    """The walls' scale and its error (mm per px) checked by their witness, the outer
+    wall's texture edge (texture_edge_px). The texture ends where the grains end, or,
+    where the wall is a layer of glued beads as textured as the grains (photographs as
+    grains), up to d_wall and the layer's face in perspective beyond: R_o lies from
+    TEXTURE_EDGE_D inside that edge to d_wall + TEXTURE_EDGE_D outside it.
+
+    Where the R_o the walls' scale puts lies beyond the texture's end, the crossings are
+    on the wall (its top seen in perspective, a bright face: grains are textured wherever
+    they are, so none are out there): R_o is taken at the texture's end, known to
+    TEXTURE_EDGE_D. Where it lies further inside than the glued layer explains, the
+    walls' value stays and its error covers the difference from the texture's edge."""
     if not math.isfinite(r_texture_px):
-        return err
+        return value, err
     r_walls = r_outer / value  # where the walls' scale puts R_o, px
     margin = TEXTURE_EDGE_D * d_bulk / value
     if r_texture_px - margin - d_wall / value <= r_walls <= r_texture_px + margin:
-        return err
+        return value, err
     apart = abs(r_walls - r_texture_px) / r_walls
+    if r_walls > r_texture_px:
+        moved = r_outer / r_texture_px
+        log.info("walls: their scale puts R_o at %.1f px, beyond where the grains' texture "
+                 "ends (%.1f px, %.2f %% in): the crossings are on the wall; R_o taken at the "
+                 "texture's end", r_walls, r_texture_px, 100 * apart)
+        return moved, moved * TEXTURE_EDGE_D * d_bulk / r_outer
     log.info("walls: their scale puts R_o at %.1f px, the grains' texture ends at %.1f px "
              "(%.2f %% apart): the scale's error covers it", r_walls, r_texture_px, 100 * apart)
-    return max(err, value * apart)
+    return value, max(err, value * apart)
 
 
 def _sum_dtype(dtype: np.dtype, n: int) -> type:

@@ -22,7 +22,7 @@ from granflow.piv.calibration import (
     stretch_matrix,
     stretch_ratio,
     texture_edge_px,
-    witnessed_error,
+    witnessed_scale,
 )
 from granflow.piv.polar import Calibration, check_axis
 
@@ -135,7 +135,8 @@ def _decide_scale(claimed, claimant: str, walls, stretch, c: dict, r_texture_px:
                          "depends on how it looks (2-6 % off on bright walls, a rim or a close"
                          " camera); set camera.mm_per_px (from a ruler in view, or the cell's "
                          "known size in the frame)")
-    err = witnessed_error(measured, err, c.r_outer, r_texture_px, c.d_bulk, c.d_wall)
+    measured, err = witnessed_scale(measured, err, c.r_outer, r_texture_px, c.d_bulk,
+                                    c.d_wall)
     agree = max(3 * err, 0.001 * measured)
     gross = max(5 * err, GIVEN_SCALE_GROSS * measured)
     if c.r_inner == 0:
