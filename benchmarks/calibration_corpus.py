@@ -374,14 +374,14 @@ def chart_calibration(runs: list[dict], path: Path, quick: bool) -> None:
         axes[0].plot([], [], "o", color=colour, label=f"{mode} (hollow: a tilt found)")
     for key, m in marks.items():
         axes[0].plot([], [], m, color="k", mfc="none", label=f"refused: {key}")
-    axes[0].legend(fontsize=7, ncol=3, loc="lower left")
+    fig.legend(*axes[0].get_legend_handles_labels(), fontsize=8, ncol=6, loc="lower center")
     axes[0].set_title("calibration alone, both families: (measured - truth) / stated error "
                       "(grey: within +-2; left of the line granflow's scenes, right the "
                       "camera scenes" + (", quick: seeds 1, 2)" if quick else ")"))
     axes[-1].set_xticks(range(len(names)))
     axes[-1].set_xticklabels([f"{v}" + ("" if f == "camera" else " (granflow)")
                               for f, v in names], rotation=70, ha="right", fontsize=7)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     fig.savefig(path, dpi=100)
     plt.close(fig)
 

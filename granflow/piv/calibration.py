@@ -62,7 +62,10 @@ EDGE_ARC_DEG = 5.0
 # glued beads make with them: the walls put the axis that far off the surface's. The shift
 # in bead diameters per unit skewness of the frames' gradients (lit_shift_px), measured on
 # the camera scenes (tests/camerascenes) lit from 150 and 330 degrees and from above: 0.66
-# (0.54, 0.28 px per 0.18, 0.125 of skewness at 4.5 px per bead), over LIT_FRAMES frames
+# (0.54, 0.28 px per 0.18, 0.125 of skewness at 4.5 px per bead), over LIT_FRAMES frames;
+# on 12 more (seeds 3, 4 lit from 60, 150, 240, 330 degrees at 60 elevation, 150 at 40, from
+# above) the least-squares factor is 0.663, 0.16 px rms left; granflow's scenes, evenly
+# lit (their truth 0), read 0.06 px (docs/piv.md)
 LIT_SHIFT_D = 0.66
 LIT_FRAMES = 4
 LIT_BLUR_D = 0.15
@@ -73,7 +76,8 @@ LIT_BLUR_D = 0.15
 # measured at the truth's axis: beads of the camera scenes (26 looks) -0.23 to +0.05 d from
 # R_o, granflow's scenes -0.20 to +0.15 d (round), photographs as grains +1.8 to +2.0 d (the
 # glued beads, d_wall, as textured as they): R_o is known from it to TEXTURE_EDGE_D inside
-# and d_wall outside
+# and d_wall outside, and taken at it where the walls' crossings lie beyond it
+# (witnessed_scale)
 TEXTURE_BLUR_D = 0.5
 TEXTURE_SMOOTH_D = 0.25
 TEXTURE_EDGE_D = 0.3
