@@ -171,7 +171,10 @@ def summarise(runs: list[dict]) -> dict:
         mine = [r for r in runs if r["mode"] == mode]
         ok = [r for r in mine if r["exit"] == 0 and r["rms"] is not None]
         rms = np.array([r["rms"] for r in ok])
+        keys = [refusal_key(r["stderr"].splitlines()[-1] if r["stderr"] else "")
+                for r in mine if r["exit"] != 0]
         entry = {"runs": len(mine), "refused": len(mine) - len(ok),
+                 "refused_by_key": {k: keys.count(k) for k in sorted(set(keys))},
                  "rms_median": float(np.median(rms)) if len(ok) else None,
                  "within_0.002": int(np.sum(rms <= LIMITS[0])),
                  "within_0.005": int(np.sum(rms <= LIMITS[1])),
@@ -241,7 +244,8 @@ def print_summary(s: dict) -> None:
             f"{q} {e[f'pull_rms_{q}']:.2f} (n={e[f'pull_n_{q}']})"
             if e[f"pull_rms_{q}"] is not None else f"{q} -"
             for q in ("scale", "axis_x", "axis_y"))
-        print(f"  {mode}: refused {e['refused']}/{e['runs']}, median RMS {med}, "
+        print(f"  {mode}: refused {e['refused']}/{e['runs']} {e['refused_by_key']}, "
+              f"median RMS {med}, "
               f"<=0.002: {e['within_0.002']}, <=0.005: {e['within_0.005']}; pull rms: {pulls}")
 
 
@@ -391,7 +395,7 @@ def refusal_key(message: str) -> str:
     if "found no cell" in message:
         return "no cell found"
     return next((k for k in ("camera.mm_per_px", "camera.center_px")
-                 if message.rstrip().endswith(k)), "other")
+                 if f"set {k}" in message), "other")
 
 
 def main():
