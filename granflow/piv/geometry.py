@@ -46,7 +46,10 @@ AXIS_ERR_MAX_MM = 0.25
 # without an inner cylinder the rings start this many bead diameters from the axis: closer,
 # the grains cross a small fraction of a pixel per frame, and rings of the rigidly turning
 # disc read low by 0.002-0.006 Omega at 3-7 d (1-2.4 of their errors, granflow's scenes at
-# 0.2 and 0.25 mm/px; from 8 d on within their errors and 3e-4: docs/classic-cell.md)
+# 0.2 and 0.25 mm/px; from 8 d on within their errors and 3e-4: docs/classic-cell.md).
+# On the camera scenes (classic_dark_walls, classic_bright_walls, seed 1, 40 frames, both
+# given) every ring inside 6 d reads low, by 0.004-0.068 Omega (up to 4 of its errors),
+# from 6 to 8 d by at most 0.007 (1.2 of its errors): 8 d holds on both (docs/piv.md)
 AXIS_STOP_D = 8.0
 
 
