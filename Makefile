@@ -24,7 +24,13 @@ QUICK_BENCHES := pareto piv_stability fit_stability classic_cell
 # every result depends on the code that made it: a change of granflow reruns the chain
 # (band-model points come back from the result cache where the model did not change)
 CODE := $(STAMP) $(shell find granflow -name '*.py')
-GRANFLOW := $(BIN)/granflow
+GRANFLOW = $(TIMED) $(BIN)/granflow
+
+# `make all TIMES=runs/times.log`: each command of the chain appends its target, start time
+# (s since the epoch), wall, user and system seconds to that file (benchmarks/make_times.py
+# reads it); empty: commands run as they are
+TIMES ?=
+TIMED = $(if $(TIMES),/usr/bin/time -a -o $(abspath $(TIMES)) -f "$@ $$(date +%s.%N) %e %U %S %C")
 
 field = $(word $(2),$(subst :, ,$(1)))
 name = mu$(call field,$(1),1)_H$(call field,$(1),2)
@@ -57,7 +63,7 @@ SIMULATIONS := truth:truth-series truth-materials:truth-materials truth-bulk:tru
 	simulate:simulate-sweep
 define simulation
 runs/$(call field,$(1),1)/simulate.h5: configs/$(call field,$(1),2).toml $(CODE)
-	$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml -o runs/$(call field,$(1),1)
+	$$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml -o runs/$(call field,$(1),1)
 endef
 $(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
 
@@ -65,11 +71,11 @@ $(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
 define recording
 runs/piv/$(call name,$(1))/piv.h5: runs/$(call field,$(1),4)/simulate.h5 \
 		configs/series-scene.toml $(CODE)
-	$(GRANFLOW) synth -c configs/series-scene.toml -q \
+	$$(GRANFLOW) synth -c configs/series-scene.toml -q \
 		--set model.mu_rel=$(call field,$(1),1) --set cell.fill_height=$(call field,$(1),2) \
 		--set synth.profile=runs/$(call field,$(1),4)/simulate.h5 \
 		-o runs/scenes/$(call name,$(1))
-	$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q -o runs/piv/$(call name,$(1))
+	$$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q -o runs/piv/$(call name,$(1))
 endef
 $(foreach s,$(SERIES),$(eval $(call recording,$(s))))
 
@@ -89,7 +95,7 @@ runs/dynamics/dynamics.h5: configs/dynamics-quick.toml $(CODE)
 	$(GRANFLOW) dynamics -c $< -o runs/dynamics
 
 runs/bench-quick/%.json: benchmarks/%.py $(wildcard benchmarks/*.py) $(CODE)
-	$(BIN)/python $< --quick --out runs/bench-quick
+	$(TIMED) $(BIN)/python $< --quick --out runs/bench-quick
 
 # the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts
 # (copied into runs/bench, where the report takes them from)
