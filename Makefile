@@ -25,6 +25,10 @@ QUICK_BENCHES := pareto piv_stability fit_stability classic_cell
 # (band-model points come back from the result cache where the model did not change)
 CODE := $(STAMP) $(shell find granflow -name '*.py')
 GRANFLOW = $(TIMED) $(BIN)/granflow
+# the chain's stages keep their results in the result cache and read them back when their
+# config, inputs and granflow's code are unchanged (granflow.stage_cache): a second make
+# all, from a fresh clone too, computes only what changed
+KEEP := --set run.stage_cache=true
 
 # `make all TIMES=runs/times.log`: each command of the chain appends its target, start time
 # (s since the epoch), wall, user and system seconds to that file (benchmarks/make_times.py
@@ -50,20 +54,20 @@ runs/report/index.html: $(FIGURES)
 	$(GRANFLOW) report runs -o runs/report
 
 runs/synth/frames.h5: configs/synth-default.toml $(CODE)
-	$(GRANFLOW) synth -c $< -o runs/synth
+	$(GRANFLOW) synth -c $< $(KEEP) -o runs/synth
 
 runs/piv-synth/piv.h5: runs/synth/frames.h5
-	$(GRANFLOW) piv $< -o runs/piv-synth
+	$(GRANFLOW) piv $< $(KEEP) -o runs/piv-synth
 
 runs/piv-sample/piv.h5: data-samples/cell-sample.mkv configs/sample-recording.toml $(CODE)
-	$(GRANFLOW) piv $< -c configs/sample-recording.toml -o runs/piv-sample
+	$(GRANFLOW) piv $< -c configs/sample-recording.toml $(KEEP) -o runs/piv-sample
 
 # the band-model runs, run directory:config: the series' truths and the sweep
 SIMULATIONS := truth:truth-series truth-materials:truth-materials truth-bulk:truth-bulk \
 	simulate:simulate-sweep
 define simulation
 runs/$(call field,$(1),1)/simulate.h5: configs/$(call field,$(1),2).toml $(CODE)
-	$$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml -o runs/$(call field,$(1),1)
+	$$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml $(KEEP) -o runs/$(call field,$(1),1)
 endef
 $(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
 
@@ -71,16 +75,16 @@ $(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
 define recording
 runs/piv/$(call name,$(1))/piv.h5: runs/$(call field,$(1),4)/simulate.h5 \
 		configs/series-scene.toml $(CODE)
-	$$(GRANFLOW) synth -c configs/series-scene.toml -q \
+	$$(GRANFLOW) synth -c configs/series-scene.toml -q $(KEEP) \
 		--set model.mu_rel=$(call field,$(1),1) --set cell.fill_height=$(call field,$(1),2) \
 		--set synth.profile=runs/$(call field,$(1),4)/simulate.h5 \
 		-o runs/scenes/$(call name,$(1))
-	$$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q -o runs/piv/$(call name,$(1))
+	$$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q $(KEEP) -o runs/piv/$(call name,$(1))
 endef
 $(foreach s,$(SERIES),$(eval $(call recording,$(s))))
 
 runs/fit/fit.h5: $(SERIES_PIV)
-	$(GRANFLOW) fit $(SERIES_SPECS) -o runs/fit
+	$(GRANFLOW) fit $(SERIES_SPECS) $(KEEP) -o runs/fit
 
 # which config the phase diagram was made with (make paper swaps it), rewritten only
 # when it changes
@@ -89,10 +93,10 @@ runs/.phase-config: FORCE
 		echo '$(PHASE_CONFIG)' > $@
 
 runs/phase/phase.h5: $(PHASE_CONFIG) runs/.phase-config runs/fit/fit.h5
-	$(GRANFLOW) phase-diagram -c $< --fit runs/fit/fit.h5 -o runs/phase
+	$(GRANFLOW) phase-diagram -c $< --fit runs/fit/fit.h5 $(KEEP) -o runs/phase
 
 runs/dynamics/dynamics.h5: configs/dynamics-quick.toml $(CODE)
-	$(GRANFLOW) dynamics -c $< -o runs/dynamics
+	$(GRANFLOW) dynamics -c $< $(KEEP) -o runs/dynamics
 
 runs/bench-quick/%.json: benchmarks/%.py $(wildcard benchmarks/*.py) $(CODE)
 	$(TIMED) $(BIN)/python $< --quick --out runs/bench-quick

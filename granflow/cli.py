@@ -275,7 +275,7 @@ def report(runs_dir):
     return (runs_dir,)
 
 
-@main.command("cache", short_help="Where the band-model result cache is, its size; --clear")
+@main.command("cache", short_help="Where the result cache is, its size; --clear")
 @click.option("-c", "--config", "config_path", type=click.Path(dir_okay=False),
               help="TOML config file whose run.cache names the cache.")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
@@ -283,18 +283,19 @@ def report(runs_dir):
 @click.option("--clear", is_flag=True, help="Remove every entry of the cache.")
 @click.option("-v", "--verbose", count=True, help="Also list each entry and its key.")
 def cache(config_path, overrides, clear, verbose):
-    """Show where the band-model result cache is (run.cache: "" is $XDG_CACHE_HOME/granflow,
-    by default ~/.cache/granflow; "off" is none), how many entries it holds and their size;
-    with -v each entry's file and the point it holds.
+    """Show where the result cache is (run.cache: "" is $XDG_CACHE_HOME/granflow, by
+    default ~/.cache/granflow; "off" is none), how many entries it holds and their size;
+    with -v each entry's file and what it holds.
 
     Every band-model point that simulate, fit (its mu_rel tables) and phase-diagram run is
     kept there under a hash of everything its result depends on, and read back instead of
-    run again. --clear removes the entries (granflow's files only, nothing else in the
-    folder).
+    run again; with run.stage_cache, whole stage results too (stage entries). --clear
+    removes the entries (granflow's files only, nothing else in the folder).
     """
     _setup_logging(False, verbose)
     from granflow import config
     from granflow.band.cache import ResultCache
+    from granflow.stage_cache import StageCache
 
     try:
         cfg = config.load(config_path, overrides)
@@ -302,20 +303,28 @@ def cache(config_path, overrides, clear, verbose):
         click.echo(f"granflow: error: {exc}", err=True)
         sys.exit(2)
     store = ResultCache.from_config(cfg.run)
+    stages = StageCache.of(cfg.run.cache)
     if store.folder is None:
-        click.echo('cache: off (run.cache = "off"): band-model results are not kept')
+        click.echo('cache: off (run.cache = "off"): no results are kept')
         return
     entries = store.entries()
     size = sum(p.stat().st_size for p in entries)
+    stage_entries = stages.entries()
+    stage_size = sum(stages.size(p) for p in stage_entries)
     if clear:
         removed, freed = store.clear()
-        click.echo(f"cache: {store.folder}: removed {removed} entries ({_size(freed)})")
+        stage_removed, stage_freed = stages.clear()
+        click.echo(f"cache: {store.folder}: removed {removed} entries ({_size(freed)}) and "
+                   f"{stage_removed} stage entries ({_size(stage_freed)})")
         return
     click.echo(f"cache: {store.folder}")
     click.echo(f"entries: {len(entries)} ({_size(size)})")
+    click.echo(f"stage entries: {len(stage_entries)} ({_size(stage_size)})")
     if verbose:
         for path in entries:
             click.echo(f"{path.name}  {store.key_of(path)}")
+        for path in stage_entries:
+            click.echo(f"{path.name}  {stages.key_of(path)}")
 
 
 def _size(n: int) -> str:

@@ -271,6 +271,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "cache": Key("cache", "", "", 'where band-model results are kept for later runs '
                      '(granflow.band.cache): "" the user\'s cache folder ($XDG_CACHE_HOME/'
                      'granflow, by default ~/.cache/granflow), a folder, or "off"'),
+        "stage_cache": Key("bool", False, "", "also keep whole stage results (synth, piv, "
+                           "simulate, fit, phase-diagram, dynamics) in run.cache, keyed by "
+                           "the config, the inputs' contents and granflow's code, and read "
+                           "them back instead of running the stage (granflow.stage_cache)"),
     },
 }
 

@@ -14,10 +14,11 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from granflow import config
+from granflow import cachedir, config
 from granflow.band import Lattice, PointResult, simulate_point, simulate_to_precision
 from granflow.band import cache as cache_module
-from granflow.band.cache import ResultCache, default_folder, point_key
+from granflow.band.cache import ResultCache, point_key
+from granflow.cachedir import default_folder
 from granflow.cli import main
 
 LAT = Lattice(57.0, 99.0, 40.0, 4.0, 0.8, 16)
@@ -178,7 +179,7 @@ def test_two_processes_writing_one_entry_leave_a_valid_one(tmp_path):
 
 
 def test_an_unwritable_cache_warns_once_and_computes(tmp_path, caplog, monkeypatch):
-    monkeypatch.setattr(cache_module, "_warned", set())
+    monkeypatch.setattr(cachedir, "_warned", set())
     blocker = tmp_path / "a-file"
     blocker.write_text("")
     cache = ResultCache(blocker / "cache")  # a folder under a file: never writable
@@ -192,7 +193,7 @@ def test_an_unwritable_cache_warns_once_and_computes(tmp_path, caplog, monkeypat
 
 
 def test_a_full_disk_warns_and_leaves_no_temporary(tmp_path, caplog, monkeypatch):
-    monkeypatch.setattr(cache_module, "_warned", set())
+    monkeypatch.setattr(cachedir, "_warned", set())
 
     def full(*args, **kwargs):
         raise OSError(28, "No space left on device")

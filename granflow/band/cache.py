@@ -31,7 +31,6 @@ import logging
 import os
 import re
 import tempfile
-import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -40,12 +39,12 @@ import numpy as np
 from granflow.band import MODEL_VERSION
 from granflow.band.lattice import Lattice
 from granflow.band.model import PointResult, simulate_point, simulate_to_precision
+from granflow.cachedir import OFF, folder_of, warn_once
 
 log = logging.getLogger(__name__)
 
 # the layout of an entry file; part of the key, so that a new layout never reads an old one
 ENTRY_FORMAT = 1
-OFF = "off"
 # the model functions whose results are cached, by the name their keys carry
 COMPUTE = {fn.__name__: fn for fn in (simulate_point, simulate_to_precision)}
 # arguments that never change a result (model.py says so): left out of the key
@@ -57,18 +56,6 @@ _DEFAULTS = {f.name: None if f.default is dataclasses.MISSING else f.default
              for f in dataclasses.fields(PointResult)}
 _ENTRY = re.compile(r"^[0-9a-f]{64}\.npz$")
 _TEMPORARY = re.compile(r"^\.[0-9a-f]{64}\..+\.tmp$")
-
-_warned: set[str] = set()
-_warned_lock = threading.Lock()
-
-
-def default_folder() -> Path:
-    """$XDG_CACHE_HOME/granflow, ~/.cache/granflow when that is unset or not absolute (as
-    the XDG base-directory specification says)."""
-    base = os.environ.get("XDG_CACHE_HOME", "")
-    root = Path(base) if os.path.isabs(base) else Path.home() / ".cache"
-    return root / "granflow"
-
 
 def _plain(value):
     """A JSON-exact form of an argument: numpy scalars as Python numbers, floats kept to
@@ -99,10 +86,7 @@ class ResultCache:
     @classmethod
     def of(cls, setting: str) -> ResultCache:
         """The cache run.cache names: "" the user's cache folder, "off", or a folder."""
-        if setting == OFF:
-            return cls(None)
-        folder = Path(setting).expanduser() if setting else default_folder()
-        return cls(folder.absolute())
+        return cls(folder_of(setting))
 
     @classmethod
     def from_config(cls, run_cfg) -> ResultCache:
@@ -187,7 +171,7 @@ class ResultCache:
                     os.unlink(tmp)
             _fsync_folder(path.parent)
         except OSError as exc:
-            _warn_once(str(self.folder), f"cache: cannot write into {self.folder} "
+            warn_once(log, str(self.folder), f"cache: cannot write into {self.folder} "
                        f"({exc.strerror or exc}); band-model results are computed without "
                        "keeping them (run.cache)")
 
@@ -291,11 +275,3 @@ def _fsync_folder(folder: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def _warn_once(where: str, message: str) -> None:
-    with _warned_lock:
-        if where in _warned:
-            return
-        _warned.add(where)
-    log.warning(message)

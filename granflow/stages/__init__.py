@@ -29,7 +29,8 @@ def is_classic_cell(cell) -> bool:
 def run_stage(name: str, cfg, inputs, out_dir, ctx):
     """Run stage `name` (a module of this package) as the CLI and the library both do: the
     output folder checked before any work, the stage imported only now (nothing compiles
-    before a stage is asked for)."""
+    before a stage is asked for), and with run.stage_cache its result read back from the
+    stage cache (granflow.stage_cache) when it holds it, without importing the stage."""
     import importlib
     from pathlib import Path
 
@@ -37,8 +38,24 @@ def run_stage(name: str, cfg, inputs, out_dir, ctx):
 
     out = Path(out_dir)
     check_output_dir(out)
+
+    def compute():
+        return importlib.import_module(f"granflow.stages.{name}").run(cfg, list(inputs), out,
+                                                                      ctx)
+
     # one run per output folder: a second is refused at once rather than left to wait, as
     # it would only compute the same files to replace the first's
     with folder_locked(out):
-        return importlib.import_module(f"granflow.stages.{name}").run(cfg, list(inputs), out,
-                                                                      ctx)
+        if cfg.run.stage_cache:
+            from granflow.stage_cache import STAGES, StageCache
+
+            if name in STAGES:
+                return StageCache.of(cfg.run.cache).run(name, cfg, list(inputs), out, compute)
+        return compute()
+
+
+def stage_files(name: str) -> tuple[str, ...]:
+    """The files of stage `name`'s result set, its HDF5 result first."""
+    import importlib
+
+    return importlib.import_module(f"granflow.stages.{name}").FILES

@@ -15,7 +15,7 @@ from granflow.piv.measurement import measure
 from granflow.plots import piv as plots
 from granflow.stages._outputs import inputs_count, provenance, publish
 
-PIV_FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
+FILES = ("piv.h5", "profile.csv", "piv.png", "piv_series.png")
 
 
 def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
@@ -35,7 +35,7 @@ def run(cfg: Config, inputs: Sequence, out_dir: str | Path = "runs/latest",
         result = dataclasses.replace(result,
                                      omega_err_realisation=truth.realisation_on(result.r))
     prov = provenance(cfg, ctx, threads=resolve_threads(cfg.run.threads))
-    with publish(out_dir, "piv", PIV_FILES, prov) as out:
+    with publish(out_dir, "piv", FILES, prov) as out:
         with out.h5() as f:
             piv_io.write(f, result)
         out.csv("profile.csv", piv_io.table(result))
