@@ -98,8 +98,9 @@ runs/phase/phase.h5: $(PHASE_CONFIG) runs/.phase-config runs/fit/fit.h5
 runs/dynamics/dynamics.h5: configs/dynamics-quick.toml $(CODE)
 	$(GRANFLOW) dynamics -c $< $(KEEP) -o runs/dynamics
 
+# measured once per machine and code: read back from the stage cache the next time
 runs/bench-quick/%.json: benchmarks/%.py $(wildcard benchmarks/*.py) $(CODE)
-	$(TIMED) $(BIN)/python $< --quick --out runs/bench-quick
+	$(TIMED) $(BIN)/python benchmarks/quick.py $* --out runs/bench-quick
 
 # the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts
 # (copied into runs/bench, where the report takes them from)

@@ -153,17 +153,27 @@ class StageCache:
         key = stage_key(stage, cfg, inputs) if self.root is not None else None
         if key is None:
             return compute()
-        entry = self.path(key)
-        restored = self._restore(entry, key, out_dir)
+        restored = self.restore(key, out_dir)
         if restored is not None:
             log.info("%s: the result is read back from the stage cache (%s), not computed",
-                     stage, entry)
+                     stage, self.path(key))
             return restored
         result = compute()
-        self._keep(entry, key, out_dir, stage)
+        from granflow.stages import stage_files
+
+        members = stage_files(stage)
+        present = [n for n in members if (out_dir / n).exists()]
+        if not any((out_dir / n).is_dir() for n in present):  # a folder of frames: not kept
+            self.keep(key, out_dir, present, members)
         return result
 
-    def _restore(self, entry: Path, key: str, out_dir: Path) -> Path | None:
+    def restore(self, key: str, out_dir: Path) -> Path | None:
+        """Put the files of key's entry into out_dir as one result set (the members of the
+        set it does not hold removed); the first member's path, or None when the cache does
+        not hold the key soundly (a damaged entry is removed)."""
+        if self.root is None:
+            return None
+        entry = self.path(key)
         try:
             manifest = json.loads((entry / MANIFEST).read_text())
             if manifest.get("key") != key:
@@ -179,29 +189,29 @@ class StageCache:
         except (_Damaged, ValueError, KeyError, TypeError) as exc:
             self._drop(entry, str(exc))
             return None
-        return out_dir / manifest["result"]
+        return out_dir / manifest["members"][0]
 
     def _drop(self, entry: Path, why: str) -> None:
         log.debug("stage cache: entry %s is not sound (%s); computing it again", entry.name,
                   why)
         shutil.rmtree(entry, ignore_errors=True)
 
-    def _keep(self, entry: Path, key: str, out_dir: Path, stage: str) -> None:
-        from granflow.stages import stage_files
-
-        members = stage_files(stage)
-        present = [n for n in members if (out_dir / n).exists()]
-        if any((out_dir / n).is_dir() for n in present):
-            return  # a folder of frames (synth.png): not kept
+    def keep(self, key: str, source: Path, files: Sequence[str],
+             members: Sequence[str]) -> None:
+        """Keep `files` of folder `source` (regular files) as key's entry; `members` are
+        all the files of the result set, the result first. A cache that cannot be written
+        warns once and keeps nothing."""
+        if self.root is None:
+            return
+        entry = self.path(key)
         try:
             entry.parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(prefix=f".{entry.name}.", suffix=".tmp",
                                         dir=entry.parent))
             try:
-                files = {n: _copy_checked(out_dir / n, tmp / n) for n in present}
+                copied = {n: _copy_checked(source / n, tmp / n) for n in files}
                 (tmp / MANIFEST).write_text(json.dumps(
-                    {"key": key, "result": members[0], "members": list(members),
-                     "files": files}))
+                    {"key": key, "members": list(members), "files": copied}))
                 _fsync(tmp / MANIFEST)
                 os.chmod(tmp, 0o755)  # mkdtemp's 0700 would hide it from a shared cache's users
                 _fsync(tmp)
