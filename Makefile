@@ -50,6 +50,17 @@ all: $(STAMP)
 
 chain: runs/report/index.html
 
+# under -j, make starts whatever its walk of the graph reaches first, and walks on past a
+# target whose inputs are still being made: the stages off the critical path (the truths,
+# the 12 recordings, fit, phase) would take the cores while the recordings wait. In the
+# chain they wait for fit (order only: they do not depend on its result); a target made
+# on its own does not
+OFF_PATH := runs/synth/frames.h5 runs/piv-sample/piv.h5 runs/simulate/simulate.h5 \
+	runs/dynamics/dynamics.h5 $(foreach b,$(QUICK_BENCHES),runs/bench-quick/$(b).json)
+ifeq ($(MAKECMDGOALS),chain)
+$(OFF_PATH): | runs/fit/fit.h5
+endif
+
 runs/report/index.html: $(FIGURES)
 	$(GRANFLOW) report runs -o runs/report
 
