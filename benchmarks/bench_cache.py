@@ -8,10 +8,13 @@ computed and kept; warm: every point read back):
    second recording at a tabled height): the default table (14 values, refined, 4
    replicas of 20 000 slips);
 2. `granflow simulate` of configs/simulate-sweep.toml;
-3. `granflow phase-diagram` of configs/phase-quick.toml.
+3. `granflow phase-diagram` of configs/phase-quick.toml;
+4. with run.stage_cache (granflow.stage_cache), `granflow synth` of a recording of make
+   all's series (configs/series-scene.toml, an erf profile) and `granflow piv` of it: the
+   second run restores the files.
 
-The warm results are checked to be those of the cold run, bit for bit. Results:
-benchmarks/results/cache.json (or --out).
+The warm results are checked to be those of the cold run, bit for bit (the stage cache's:
+byte for byte). Results: benchmarks/results/cache.json (or --out).
 """
 
 from __future__ import annotations
@@ -98,6 +101,21 @@ def main() -> None:
             result[name] = {"first_s": cold, "second_s": warm, "ratio": warm / cold,
                             "first": p1, "second": p2,
                             "identical": same(a, b, skip=("point_seconds", "seconds"))}
+        cfg = config.load(ROOT / "configs/series-scene.toml",
+                          (cache, "run.stage_cache=true", 'synth.profile="erf"'))
+        for name, stage, source in (("stage_synth", "synth", None),
+                                    ("stage_piv", "piv", tmp / "synth-1" / "frames.h5")):
+            seconds, files = [], []
+            for k in (1, 2):
+                out = tmp / f"{stage}-{k}"
+                start = time.perf_counter()
+                path = (granflow.synth(out, cfg, progress=False) if source is None
+                        else granflow.measure(source, out, cfg, progress=False))
+                seconds.append(time.perf_counter() - start)
+                files.append(path.read_bytes())
+            result[name] = {"first_s": seconds[0], "second_s": seconds[1],
+                            "ratio": seconds[1] / seconds[0], "first": "computed",
+                            "second": "restored", "identical": files[0] == files[1]}
     for name, r in result.items():
         print(f"{name}: first {r['first_s']:.1f} s ({r['first']}), second {r['second_s']:.2f} s "
               f"({r['second']}), ratio {r['ratio']:.3f}", flush=True)
