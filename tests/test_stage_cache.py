@@ -17,11 +17,13 @@ from granflow.cli import main
 from granflow.stage_cache import CONFIG_FILES, StageCache, stage_key
 from granflow.stages import synth as synth_stage
 
-SCENE = {"synth.frames": 16, "camera.mm_per_px": 0.5}
+# a small recording (beads 2 px across: the synth-only tests need no measurable texture)
+SCENE = {"synth.frames": 8, "camera.mm_per_px": 1.0}
+MEASURED = {"synth.frames": 16, "camera.mm_per_px": 0.5}
 
 
-def cfg_of(tmp_path, **values):
-    return config.load(None).updated({**SCENE, "run.stage_cache": True,
+def cfg_of(tmp_path, scene=SCENE, **values):
+    return config.load(None).updated({**scene, "run.stage_cache": True,
                                       "run.cache": str(tmp_path / "cache"), **values})
 
 
@@ -70,7 +72,7 @@ def test_a_restored_result_is_the_computed_one_and_runs_none_of_the_stage(tmp_pa
 
 
 def test_piv_is_keyed_by_its_input_bytes(tmp_path, monkeypatch):
-    cfg = cfg_of(tmp_path)
+    cfg = cfg_of(tmp_path, MEASURED)
     frames = granflow.synth(tmp_path / "s", cfg, progress=False)
     piv = granflow.measure(frames, tmp_path / "p1", cfg, progress=False)
     names = sorted(p.name for p in piv.parent.iterdir() if not p.name.startswith("."))
