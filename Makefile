@@ -24,7 +24,17 @@ QUICK_BENCHES := pareto piv_stability fit_stability classic_cell
 # every result depends on the code that made it: a change of granflow reruns the chain
 # (band-model points come back from the result cache where the model did not change)
 CODE := $(STAMP) $(shell find granflow -name '*.py')
-GRANFLOW := $(BIN)/granflow
+GRANFLOW = $(TIMED) $(BIN)/granflow
+# the chain's stages keep their results in the result cache and read them back when their
+# config, inputs and granflow's code are unchanged (granflow.stage_cache): a second make
+# all, from a fresh clone too, computes only what changed
+KEEP := --set run.stage_cache=true
+
+# `make all TIMES=runs/times.log`: each command of the chain appends its target, start time
+# (s since the epoch), wall, user and system seconds to that file (benchmarks/make_times.py
+# reads it); empty: commands run as they are
+TIMES ?=
+TIMED = $(if $(TIMES),/usr/bin/time -a -o $(abspath $(TIMES)) -f "$@ $$(date +%s.%N) %e %U %S %C")
 
 field = $(word $(2),$(subst :, ,$(1)))
 name = mu$(call field,$(1),1)_H$(call field,$(1),2)
@@ -40,24 +50,35 @@ all: $(STAMP)
 
 chain: runs/report/index.html
 
+# under -j, make starts whatever its walk of the graph reaches first, and walks on past a
+# target whose inputs are still being made: the stages off the critical path (the truths,
+# the 12 recordings, fit, phase) would take the cores while the recordings wait. In the
+# chain they wait for fit (order only: they do not depend on its result); a target made
+# on its own does not
+OFF_PATH := runs/synth/frames.h5 runs/piv-sample/piv.h5 runs/simulate/simulate.h5 \
+	runs/dynamics/dynamics.h5 $(foreach b,$(QUICK_BENCHES),runs/bench-quick/$(b).json)
+ifeq ($(MAKECMDGOALS),chain)
+$(OFF_PATH): | runs/fit/fit.h5
+endif
+
 runs/report/index.html: $(FIGURES)
 	$(GRANFLOW) report runs -o runs/report
 
 runs/synth/frames.h5: configs/synth-default.toml $(CODE)
-	$(GRANFLOW) synth -c $< -o runs/synth
+	$(GRANFLOW) synth -c $< $(KEEP) -o runs/synth
 
 runs/piv-synth/piv.h5: runs/synth/frames.h5
-	$(GRANFLOW) piv $< -o runs/piv-synth
+	$(GRANFLOW) piv $< $(KEEP) -o runs/piv-synth
 
 runs/piv-sample/piv.h5: data-samples/cell-sample.mkv configs/sample-recording.toml $(CODE)
-	$(GRANFLOW) piv $< -c configs/sample-recording.toml -o runs/piv-sample
+	$(GRANFLOW) piv $< -c configs/sample-recording.toml $(KEEP) -o runs/piv-sample
 
 # the band-model runs, run directory:config: the series' truths and the sweep
 SIMULATIONS := truth:truth-series truth-materials:truth-materials truth-bulk:truth-bulk \
 	simulate:simulate-sweep
 define simulation
 runs/$(call field,$(1),1)/simulate.h5: configs/$(call field,$(1),2).toml $(CODE)
-	$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml -o runs/$(call field,$(1),1)
+	$$(GRANFLOW) simulate -c configs/$(call field,$(1),2).toml $(KEEP) -o runs/$(call field,$(1),1)
 endef
 $(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
 
@@ -65,16 +86,16 @@ $(foreach s,$(SIMULATIONS),$(eval $(call simulation,$(s))))
 define recording
 runs/piv/$(call name,$(1))/piv.h5: runs/$(call field,$(1),4)/simulate.h5 \
 		configs/series-scene.toml $(CODE)
-	$(GRANFLOW) synth -c configs/series-scene.toml -q \
+	$$(GRANFLOW) synth -c configs/series-scene.toml -q $(KEEP) \
 		--set model.mu_rel=$(call field,$(1),1) --set cell.fill_height=$(call field,$(1),2) \
 		--set synth.profile=runs/$(call field,$(1),4)/simulate.h5 \
 		-o runs/scenes/$(call name,$(1))
-	$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q -o runs/piv/$(call name,$(1))
+	$$(GRANFLOW) piv runs/scenes/$(call name,$(1))/frames.h5 -q $(KEEP) -o runs/piv/$(call name,$(1))
 endef
 $(foreach s,$(SERIES),$(eval $(call recording,$(s))))
 
 runs/fit/fit.h5: $(SERIES_PIV)
-	$(GRANFLOW) fit $(SERIES_SPECS) -o runs/fit
+	$(GRANFLOW) fit $(SERIES_SPECS) $(KEEP) -o runs/fit
 
 # which config the phase diagram was made with (make paper swaps it), rewritten only
 # when it changes
@@ -83,13 +104,14 @@ runs/.phase-config: FORCE
 		echo '$(PHASE_CONFIG)' > $@
 
 runs/phase/phase.h5: $(PHASE_CONFIG) runs/.phase-config runs/fit/fit.h5
-	$(GRANFLOW) phase-diagram -c $< --fit runs/fit/fit.h5 -o runs/phase
+	$(GRANFLOW) phase-diagram -c $< --fit runs/fit/fit.h5 $(KEEP) -o runs/phase
 
 runs/dynamics/dynamics.h5: configs/dynamics-quick.toml $(CODE)
-	$(GRANFLOW) dynamics -c $< -o runs/dynamics
+	$(GRANFLOW) dynamics -c $< $(KEEP) -o runs/dynamics
 
+# measured once per machine and code: read back from the stage cache the next time
 runs/bench-quick/%.json: benchmarks/%.py $(wildcard benchmarks/*.py) $(CODE)
-	$(BIN)/python $< --quick --out runs/bench-quick
+	$(TIMED) $(BIN)/python benchmarks/quick.py $* --out runs/bench-quick
 
 # the same chain with the phase diagram at the paper's resolution, and the benchmarks' charts
 # (copied into runs/bench, where the report takes them from)
