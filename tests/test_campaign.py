@@ -183,5 +183,6 @@ def test_ctrl_c_during_one_deep_point_stops_the_run_at_once(tmp_path):
     waited = time.monotonic() - sent
     assert proc.returncode == 130, err
     assert "Traceback" not in err and last_line(err).endswith("no result was written")
-    # a bound on a hang, not a speed figure: the process exits within seconds, not minutes
-    assert waited < 10, waited
+    # a bound on a hang, not a speed figure: the process exits within seconds, not the
+    # minutes of the continuum minimum (10.1 s at a load of 13 on 2 cores: the bound is 30)
+    assert waited < 30, waited
