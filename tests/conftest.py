@@ -3,7 +3,13 @@ import os
 import shutil
 from pathlib import Path
 
-import numpy as np
+# one BLAS thread per test process (set before numpy is first imported; the CLI
+# subprocesses and Dask workers the tests start inherit it): the xdist workers already keep
+# every core busy, and OpenBLAS's idle threads spin, burning CPU the other worker needs (the
+# slow references of test_variational took 3x the CPU with the default pool)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 import pytest
 
 from granflow import config

@@ -16,20 +16,40 @@ def test_bulk_band_reproduces_the_reference_surface_positions(fill_height, r_c):
     assert bulk_band(CELL, fill_height).r_c == pytest.approx(r_c, abs=0.5)
 
 
+def _checked(cost_and_gradient, x):
+    """cost_and_gradient, after its gradient at x is checked against central differences
+    (a wrong gradient would stop the minimiser short of the minimum)."""
+    _, grad = cost_and_gradient(x)
+    step = 1e-6 * np.maximum(1.0, np.abs(x))
+    numeric = np.array([(cost_and_gradient(x + dx)[0] - cost_and_gradient(x - dx)[0])
+                        / (2 * dx[k]) for k, dx in enumerate(np.diag(step))])
+    assert np.allclose(grad, numeric, rtol=1e-5, atol=1e-6 * np.abs(numeric).max())
+    return cost_and_gradient
+
+
 def _slow_reference(cell, fill_height, r_start, h_start, n):
-    """The same discretised Eq. 1 minimised by L-BFGS-B with a numerical gradient."""
+    """The same discretised Eq. 1 minimised by L-BFGS-B from several starts (its gradient
+    written out, and checked against differences)."""
     h = np.linspace(h_start, fill_height, n + 1)
+    g = fill_height - 0.5 * (h[:-1] + h[1:])
+    dh = h[1] - h[0]
 
     def cost(free):
         r = np.concatenate(([r_start], free))
         d = np.diff(r)
         m = 0.5 * (r[:-1] + r[1:])
-        g = fill_height - 0.5 * (h[:-1] + h[1:])
-        return np.sum(m * m * g * np.hypot(d, h[1] - h[0]))
+        length = np.hypot(d, dh)
+        # each segment's m^2 g L, differentiated in its two ends
+        along, across = m * g * length, m * m * g * d / length
+        grad = np.zeros(n + 1)
+        grad[:-1] += along - across
+        grad[1:] += along + across
+        return np.sum(m * m * g * length), grad[1:]
 
     best = None
     for r_end in np.linspace(cell.r_inner, cell.r_outer, 6):
-        res = minimize(cost, np.linspace(r_start, r_end, n + 1)[1:], method="L-BFGS-B",
+        start = np.linspace(r_start, r_end, n + 1)[1:]
+        res = minimize(_checked(cost, start), start, jac=True, method="L-BFGS-B",
                        bounds=[(cell.r_inner, cell.r_outer)] * n,
                        options={"maxiter": 50000, "ftol": 1e-15, "gtol": 1e-9})
         if best is None or res.fun < best.fun:
@@ -94,12 +114,29 @@ CLASSIC = Cell(0.0, 99.0, r_split=70.0)
 
 
 def _exact_segments(a, b, c, d, fill_height):
-    """Eq. 1 along straight segments from (a = r, c = h) to (b, d), integrated exactly."""
+    """Eq. 1 along straight segments from (a = r, c = h) to (b, d), integrated exactly; and
+    its derivatives in a, b, c and d, segment by segment."""
     dr, dh = b - a, d - c
     g0 = fill_height - c
-    integral = g0 * (a * a + a * dr + dr * dr / 3) - dh * (a * a / 2 + 2 * a * dr / 3
-                                                          + dr * dr / 4)
-    return np.sum(integral * np.hypot(dr, dh))
+    p, q = a * a + a * dr + dr * dr / 3, a * a / 2 + 2 * a * dr / 3 + dr * dr / 4
+    integral = g0 * p - dh * q
+    length = np.hypot(dr, dh)
+    # the integral's partial derivatives in a (dr held), dr, g0 and dh
+    i_a = g0 * (2 * a + dr) - dh * (a + 2 * dr / 3)
+    i_dr = g0 * (a + 2 * dr / 3) - dh * (2 * a / 3 + dr / 2)
+    d_dr = i_dr * length + integral * dr / length
+    d_dh = -q * length + integral * dh / length
+    return (np.sum(integral * length),
+            (i_a * length - d_dr, d_dr, -p * length - d_dh, d_dh))
+
+
+def _on_ends(n, first, second):
+    """The derivatives in the free ends of n segments (the first start is fixed), from those
+    in each segment's start and end."""
+    grad = np.zeros(n + 1)
+    grad[:-1] += first
+    grad[1:] += second
+    return grad[1:]
 
 
 def _direct_classic(cell, fill_height, n=60):
@@ -111,20 +148,24 @@ def _direct_classic(cell, fill_height, n=60):
 
     def surface(free):
         r = np.concatenate(([rs], free))
-        return _exact_segments(r[:-1], r[1:], heights[:-1], heights[1:], h_)
+        cost, (d_a, d_b, _, _) = _exact_segments(r[:-1], r[1:], heights[:-1], heights[1:], h_)
+        return cost, _on_ends(n, d_a, d_b)
 
     radii = np.linspace(rs, 0.0, n + 1)
 
     def dome(free):
         h = np.concatenate(([0.0], free))
-        return _exact_segments(radii[:-1], radii[1:], h[:-1], h[1:], h_)
+        cost, (_, _, d_c, d_d) = _exact_segments(radii[:-1], radii[1:], h[:-1], h[1:], h_)
+        return cost, _on_ends(n, d_c, d_d)
 
-    options = {"maxiter": 50000, "ftol": 1e-15, "gtol": 1e-9}
-    best_surface = min((minimize(surface, np.linspace(rs, r_end, n + 1)[1:], method="L-BFGS-B",
-                                 bounds=[(0.0, cell.r_outer)] * n, options=options)
+    def minimum(cost, start, bounds):
+        return minimize(_checked(cost, start), start, jac=True, method="L-BFGS-B",
+                        bounds=[bounds] * n,
+                        options={"maxiter": 50000, "ftol": 1e-15, "gtol": 1e-9})
+
+    best_surface = min((minimum(surface, np.linspace(rs, r_end, n + 1)[1:], (0.0, cell.r_outer))
                         for r_end in np.linspace(0.3, 0.9, 4) * rs), key=lambda res: res.fun)
-    domes = [minimize(dome, top * (1 - radii[1:] / rs), method="L-BFGS-B",
-                      bounds=[(0.0, h_)] * n, options=options)
+    domes = [minimum(dome, top * (1 - radii[1:] / rs), (0.0, h_))
              for top in np.linspace(0.2, 0.8, 4) * h_]
     domes = [res for res in domes if res.x.max() < h_ * (1 - 1e-6)]
     best_dome = min(domes, key=lambda res: res.fun) if domes else None
