@@ -238,7 +238,9 @@ def test_a_sweep_resumed_in_another_cell_geometry_is_refused(tmp_path, change, n
     ("phase.fill_height_points=4000", "--force"),
 ])
 def test_bad_grids_are_refused(tmp_path, setting, message):
-    args = ["-o", tmp_path, "--set", setting, "-q"]
+    # run.cache=off: what the session's cache holds changes none of these refusals, and
+    # looking each of the 68 000 points up costs the estimate more CPU than the whole test
+    args = ["-o", tmp_path, "--set", setting, "-q", "--set", "run.cache=off"]
     if not setting.startswith("sweep."):
         args += ["--set", "sweep.mu_rel=[]"]
     result = phase(*args)
