@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pandas as pd
 import pytest
-from scenes import QUIET, render
+from scenes import QUIET, render_once
 
 import granflow
 from granflow import config
@@ -22,8 +22,8 @@ SETTINGS = ("camera.mm_per_px=0.4", "synth.frames=40", "piv.series_window=20")
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    return render(tmp_path_factory.mktemp("scene"), *SETTINGS)
+def scene(built_once):
+    return render_once(built_once, *SETTINGS)
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +37,10 @@ def result(scene, cfg):
 
 
 @pytest.fixture(scope="module")
-def stage_file(scene, cfg, tmp_path_factory):
-    return stage.run(cfg, [scene], tmp_path_factory.mktemp("piv"), QUIET)
+def stage_file(scene, cfg, built_once):
+    """The stage's piv.h5 of the scene, made once per session (the tests only read it)."""
+    return built_once("io-piv-stage", lambda out: stage.run(cfg, [scene], out, QUIET)) \
+        / "piv.h5"
 
 
 def assert_same(a: PivResult, b: PivResult) -> None:
