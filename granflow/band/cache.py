@@ -215,6 +215,13 @@ class ResultCache:
         return removed, size
 
 
+@functools.cache
+def _signature(compute: Callable) -> inspect.Signature:
+    """compute's signature, taken once (a phase-diagram estimate keys tens of thousands of
+    points: inspect.signature was a quarter of its time)."""
+    return inspect.signature(compute)
+
+
 def point_key(compute: Callable[..., PointResult], lattice: Lattice, *, seed: int,
               **settings) -> str:
     """The canonical text of what compute(lattice, seed=seed, **settings) depends on: every
@@ -224,7 +231,7 @@ def point_key(compute: Callable[..., PointResult], lattice: Lattice, *, seed: in
     name = compute.__name__
     if COMPUTE.get(name) is not compute:
         raise ValueError(f"{name} is not a band-model function the cache knows")
-    bound = inspect.signature(compute).bind(lattice, seed=seed, **settings)
+    bound = _signature(compute).bind(lattice, seed=seed, **settings)
     bound.apply_defaults()
     arguments = {k: _plain(v) for k, v in bound.arguments.items() if k not in UNKEYED}
     fields = {f.name: _plain(getattr(lattice, f.name)) for f in dataclasses.fields(lattice)}
