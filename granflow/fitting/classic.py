@@ -12,7 +12,8 @@ its R_c and W mean nothing.
 
 mu_rel, with fit.mu_rel, as for the paper's cell (granflow.fitting.mu_rel) against band-model
 tables of the same classic cell: its surface profile does depend on it (the bottom's
-roughness moves R_c; benchmarks/classic_mu_rel.py).
+roughness moves R_c; benchmarks/classic_mu_rel.py). A PIV profile is compared with the model
+as its rings read it (fit.radial_response), as in the paper's cell.
 
 A series in H gives the exponents of Fenistein and van Hecke's laws, 1 - R_c/R_s against
 H/R_s (theirs: 5/2) and W against H (theirs: 2/3), each with a free prefactor.
@@ -279,7 +280,8 @@ def fit_classic_items(items: Sequence[FitItem], cfg: Config, *,
         if table is not None:
             mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, it.d_bulk), table,
                             error_floor=cfg.zones.error_floor,
-                            grain_sampling=cfg.fit.grain_sampling)
+                            grain_sampling=cfg.fit.grain_sampling,
+                            response=p.response if cfg.fit.radial_response else None)
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%)%s", p.source, mu.value,
                      mu.ci_low, mu.ci_high, "" if mu.identifiable else f": {mu.message}")
         fits.append(ClassicProfileFit(it, res, mu, table))

@@ -53,9 +53,15 @@ class RadialResponse:
 
     def rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Each ring's extent of rows: its edges, less the guard the sampler keeps from a
-        wall (granflow.piv.polar), at least the ring's row farthest from the wall."""
+        wall (granflow.piv.polar), at least the ring's row farthest from the wall. Without an
+        inner cylinder the sampler keeps that guard from where its rings start,
+        AXIS_STOP_D beads off the axis, as if from a wall."""
+        # imported here: the piv package imports this module (its drive check)
+        from granflow.piv.geometry import first_ring_radius
+
         guard = (2 * self.prefilter + 0.5) * self.working_px
-        lo = np.maximum(self.r_lo, self.r_inner + guard)
+        # first_ring_radius reads a cell's r_inner and d_bulk, which the response carries
+        lo = np.maximum(self.r_lo, first_ring_radius(self) + guard)
         hi = np.minimum(self.r_hi, self.r_outer - guard)
         empty = hi <= lo
         mid = 0.5 * (self.r_lo + self.r_hi)
