@@ -192,3 +192,51 @@ def test_the_amplitude_is_the_share_of_bands_that_reach_the_surface(h):
     assert 0.05 < p.dome_fraction < 0.95  # a point where both are common
     assert abs(fit.amplitude - (1 - p.dome_fraction)) < Z * np.hypot(fit.amplitude_err,
                                                                        p.dome_fraction_err)
+
+
+def test_the_classic_fit_reads_a_piv_profile_through_its_rings(monkeypatch):
+    """A PIV profile (rings of 1 mm from 8 d off the axis, with the response piv.h5 gives)
+    of an analytic classic table's profile, read through the rings: with fit.radial_response
+    the classic fit compares the model as the rings read it and gives the truth back, as
+    fit_mu_rel does with that response; without, it compares the columns' values."""
+    from granflow import config
+    from granflow.fitting import classic
+    from granflow.fitting.mu_rel import DataNoise, ModelTable, fit_mu_rel
+    from granflow.fitting.profiles import Profile
+    from granflow.fitting.response import RadialResponse
+    from granflow.fitting.result import FitItem
+
+    rng = np.random.default_rng(13)
+    mus = np.round(np.linspace(0.3, 1.6, 14), 6)
+    cols = np.arange(1.0, R_OUTER, 2.0)
+    # the zone moves inwards and widens with mu_rel (an analytic stand-in for the model)
+    omega = erf_profile(cols[None, :], 80.0 - 6.0 * (mus[:, None] - 0.3),
+                        6.0 + 3.0 * (mus[:, None] - 0.3))
+    shape = (2, mus.size, cols.size)
+    table = ModelTable(45.0, mus, cols, 2.0, np.broadcast_to(omega, shape).copy(),
+                       np.full(shape, 1e-4), 20_000, 0,
+                       1e-4 * rng.standard_normal((2, mus.size, 100, cols.size)))
+    truth = 0.7
+    k = int(np.argmin(abs(mus - truth)))
+    assert mus[k] == truth
+    edges = np.arange(16.0, R_OUTER + 0.5, 1.0)
+    resp = RadialResponse(edges[:-1], edges[1:], 0.0, R_OUTER, 0.25, 1.0, 2.0)
+    ring_r = 0.5 * (edges[:-1] + edges[1:])
+    data = resp.matrix(cols) @ omega[k]
+    err = np.full(ring_r.size, 0.002)
+    item = FitItem(Profile(ring_r, data, err, "rings.h5", response=resp), 45.0, 0.15, 2.0,
+                   2.0)
+    monkeypatch.setattr(classic, "mu_rel_tables", lambda *a, **kw: {45.0: table})
+    kw = {"error_floor": 0.002, "grain_sampling": 0.08}
+    fits = {}
+    for on in (True, False):
+        cfg = config.load(None, ("cell.r_inner=0", f"cell.r_outer={R_OUTER:g}",
+                                 f"cell.r_split={R_SPLIT:g}", "cell.fill_height=45",
+                                 f"fit.radial_response={str(on).lower()}"))
+        (fits[on],) = classic.fit_classic_items([item], cfg).profiles
+        direct = fit_mu_rel(ring_r, data, DataNoise.of(item.profile, 2.0), table,
+                            response=resp if on else None, **kw)
+        assert fits[on].mu_rel.value == pytest.approx(direct.value, abs=1e-9)
+    with_r, without = fits[True].mu_rel, fits[False].mu_rel
+    assert with_r.ci_low <= truth <= with_r.ci_high
+    assert with_r.chi2_min < without.chi2_min
