@@ -49,9 +49,7 @@ def test_the_response_keeps_the_rows_the_sampler_keeps(r_inner, mm_per_px):
     spacing = float(np.diff(sampler.row_r).min())
     fine = np.linspace(0.0, R_OUTER, 21001)
     read = resp.read(fine, fine)  # omega = r: the ring reads its rows' mean radius
-    inside = slice(0, -2)  # the outer wall's beads stay inside it: read further in (below)
-    assert np.all(np.abs(read[inside] - rows[inside]) < 0.5 * spacing), (
-        np.abs(read - rows).max())
+    assert np.all(np.abs(read - rows) < 0.5 * spacing), np.abs(read - rows).max()
 
 
 def test_the_one_wall_response_is_what_it_describes_drawn_bead_by_bead():
