@@ -47,7 +47,7 @@ from importlib import metadata
 from pathlib import Path
 
 from granflow.cachedir import folder_of, warn_once
-from granflow.store import result_set
+from granflow.store import fsync, result_set
 
 log = logging.getLogger(__name__)
 
@@ -212,14 +212,14 @@ class StageCache:
                 copied = {n: _copy_checked(source / n, tmp / n) for n in files}
                 (tmp / MANIFEST).write_text(json.dumps(
                     {"key": key, "members": list(members), "files": copied}))
-                _fsync(tmp / MANIFEST)
+                fsync(tmp / MANIFEST)
                 os.chmod(tmp, 0o755)  # mkdtemp's 0700 would hide it from a shared cache's users
-                _fsync(tmp)
+                fsync(tmp, directory=True)
                 with contextlib.suppress(OSError):  # another writer put it there first
                     os.rename(tmp, entry)
             finally:
                 shutil.rmtree(tmp, ignore_errors=True)
-            _fsync(entry.parent)
+            fsync(entry.parent, directory=True)
         except OSError as exc:
             warn_once(log, str(self.folder), f"cache: cannot write into {self.folder} "
                       f"({exc.strerror or exc}); stage results are not kept (run.cache)")
@@ -271,11 +271,3 @@ def _copy_checked(source: Path, target: Path) -> tuple[int, str]:
         dst.flush()
         os.fsync(dst.fileno())
     return size, h.hexdigest()
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if path.is_dir() else 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -84,7 +84,8 @@ def temporary_name(final: Path) -> Path:
     return final.with_name(f".{final.stem}.{_HOST}-{os.getpid()}.tmp{final.suffix}")
 
 
-def _fsync(path: Path, directory: bool = False) -> None:
+def fsync(path: Path, directory: bool = False) -> None:
+    """Flush a file, or a folder's entries (directory=True), to the disk."""
     fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
     try:
         os.fsync(fd)
@@ -112,9 +113,9 @@ def atomic_path(final: Path, clean: bool = True) -> Iterator[Path]:
         if final.exists():
             log.warning("replacing the earlier %s", final)
         if tmp.is_file():
-            _fsync(tmp)
+            fsync(tmp)
         os.replace(tmp, final)
-        _fsync(final.parent, directory=True)
+        fsync(final.parent, directory=True)
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -222,7 +223,7 @@ class ResultSet:
 
     def commit(self) -> None:
         for tmp in self.pending.values():
-            _fsync(tmp)
+            fsync(tmp)
         names = list(dict.fromkeys([*self.pending, *self.members]))
         earlier = [n for n in names if (self.dir / n).exists()]
         replaced = [n for n in earlier if n in self.pending]
@@ -237,13 +238,13 @@ class ResultSet:
             for name, tmp in self.pending.items():
                 os.replace(tmp, self.dir / name)
                 placed.append(name)
-            _fsync(self.dir, directory=True)
+            fsync(self.dir, directory=True)
         except OSError as exc:
             for name in placed:  # back where they were written, for discard() to remove them
                 os.replace(self.dir / name, self.pending[name])
             for name in moved:
                 os.replace(journal.aside(name), self.dir / name)
-            _fsync(self.dir, directory=True)
+            fsync(self.dir, directory=True)
             journal.remove()
             self.discard()
             raise InputError(f"the results could not be put in place in {self.dir} "
@@ -319,13 +320,13 @@ class _Journal:
         tmp = temporary_name(self.path)
         tmp.write_text(json.dumps({"state": state, "names": self.names,
                                    "earlier": self.earlier, "new": self.new}))
-        _fsync(tmp)
+        fsync(tmp)
         os.replace(tmp, self.path)
-        _fsync(self.dir, directory=True)
+        fsync(self.dir, directory=True)
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)
-        _fsync(self.dir, directory=True)
+        fsync(self.dir, directory=True)
 
     @classmethod
     def recover(cls, path: Path, host: str, pid: int) -> None:

@@ -40,6 +40,7 @@ from granflow.band import MODEL_VERSION
 from granflow.band.lattice import Lattice
 from granflow.band.model import PointResult, simulate_point, simulate_to_precision
 from granflow.cachedir import OFF, folder_of, warn_once
+from granflow.store import fsync
 
 log = logging.getLogger(__name__)
 
@@ -169,7 +170,7 @@ class ResultCache:
             finally:
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(tmp)
-            _fsync_folder(path.parent)
+            fsync(path.parent, directory=True)
         except OSError as exc:
             warn_once(log, str(self.folder), f"cache: cannot write into {self.folder} "
                        f"({exc.strerror or exc}); band-model results are computed without "
@@ -274,11 +275,3 @@ def _seeded(run: tuple[Lattice, int], on_progress: Callable[[int], None] | None 
             ) -> PointResult:
     lattice, seed = run
     return cache.run(compute, lattice, seed=seed, on_progress=on_progress, **settings)
-
-
-def _fsync_folder(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
