@@ -11,9 +11,37 @@ import argparse
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
+REPO = Path(__file__).resolve().parents[1]
 # the last commit before the padded-lattice band kernel and the block-mean PIV frame: what
 # bench_band and bench_piv measure their speed-ups against, in the same run
 BASELINE_COMMIT = "7720709"
+
+
+def write_truth_csv(path: Path, point, omega: float) -> Path:
+    """A band-model point's profile as the table synth.profile reads (r_mm, omega,
+    omega_err at drive `omega`): synth draws it and records its error as the flow's own."""
+    import numpy as np
+
+    np.savetxt(path, np.column_stack([point.lattice.r, omega * point.omega_norm,
+                                      omega * point.omega_norm_err]),
+               delimiter=",", header="r_mm,omega,omega_err", comments="")
+    return path
+
+
+def series_recording(truth_csv: Path, fill_height: float, mu_rel: float, seed: int,
+                     frames_dir: Path, piv_dir: Path) -> Path:
+    """The profile of truth_csv drawn by granflow synth as make all's series draws its
+    recordings (configs/series-scene.toml) into frames_dir, and measured by granflow piv
+    (default settings) into piv_dir: its piv.h5."""
+    import granflow
+    from granflow import config
+
+    cfg = config.load(str(REPO / "configs/series-scene.toml"),
+                      (f"synth.profile='{truth_csv}'", f"cell.fill_height={fill_height}",
+                       f"model.mu_rel={mu_rel}", f"synth.seed={seed}"))
+    frames = granflow.synth(frames_dir, cfg, progress=False)
+    granflow.measure(frames, piv_dir, config.load(), progress=False)
+    return Path(piv_dir) / "piv.h5"
 
 
 def options(doc: str) -> argparse.Namespace:

@@ -34,8 +34,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_common import RESULTS as OUT  # noqa: E402
+from bench_common import series_recording, write_truth_csv  # noqa: E402
 
-import granflow  # noqa: E402
 from granflow import config  # noqa: E402
 from granflow.band import Lattice, simulate_point  # noqa: E402
 from granflow.band.cache import ResultCache  # noqa: E402
@@ -65,17 +65,9 @@ def make_table(h, slips, seed):
 def rendered(mu, h, seed, tmp: Path):
     """A band-model profile of 100 000 slips, drawn by synth and measured by piv."""
     truth = band_runs([(Lattice(57.0, 99.0, h, 2.0, float(mu), 16), seed)], 100_000)[0]
-    csv = tmp / f"truth_{seed}.csv"
-    # a realisation as a table: synth draws it, and records its error as the flow's own
-    np.savetxt(csv, np.column_stack([truth.lattice.r, 0.15 * truth.omega_norm,
-                                     0.15 * truth.omega_norm_err]),
-               delimiter=",", header="r_mm,omega,omega_err", comments="")
-    cfg = config.load("configs/series-scene.toml",
-                      (f"synth.profile='{csv}'", f"cell.fill_height={h}",
-                       f"model.mu_rel={mu}", f"synth.seed={seed}"))
-    frames = granflow.synth(tmp / f"s{seed}", cfg, progress=False)
-    granflow.measure(frames, tmp / f"p{seed}", config.load(), progress=False)
-    return read_profile(tmp / f"p{seed}" / "piv.h5", 0.15)
+    csv = write_truth_csv(tmp / f"truth_{seed}.csv", truth, 0.15)
+    return read_profile(series_recording(csv, h, mu, seed, tmp / f"s{seed}",
+                                         tmp / f"p{seed}"), 0.15)
 
 
 def simulate(heights, tables_per_h, per_table, rendered_per_table, cheap):

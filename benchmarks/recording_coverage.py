@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from bench_common import RESULTS
+from bench_common import RESULTS, series_recording, write_truth_csv
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
@@ -98,16 +98,9 @@ def record(case: dict, work: Path) -> Path:
         return d
     d.mkdir(parents=True, exist_ok=True)
     p = truth_profile(case)
-    csv = d / "truth.csv"
-    np.savetxt(csv, np.column_stack([p.lattice.r, OMEGA * p.omega_norm,
-                                     OMEGA * p.omega_norm_err]),
-               delimiter=",", header="r_mm,omega,omega_err", comments="")
+    csv = write_truth_csv(d / "truth.csv", p, OMEGA)
     if case["family"] == "synth":
-        cfg = config.load(str(REPO / "configs/series-scene.toml"),
-                          (f"synth.profile='{csv}'", f"cell.fill_height={case['H']}",
-                           f"model.mu_rel={case['mu_rel']}", f"synth.seed={case['seed']}"))
-        frames = granflow.synth(d / "synth", cfg, progress=False)
-        granflow.measure(frames, d, config.load(), progress=False)
+        series_recording(csv, case["H"], case["mu_rel"], case["seed"], d / "synth", d)
         shutil.rmtree(d / "synth")  # 35 MB a recording; piv.h5 keeps what the fit needs
         return d
     # the camera renderer's table profile: the columns, held constant to the walls as
