@@ -39,12 +39,15 @@ import numpy as np
 from granflow.errors import InputError
 
 log = logging.getLogger(__name__)
+SQRT2 = math.sqrt(2)
 
 
+# the least error of the axis (px, AxisFit.surface_axis): the edges the light does not move
+# (bright faces, rims, thin lines) put it 0.07-0.16 px off on the camera scenes
+AXIS_SYSTEMATIC_PX = 0.15
 # where the grains' half-level crossing sits from a wall, and how well it is known, in bead
 # diameters (from touching the wall to twice the offset: how a wall looks moves it); a
 # strongest edge that is not the grains' is known to half a bead
-AXIS_SYSTEMATIC_PX = 0.05
 GRAIN_EDGE_OFFSET_D = 0.1
 GRAIN_EDGE_SYSTEMATIC_D = 0.1
 # the least difference between the grains' offsets at two walls whose transitions look
@@ -67,6 +70,9 @@ EDGE_ARC_DEG = 5.0
 # above) the least-squares factor is 0.663, 0.16 px rms left; granflow's scenes, evenly
 # lit (their truth 0), read 0.06 px (docs/piv.md)
 LIT_SHIFT_D = 0.66
+# how well the shift is known where an edge is taken back by it (AxisFit.surface_axis): the
+# 0.16 px rms left by the fit above over shifts of 0.3-0.7 px
+LIT_SHIFT_REL = 0.3
 LIT_FRAMES = 4
 LIT_BLUR_D = 0.15
 # the grains' texture along circles (texture_edge_px): each frame less its blur along the
@@ -87,6 +93,16 @@ FIRST_EXTREME = 0.3
 
 
 @dataclass
+class Edge:
+    """One edge of a wall as a circle: its centre (px), the centre's standard error from
+    the points' scatter, and whether its bright side is the annulus's (see find_axis)."""
+    kind: str  # "inner" / "outer", "strongest" / "grains'"
+    center_px: tuple[float, float]
+    err_px: float
+    lit_side: bool
+
+
+@dataclass
 class AxisFit:
     center_px: tuple[float, float]
     r_inner_px: float
@@ -95,11 +111,62 @@ class AxisFit:
     r_inner_err_px: float = math.nan  # standard errors of the radii
     r_outer_err_px: float = math.nan
     grain_edges: tuple[bool, bool] = (False, False)  # each radius is the grains' crossing
-    center_err_px: float = math.nan  # standard error of the axis (either coordinate)
     axis_ratio: float = math.nan  # the walls as ellipses: minor / major axis
     major_angle_deg: float = math.nan  # direction of the major axis, image x towards y
     tilt: bool = False  # every edge of the walls is the same ellipse, beyond its errors
     edge_profiles: tuple = ()  # each wall's transition (see _edge_profile)
+    edges: tuple = ()  # each edge's circle as Edge
+
+    def surface_axis(self, lit: tuple[float, float]) -> tuple[tuple[float, float], float]:
+        """The axis of the grains' surface and its standard error (px, either coordinate),
+        from the walls' edges and the grains' look's shift `lit` (lit_shift_px).
+
+        A strongest edge whose bright side is the annulus's is made by lit beads (the
+        glued beads' tops against a darker wall: their lit sides are what is bright there),
+        so the light moves it with the grains' look: it is taken back by `lit`, known to
+        LIT_SHIFT_REL of it. One whose bright side is the wall's (a face, a top, a rim) is
+        where the paint is, whatever the light. A wall's grains' edge, lit beads against
+        either, is taken as the light moved it or not, whichever agrees with its strongest
+        edge: their distance is the wall's systematic error (a wall whose edges disagree, a
+        textured top, a shadow, counts for less). The walls are averaged with weights from
+        their errors, widened by their disagreement beyond them (the Birge ratio), and
+        AXIS_SYSTEMATIC_PX at least."""
+        shift = np.array(lit if all(map(math.isfinite, lit)) else (0.0, 0.0))
+        lit_err = LIT_SHIFT_REL * float(np.hypot(*shift))
+        centres, errors, edges = [], [], []
+        for wall in ("inner", "outer"):
+            strongest = [e for e in self.edges if e.kind == f"{wall} strongest"]
+            grains = [e for e in self.edges if e.kind == f"{wall} grains'"]
+            if strongest:
+                edge = strongest[0]
+                centre = np.array(edge.center_px) - (shift if edge.lit_side else 0.0)
+                err = math.hypot(edge.err_px, lit_err if edge.lit_side else 0.0)
+                edges.append(centre)
+                if grains:
+                    raw = np.array(grains[0].center_px)
+                    near = min((raw, raw - shift), key=lambda c: np.hypot(*(c - centre)))
+                    edges.append(near)
+                    err = math.hypot(err, grains[0].err_px, np.hypot(*(near - centre)) / SQRT2)
+            elif grains:
+                edge = grains[0]
+                centre = np.array(edge.center_px) - (shift if edge.lit_side else 0.0)
+                err = math.hypot(edge.err_px, lit_err)
+                edges.append(centre)
+            else:
+                continue
+            centres.append(centre)
+            errors.append(err)
+        c, w = np.array(centres), 1 / np.square(errors)
+        mean = (w[:, None] * c).sum(axis=0) / w.sum()
+        err = 1 / math.sqrt(w.sum())
+        if len(centres) > 1:
+            birge = np.sum(w[:, None] * np.square(c - mean)) / (2 * (len(centres) - 1))
+            err *= math.sqrt(max(1.0, float(birge)))
+        # every edge taken as it is: how far apart they put the axis (shadows and a camera's
+        # perspective move both edges of a wall, which agree then, but not the other wall's)
+        apart = math.sqrt(np.mean(np.square(np.array(edges) - mean)))
+        err = max(err, apart)
+        return (float(mean[0]), float(mean[1])), max(float(err), AXIS_SYSTEMATIC_PX)
 
     def walls_unlike(self, d_px: float) -> float:
         """How differently the two walls' transitions look, in bead diameters: the area
@@ -366,9 +433,10 @@ def _edge_points(img: np.ndarray, cx: float, cy: float, r_expect: float):
     coherent = np.abs(summed / np.maximum(count, 1)[:, None])
     own = np.abs(signed)
     reach = 8  # samples (2 px): the ray's own edge is sought this near the coherent one
-    xs, ys = [], []
+    xs, ys, sign = [], [], 0.0
     for i in np.flatnonzero(ok):
         j0 = int(np.argmax(coherent[i, 1:-1])) + 1
+        sign += summed[i, j0]
         lo, hi = max(1, j0 - reach), min(radii.size - 1, j0 + reach + 1)
         j = lo + int(np.argmax(own[i, lo:hi]))
         g0, g1, g2 = own[i, j - 1:j + 2]
@@ -377,7 +445,7 @@ def _edge_points(img: np.ndarray, cx: float, cy: float, r_expect: float):
         r = radii[j] + 0.25 * frac
         xs.append(cx + r * math.cos(theta[i]))
         ys.append(cy - r * math.sin(theta[i]))
-    return np.array(xs), np.array(ys)
+    return np.array(xs), np.array(ys), int(np.sign(sign))
 
 
 def _robust_circle(x, y):
@@ -434,15 +502,17 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
         smooth = _smoothed(mean)
     fits: dict[str, tuple] = {}
     for _ in range(2):  # a second pass from the refined centre
-        fits = {}
+        fits, signs = {}, {}
         for wall, r_expect in (("inner", r_inner_px), ("outer", r_outer_px)):
             if r_expect <= 0:  # no inner cylinder: the outer wall is the only one
                 continue
-            fit = _robust_circle(*_edge_points(smooth, cx, cy, r_expect))
+            *points, outward = _edge_points(smooth, cx, cy, r_expect)
+            fit = _robust_circle(*points)
             # a wall is a sharp circle: edges scattered over the search band are not one
             if (fit is not None and abs(fit[2] - r_expect) < 0.12 * r_expect
                     and fit[3] < max(2.0, 0.015 * r_expect)):
                 fits[wall] = fit
+                signs[wall] = outward
         if not fits:
             where = (f"radii ({r_inner_px:.0f} and {r_outer_px:.0f} px)" if r_inner_px > 0
                      else f"radius ({r_outer_px:.0f} px)")
@@ -458,19 +528,41 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
     (r_in, in_ok, in_pts, in_profile), (r_out, out_ok, out_pts, out_profile) = _grain_edges(
         smooth, (cx, cy), inner[2], outer[2], r_inner_px, r_outer_px)
     ratio, angle, tilt = _ellipse([in_pts, out_pts])
-    # a circle's centre from n points of scatter rms: rms * sqrt(2 / n) in each coordinate;
-    # beyond that, how far apart the centres of the walls' edges lie (each wall's strongest
-    # edge and grains' edge: the walls' tops seen from a camera off the axis, their
-    # perspective, shadows shift them apart), and 0.05 px at least
-    centres = [f[:2] for f in fits.values()] + [
-        _fit_circle(*pts.T)[:2] for pts in (in_pts, out_pts) if pts.shape[0] >= 30]
-    apart = float(np.sqrt(np.mean(np.square(np.array(centres) - (cx, cy)))))
-    centre_err = math.hypot(
-        1 / math.sqrt(sum(f[4] / (2 * max(f[3], 0.05) ** 2) for f in fits.values())),
-        max(AXIS_SYSTEMATIC_PX, apart))
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
-                   inner[5], outer[5], (in_ok, out_ok), centre_err, ratio, angle, tilt,
-                   (in_profile, out_profile))
+                   inner[5], outer[5], (in_ok, out_ok), ratio, angle, tilt,
+                   (in_profile, out_profile),
+                   _edges(smooth, (cx, cy), fits, signs, ((r_in, in_pts), (r_out, out_pts))))
+
+
+def _edges(smooth: np.ndarray, centre: tuple[float, float], fits: dict, signs: dict,
+           crossings) -> tuple[Edge, ...]:
+    """The walls' edges as circles (Edge), each told by which side is bright: the
+    strongest edges by the sign of their coherent radial gradient, the grains' crossings by
+    the mean frame's level either side of them."""
+    edges = []
+    for wall, side in (("inner", 1), ("outer", -1)):  # side: from the wall to the annulus
+        if wall in fits:
+            x, y, _, rms, n, _ = fits[wall]
+            edges.append(Edge(f"{wall} strongest", (float(x), float(y)),
+                              max(rms, 0.05) * math.sqrt(2 / n), signs[wall] == side))
+    for (r, pts), (wall, side) in zip(crossings, (("inner", 1), ("outer", -1)), strict=True):
+        if pts.shape[0] < 30 or not math.isfinite(r):
+            continue
+        fit = _robust_circle(pts[:, 0], pts[:, 1])
+        if fit is None:
+            continue
+        x, y, _, rms, n, _ = fit
+        step = max(2.0, 0.015 * r)
+        theta = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+        mx, my = _ray_maps(centre[0], centre[1], np.array([r - step, r + step]), theta)
+        import cv2
+
+        level = cv2.remap(smooth, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=np.nan)
+        below, above = np.nanmean(level, axis=0)
+        edges.append(Edge(f"{wall} grains'", (float(x), float(y)),
+                          max(rms, 0.05) * math.sqrt(2 / n), bool((above - below) * side > 0)))
+    return tuple(edges)
 
 
 def _smoothed(mean: np.ndarray) -> np.ndarray:

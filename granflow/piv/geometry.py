@@ -43,6 +43,11 @@ GIVEN_SCALE_GROSS = 0.10
 # the axis found from the walls is refused where it is known worse than this (mm; an axis
 # 0.4 / 1 mm off costs 0.0031 / 0.0093 Omega rms on the default scene)
 AXIS_ERR_MAX_MM = 0.25
+# a given axis is refused only where the walls put theirs further off than all of these (px,
+# share of R_o, and the walls' stated errors; measured over both families, docs/piv.md)
+GIVEN_AXIS_GROSS_PX = 5.0
+GIVEN_AXIS_GROSS_R = 0.02
+GIVEN_AXIS_GROSS_ERR = 5.0
 # without an inner cylinder the rings start this many bead diameters from the axis: closer,
 # the grains cross a small fraction of a pixel per frame, and rings of the rigidly turning
 # disc read low by 0.002-0.006 Omega at 3-7 d (1-2.4 of their errors, granflow's scenes at
@@ -217,40 +222,44 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
                                 inward=False)
     mm, how, stretch, measured, err = _decide_scale(claimed, claimant, walls, stretch, c,
                                                     r_texture)
-    axis, axis_method = walls.center_px, "auto"
+    # the grains' look, lit from one side, moves the edges lit beads make (AxisFit.
+    # surface_axis takes them back); what is left of it is in the axis's stated error
+    lit = lit_shift_px(first, walls.center_px, c.r_inner / mm, c.r_outer / mm, c.d_bulk / mm)
+    surface, surface_err = walls.surface_axis(lit)
+    if all(map(math.isfinite, lit)) and math.hypot(*lit) > surface_err:
+        log.info("piv: the grains look lit from one side: the edges they and the glued beads "
+                 "make are taken back by (%+.2f, %+.2f) px", *lit)
+    axis, axis_method = surface, "auto"
     if given is not None:
         axis_method = "config" if "camera.center_px" in cfg.explicit else "file"
         moved = math.hypot(axis[0] - given[0], axis[1] - given[1])
+        who = ("camera.center_px" if axis_method == "config"
+               else f"the recording's center_px ({info.description})")
         if not cfg.piv.refine_center:
             axis = given
-        elif moved > max(5.0, 0.02 * c.r_outer / mm):
-            who = ("camera.center_px" if axis_method == "config"
-                   else f"the recording's center_px ({info.description})")
+        elif moved > max(GIVEN_AXIS_GROSS_PX, GIVEN_AXIS_GROSS_R * c.r_outer / mm,
+                         GIVEN_AXIS_GROSS_ERR * surface_err):
             raise InputError(f"{who} = ({given[0]:.2f}, {given[1]:.2f}) px is {moved:.1f} px "
                              f"from the axis the walls put at ({axis[0]:.2f}, {axis[1]:.2f}) "
-                             'px; set camera.center_px = "auto" to take the walls\' axis, or '
-                             "piv.refine_center = false to use the given one as it is")
+                             f"+- {surface_err:.2f} px; set camera.center_px = \"auto\" to "
+                             "take the walls' axis, or piv.refine_center = false to use the "
+                             "given one as it is")
         else:
             axis_method += "+walls"
-    # the grains' look, lit from one side, moves the walls' edges and the texture the PIV
-    # follows alike: an error of the axis against the surface's, not of the profile (0.6 px
-    # either way changed a camera scene's profile by 0.0003 Omega rms), so in the stated
-    # error and not in the refusal below
-    lit = lit_shift_px(first, walls.center_px, c.r_inner / mm, c.r_outer / mm, c.d_bulk / mm)
-    lit_px = math.hypot(*lit) if all(map(math.isfinite, lit)) else 0.0
-    if lit_px > walls.center_err_px:
-        log.info("piv: the grains look lit from one side: the axis they show is about "
-                 "(%+.2f, %+.2f) px off the surface's", *lit)
-    if given is None and walls.center_err_px * mm > AXIS_ERR_MAX_MM:
+            if moved > 3 * surface_err:
+                log.warning("piv: %s = (%.2f, %.2f) px is %.2f px from the walls' axis (%.2f, "
+                            "%.2f) +- %.2f px; the walls' is used (piv.refine_center = false "
+                            "keeps the given one)", who, *given, moved, *axis, surface_err)
+    if given is None and surface_err * mm > AXIS_ERR_MAX_MM:
         raise InputError(f"the walls put the axis at ({axis[0]:.2f}, {axis[1]:.2f}) px only "
-                         f"to +- {walls.center_err_px:.2f} px ({walls.center_err_px * mm:.2f}"
-                         f" mm, more than {AXIS_ERR_MAX_MM:g}); set camera.center_px")
-    if axis is walls.center_px:
-        log.info("piv: axis (%.2f, %.2f) +- %.2f px from the walls%s", *axis,
-                 walls.center_err_px, "" if given is None else
+                         f"to +- {surface_err:.2f} px ({surface_err * mm:.2f} mm, more than "
+                         f"{AXIS_ERR_MAX_MM:g}); set camera.center_px")
+    if axis is surface:
+        log.info("piv: axis (%.2f, %.2f) +- %.2f px from the walls%s", *axis, surface_err,
+                 "" if given is None else
                  f", {math.hypot(axis[0] - given[0], axis[1] - given[1]):.2f} px from the "
                  "given one")
     return Calibration(axis, mm, axis_method, scale_method=how, mm_per_px_walls=measured,
                        mm_per_px_walls_err=err,
-                       center_px_err=math.hypot(walls.center_err_px, lit_px),
+                       center_px_err=surface_err,
                        stretch=None if stretch is None else tuple(map(tuple, stretch)))
