@@ -21,7 +21,7 @@ from granflow.cli import main
 from granflow.errors import InputError
 from granflow.frames.readers import open_frames
 from granflow.piv.calibration import lit_shift_px, texture_edge_px, witnessed_scale
-from granflow.piv.geometry import calibrate
+from granflow.piv.geometry import AXIS_ERR_MAX_MM, calibrate
 from granflow.synthetic.truth import ring_truth
 
 MM = 0.25
@@ -124,6 +124,40 @@ def test_auto_geometry_within_its_bound(scene, tmp_path):
                            np.append(p["r_lo"][()], p["r_hi"][()][-1]))
         err = (p["omega"][()] - truth) / OMEGA
     assert np.sqrt(np.nanmean(err**2)) <= 0.002
+
+
+@pytest.mark.parametrize("variant, seed", [("beads_dark_walls", 1), ("beads_bright_walls", 2),
+                                           ("beads_pincushion", 1)])
+def test_camera_scenes_auto_axis_holds_the_truth_within_its_stated_error(variant, seed,
+                                                                          tmp_path):
+    """The glued beads' tops against a dark wall, lit like the grains, are taken back by
+    the light's shift; a bright wall's edges, paint, are not: the axis within 3 of its
+    stated errors of the truth in each coordinate, and known well enough not to be refused
+    (the walls' axis was 0.66 px off dark walls at a stated 0.6, refused)."""
+    scene = camera_render(variant, seed, tmp_path / "scene", frames=16)
+    truth = json.loads((scene / "truth.json").read_text())
+    cal = calibration(scene / "frames.h5", *camera_settings(truth),
+                      f"camera.mm_per_px={truth['mm_per_px']:.8g}", 'camera.center_px="auto"')
+    off = np.subtract(cal.center_px, truth["center_px"])
+    assert np.all(np.abs(off) <= 3 * cal.center_px_err), (off, cal.center_px_err)
+    assert cal.center_px_err * cal.mm_per_px <= AXIS_ERR_MAX_MM
+
+
+def test_a_correct_given_axis_kept_and_a_grossly_wrong_one_refused_naming_the_key(scene,
+                                                                               tmp_path):
+    path, _, centre = scene
+    cal = calibration(path, f"camera.mm_per_px={MM}",
+                      f"camera.center_px=[{centre[0]:.4f}, {centre[1]:.4f}]")
+    assert cal.method == "config+walls"
+    assert np.all(np.abs(np.subtract(cal.center_px, centre)) <= 3 * cal.center_px_err)
+    wrong = f"[{centre[0] + 12:.2f}, {centre[1] - 5:.2f}]"  # 13 px, 3.3 mm off
+    result = CliRunner().invoke(main, ["piv", str(path), "-o", str(tmp_path), "-q", "--set",
+                                       f"camera.mm_per_px={MM}", "--set",
+                                       f"camera.center_px={wrong}"])
+    lines = result.output.strip().splitlines()
+    assert result.exit_code == 2 and len(lines) == 1, result.output
+    assert "camera.center_px" in lines[0] and "from the axis the walls put" in lines[0]
+    assert not (tmp_path / "piv.h5").exists()
 
 
 @pytest.mark.slow

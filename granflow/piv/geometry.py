@@ -237,6 +237,11 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
                else f"the recording's center_px ({info.description})")
         if not cfg.piv.refine_center:
             axis = given
+        elif surface_err * mm > AXIS_ERR_MAX_MM and moved <= GIVEN_AXIS_GROSS_ERR * surface_err:
+            # walls that would have an auto axis refused refine nothing they agree with
+            log.info("piv: the walls put the axis only to +- %.2f px, %.2f px from the given "
+                     "one: the given axis is used as it is", surface_err, moved)
+            axis = given
         elif moved > max(GIVEN_AXIS_GROSS_PX, GIVEN_AXIS_GROSS_R * c.r_outer / mm,
                          GIVEN_AXIS_GROSS_ERR * surface_err):
             raise InputError(f"{who} = ({given[0]:.2f}, {given[1]:.2f}) px is {moved:.1f} px "
