@@ -9,7 +9,8 @@ reported or rectified. Writes calibration_corpus.{json,png} into benchmarks/resu
 --out) and prints a summary; --quick: 2 seeds, 30 frames. With the environment variable
 CORPUS_FROM=calibration_corpus.json the runs recorded there are summarised and charted
 again, without measuring. With CORPUS_CALIBRATION=1 only the calibration is measured
-(granflow.piv.geometry.calibrate in process, axis "auto", scale "auto" and given), on both
+(granflow.piv.geometry.calibrate in process, axis "auto" with the scale "auto" and given,
+and both given: a correct axis must not be refused), on both
 families: the camera scenes and granflow's own scene with tests/scenes.py's departures
 (vignetting, a bright rim, shadows, tilted views); written to calibration_only.{json,png}
 (the pulls of scale and axis per variant, the refusals by key), a minute a scene where the
@@ -249,9 +250,11 @@ def print_summary(s: dict) -> None:
               f"<=0.002: {e['within_0.002']}, <=0.005: {e['within_0.005']}; pull rms: {pulls}")
 
 
-def calibrate_only(path: Path, cell: dict, mm_per_px, truth_centre, truth_mm: float) -> dict:
-    """calibrate() on one recording, the axis "auto": the refusal, or the pulls of the walls'
-    scale and of the axis against the truth, and whether a tilt was found."""
+def calibrate_only(path: Path, cell: dict, mm_per_px, truth_centre, truth_mm: float,
+                   axis: str = '"auto"') -> dict:
+    """calibrate() on one recording, the axis "auto" (or `axis`, as camera.center_px): the
+    refusal, or the pulls of the walls' scale and of the axis against the truth, and
+    whether a tilt was found."""
     import io
     import logging
 
@@ -264,7 +267,7 @@ def calibrate_only(path: Path, cell: dict, mm_per_px, truth_centre, truth_mm: fl
     handler = logging.StreamHandler(said)
     logging.getLogger("granflow").addHandler(handler)
     sets = [f"cell.{k}={v}" for k, v in cell.items()] + [
-        "camera.fps=60", f"camera.mm_per_px={mm_per_px}", 'camera.center_px="auto"']
+        "camera.fps=60", f"camera.mm_per_px={mm_per_px}", f"camera.center_px={axis}"]
     source = open_frames(str(path))
     try:
         cal = calibrate(config.load(None, sets), source, source.info)
@@ -317,8 +320,12 @@ def calibration_corpus(seeds, frames: int, work: Path, log, checkpoint) -> list[
                            {k: truth[k] for k in cell_keys}, truth["center_px"],
                            truth["mm_per_px"], truth["round"]))
     for family, name, seed, path, cell, centre, mm, round_ in scenes:
-        for mode, given in (("auto", '"auto"'), ("scale given", f"{mm:.8g}")):
-            run = calibrate_only(path, cell, given, centre, mm)
+        # both given: the correct axis must not be refused (refine_center moves it)
+        truth_axis = f"[{centre[0]:.4f}, {centre[1]:.4f}]"
+        for mode, given, axis in (("auto", '"auto"', '"auto"'),
+                                  ("scale given", f"{mm:.8g}", '"auto"'),
+                                  ("both given", f"{mm:.8g}", truth_axis)):
+            run = calibrate_only(path, cell, given, centre, mm, axis)
             run.update(family=family, variant=name, seed=seed, mode=mode, round=round_)
             runs.append(run)
             log(run)
@@ -331,7 +338,7 @@ def summarise_calibration(runs: list[dict]) -> dict:
     pulls' RMS and their share within 2, the walls' scale errors kept beyond 0.2 %."""
     out = {}
     for family in ("granflow", "camera"):
-        for mode in ("auto", "scale given"):
+        for mode in ("auto", "scale given", "both given"):
             mine = [r for r in runs if r["family"] == family and r["mode"] == mode]
             kept = [r for r in mine if not r["refused"]]
             names = {"camera.center_px": 0, "camera.mm_per_px": 0, "no cell found": 0,

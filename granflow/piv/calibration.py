@@ -87,6 +87,10 @@ LIT_BLUR_D = 0.15
 TEXTURE_BLUR_D = 0.5
 TEXTURE_SMOOTH_D = 0.25
 TEXTURE_EDGE_D = 0.3
+# a camera is set over the axis by eye: up to this far off it (mm; the camera scenes aim
+# 5-11 mm off), so the walls' tops seen in perspective have their circles' centres up to
+# h/D of it off the surface's (perspective_px)
+CAMERA_OFFSET_MM = 8.0
 # beside a wall, an extreme of the level counts as the wall band's if it departs from the
 # annulus's level by this share of the largest departure there and the level turns back
 FIRST_EXTREME = 0.3
@@ -329,6 +333,20 @@ def texture_edge_px(frames: list[np.ndarray], centre: tuple[float, float], r_wal
             f0, f1 = level[k] - half, level[k - 1] - half
             return float(radii[k] + f0 / (f0 - f1) * (radii[k - 1] - radii[k]))
     return math.nan
+
+
+def perspective_px(r_walls_px: float, r_texture_px: float, mm_per_px: float,
+                   layer_mm: float) -> float:
+    """How far (px) the walls' axis may lie off the surface's where the outer wall's
+    crossing is its top seen in perspective: a top h above the surface, seen from D away
+    by a camera off the axis, appears at r (1 + h/D), beyond where the grains' texture ends
+    (texture_edge_px) by more than the wall's glued layer and face (`layer_mm`), with its
+    circle's centre moved by h/D of the camera's offset from the axis (CAMERA_OFFSET_MM at
+    most). 0 where the crossing is not that far out or either is unknown."""
+    if not (math.isfinite(r_walls_px) and math.isfinite(r_texture_px)):
+        return 0.0
+    beyond = r_walls_px - r_texture_px - layer_mm / mm_per_px
+    return max(beyond / r_texture_px, 0.0) * CAMERA_OFFSET_MM / mm_per_px
 
 
 def _smooth_finite(values: np.ndarray, sigma: float) -> np.ndarray:

@@ -15,9 +15,11 @@ from granflow.config import Config
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo
 from granflow.piv.calibration import (
+    TEXTURE_EDGE_D,
     find_walls,
     lit_shift_px,
     mean_frame,
+    perspective_px,
     rectify,
     stretch_matrix,
     stretch_ratio,
@@ -226,6 +228,10 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     # surface_axis takes them back); what is left of it is in the axis's stated error
     lit = lit_shift_px(first, walls.center_px, c.r_inner / mm, c.r_outer / mm, c.d_bulk / mm)
     surface, surface_err = walls.surface_axis(lit)
+    # the walls' tops seen in perspective carry the camera's offset from the axis
+    layer = c.d_wall + TEXTURE_EDGE_D * c.d_bulk
+    surface_err = math.hypot(surface_err,
+                             perspective_px(walls.r_outer_px, r_texture, mm, layer))
     if all(map(math.isfinite, lit)) and math.hypot(*lit) > surface_err:
         log.info("piv: the grains look lit from one side: the edges they and the glued beads "
                  "make are taken back by (%+.2f, %+.2f) px", *lit)
