@@ -99,11 +99,12 @@ FIRST_EXTREME = 0.3
 @dataclass
 class Edge:
     """One edge of a wall as a circle: its centre (px), the centre's standard error from
-    the points' scatter, and whether its bright side is the annulus's (see find_axis)."""
+    the points' scatter, and for a strongest edge whether its bright side is the annulus's
+    (None for the grains' crossing: lit beads against the wall, whichever is brighter)."""
     kind: str  # "inner" / "outer", "strongest" / "grains'"
     center_px: tuple[float, float]
     err_px: float
-    lit_side: bool
+    lit_side: bool | None
 
 
 @dataclass
@@ -141,23 +142,17 @@ class AxisFit:
         for wall in ("inner", "outer"):
             strongest = [e for e in self.edges if e.kind == f"{wall} strongest"]
             grains = [e for e in self.edges if e.kind == f"{wall} grains'"]
-            if strongest:
-                edge = strongest[0]
-                centre = np.array(edge.center_px) - (shift if edge.lit_side else 0.0)
-                err = math.hypot(edge.err_px, lit_err if edge.lit_side else 0.0)
-                edges.append(centre)
-                if grains:
-                    raw = np.array(grains[0].center_px)
-                    near = min((raw, raw - shift), key=lambda c: np.hypot(*(c - centre)))
-                    edges.append(near)
-                    err = math.hypot(err, grains[0].err_px, np.hypot(*(near - centre)) / SQRT2)
-            elif grains:
-                edge = grains[0]
-                centre = np.array(edge.center_px) - (shift if edge.lit_side else 0.0)
-                err = math.hypot(edge.err_px, lit_err)
-                edges.append(centre)
-            else:
+            if not strongest:  # no wall there (a crossing is sought only beside a wall)
                 continue
+            edge = strongest[0]
+            centre = np.array(edge.center_px) - (shift if edge.lit_side else 0.0)
+            err = math.hypot(edge.err_px, lit_err if edge.lit_side else 0.0)
+            edges.append(centre)
+            if grains:
+                raw = np.array(grains[0].center_px)
+                near = min((raw, raw - shift), key=lambda c: np.hypot(*(c - centre)))
+                edges.append(near)
+                err = math.hypot(err, grains[0].err_px, np.hypot(*(near - centre)) / SQRT2)
             centres.append(centre)
             errors.append(err)
         c, w = np.array(centres), 1 / np.square(errors)
@@ -549,37 +544,27 @@ def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
     return AxisFit((cx, cy), r_in, r_out, float(np.mean([f[3] for f in fits.values()])),
                    inner[5], outer[5], (in_ok, out_ok), ratio, angle, tilt,
                    (in_profile, out_profile),
-                   _edges(smooth, (cx, cy), fits, signs, ((r_in, in_pts), (r_out, out_pts))))
+                   _edges(fits, signs, ((r_in, in_pts), (r_out, out_pts))))
 
 
-def _edges(smooth: np.ndarray, centre: tuple[float, float], fits: dict, signs: dict,
-           crossings) -> tuple[Edge, ...]:
-    """The walls' edges as circles (Edge), each told by which side is bright: the
-    strongest edges by the sign of their coherent radial gradient, the grains' crossings by
-    the mean frame's level either side of them."""
+def _edges(fits: dict, signs: dict, crossings) -> tuple[Edge, ...]:
+    """The walls' edges as circles (Edge): the strongest edges told by which side is
+    bright (the sign of their coherent radial gradient), the grains' crossings."""
     edges = []
     for wall, side in (("inner", 1), ("outer", -1)):  # side: from the wall to the annulus
         if wall in fits:
             x, y, _, rms, n, _ = fits[wall]
             edges.append(Edge(f"{wall} strongest", (float(x), float(y)),
                               max(rms, 0.05) * math.sqrt(2 / n), signs[wall] == side))
-    for (r, pts), (wall, side) in zip(crossings, (("inner", 1), ("outer", -1)), strict=True):
+    for (r, pts), wall in zip(crossings, ("inner", "outer"), strict=True):
         if pts.shape[0] < 30 or not math.isfinite(r):
             continue
         fit = _robust_circle(pts[:, 0], pts[:, 1])
         if fit is None:
             continue
         x, y, _, rms, n, _ = fit
-        step = max(2.0, 0.015 * r)
-        theta = np.linspace(0, 2 * np.pi, 360, endpoint=False)
-        mx, my = _ray_maps(centre[0], centre[1], np.array([r - step, r + step]), theta)
-        import cv2
-
-        level = cv2.remap(smooth, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                          borderValue=np.nan)
-        below, above = np.nanmean(level, axis=0)
         edges.append(Edge(f"{wall} grains'", (float(x), float(y)),
-                          max(rms, 0.05) * math.sqrt(2 / n), bool((above - below) * side > 0)))
+                          max(rms, 0.05) * math.sqrt(2 / n), None))
     return tuple(edges)
 
 
