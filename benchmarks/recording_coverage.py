@@ -20,9 +20,21 @@ cache (35, 50, 65, 80 mm). The recordings are kept in --work (resumable); then
 2. coverage: each recording fitted with the default table at its H in four measurement
    models: "before" (main's: no response, piv.h5's scale error taken as independent per
    ring), "response" (the model read through the rings), "common scale" (the scale error
-   as one error common to all rings) and "after" (both, the fit's default now): the share
-   of 68 % and 95 % intervals holding the truth, with its binomial error, by family and
-   region (mu_rel low 0.4-0.6, high 0.9-1.2).
+   as one error common to all rings) and "after" (both, the fit's default now), and
+   "measured width" (after, with fit.grain_sampling and the error floor set to the values
+   step 4 measures): the share of 68 % and 95 % intervals holding the truth, with its
+   binomial error, by family and region (mu_rel low 0.4-0.6, high 0.9-1.2);
+3. where a recording's value comes from, step by step from the truth, each step a fit with
+   the default table and model (the steps in units of the PIV fit's 68 % half-width): the
+   realisation the renderer followed fitted alone (its columns with their own noise, no
+   PIV: what the recording can tell at best), those columns read linearly through the
+   rings with the PIV profile's noise (the weighting), the profile the renderer drew read
+   through the rings (its interpolation between the columns: synth linear, the camera
+   renderer PCHIP), and the PIV profile (the rings' own reading);
+4. the width of the error model: fit.grain_sampling g and the floor f maximising the
+   likelihood of the PIV's departures from the drawn truth read through the rings, averaged
+   onto the model's columns as the fit compares them, var = (measurement error)^2 +
+   (g d |d omega/dr|)^2 + f^2, per family and over both.
 
 Results: recording_coverage.json in --out. --quick: four recordings (one H), two per family.
 """
@@ -227,25 +239,33 @@ def response_study(done: list[dict]) -> dict:
     return {"rows": rows, "summary": summary}
 
 
-def coverage(done: list[dict]) -> dict:
-    """Every recording fitted with the default table at its H, with and without the
-    response; the shares of intervals holding the truth by family and region."""
+def default_tables(done: list[dict]) -> dict:
+    """The default mu_rel table at every H of the recordings (through the result cache)."""
     tables = {}
+    for h in sorted({case["H"] for case in done}):
+        t = time.perf_counter()
+        tables[h] = model_tables(config.load(), [h], EXECUTOR)[h]
+        print(f"table at H = {h:g} mm: {time.perf_counter() - t:.0f} s", flush=True)
+    return tables
+
+
+def coverage(done: list[dict], tables: dict, width: dict) -> dict:
+    """Every recording fitted with the default table at its H, with and without the
+    response, and with the error model's width measured (`width`: width_study's both
+    families); the shares of intervals holding the truth by family and region."""
     rows = []
+    widths = {"grain_sampling": width["grain_sampling"], "error_floor": width["floor"]}
     for case in done:
         h = case["H"]
-        if h not in tables:
-            t = time.perf_counter()
-            tables[h] = model_tables(config.load(), [h], EXECUTOR)[h]
-            print(f"table at H = {h:g} mm: {time.perf_counter() - t:.0f} s", flush=True)
         prof = measured(case)
         split = DataNoise.of(prof, prof.response.d_bulk)  # the scale error common to all
         folded = dataclasses.replace(split, measurement=prof.omega_norm_err, systematic=None)
-        for model, noise, response in (("before", folded, None),
-                                       ("response", folded, prof.response),
-                                       ("common scale", split, None),
-                                       ("after", split, prof.response)):
-            f = fit_mu_rel(prof.r, prof.omega_norm, noise, tables[h], response=response)
+        for model, noise, response, options in (
+                ("before", folded, None, {}), ("response", folded, prof.response, {}),
+                ("common scale", split, None, {}), ("after", split, prof.response, {}),
+                ("measured width", split, prof.response, widths)):
+            f = fit_mu_rel(prof.r, prof.omega_norm, noise, tables[h], response=response,
+                           **options)
             rows.append({**{k: case[k] for k in ("family", "region", "H", "mu_rel", "seed",
                                                   "variant")}, "model": model,
                          "value": f.value, "ci_low": f.ci_low, "ci_high": f.ci_high,
@@ -262,7 +282,7 @@ def coverage(done: list[dict]) -> dict:
                 if sel:
                     result[f"{model}, {family}, {region}"] = share(sel)
     for key, s in result.items():
-        print(f"{key:22s}: n {s['n']:2d}, 68 % {s['hold68']:2d} ({100 * s['coverage68']:.0f} "
+        print(f"{key:28s}: n {s['n']:2d}, 68 % {s['hold68']:2d} ({100 * s['coverage68']:.0f} "
               f"+- {100 * s['coverage68_err']:.0f} %), 95 % {s['hold95']:2d} "
               f"({100 * s['coverage95']:.0f} +- {100 * s['coverage95_err']:.0f} %), "
               f"mean pull {s['mean_pull']:+.2f}, median chi2/dof {s['median_chi2_dof']:.2f}",
@@ -270,7 +290,100 @@ def coverage(done: list[dict]) -> dict:
     return {"rows": rows, "summary": result}
 
 
-MODELS = ("before", "response", "common scale", "after")
+def chain_study(done: list[dict], tables: dict) -> dict:
+    """Where each recording's mu_rel comes from (module docstring, step 3): the fits of the
+    realisation alone, of its columns read linearly through the rings, of the drawn profile
+    through the rings, and of the PIV profile; the mean of each step by family and region
+    in units of the PIV fit's 68 % half-width."""
+    fine = np.linspace(57.0, 99.0, 8401)
+    rows = []
+    for case in done:
+        table, prof = tables[case["H"]], measured(case)
+        cols = np.loadtxt(Path(case["dir"]) / "truth.csv", delimiter=",", skiprows=1)
+        noise = DataNoise.of(prof, prof.response.d_bulk)
+        own = fit_mu_rel(cols[:, 0], cols[:, 1] / OMEGA,
+                         DataNoise(realisation=cols[:, 2] / OMEGA), table)
+        linear = prof.response.read(fine, np.interp(fine, cols[:, 0], cols[:, 1] / OMEGA))
+        drawn = prof.response.read(fine, drawn_truth(case)(fine))
+        fits = {"own": own}
+        for name, values in (("linear", linear), ("drawn", drawn), ("piv", prof.omega_norm)):
+            fits[name] = fit_mu_rel(prof.r, values, noise, table, response=prof.response)
+        half = 0.5 * (fits["piv"].ci_high - fits["piv"].ci_low)
+        rows.append({**{k: case[k] for k in ("family", "region", "H", "mu_rel", "variant")},
+                     **{name: f.value for name, f in fits.items()}, "piv_half_width": half,
+                     "own_half_width": 0.5 * (own.ci_high - own.ci_low)})
+    steps = (("realisation", "own", "mu_rel"), ("weighting", "linear", "own"),
+             ("interpolation", "drawn", "linear"), ("rings", "piv", "drawn"),
+             ("total", "piv", "mu_rel"))
+    summary = {}
+    for family in ("synth", "camera"):
+        for region in ("low", "high"):
+            sel = [r for r in rows if r["family"] == family and r["region"] == region]
+            if not sel:
+                continue
+            summary[f"{family}, {region}"] = s = {
+                name: float(np.mean([(r[a] - r[b]) / r["piv_half_width"] for r in sel]))
+                for name, a, b in steps}
+            s["n"] = len(sel)
+            print(f"chain, {family}, {region} (n {len(sel)}), in PIV half-widths: "
+                  + ", ".join(f"{name} {s[name]:+.2f}" for name, *_ in steps), flush=True)
+    return {"rows": rows, "summary": summary}
+
+
+def width_study(done: list[dict], tables: dict) -> dict:
+    """fit.grain_sampling g and the floor f measured (module docstring, step 4): maximum
+    likelihood over the columns of the recordings, per family and over both, with the
+    mean chi^2 per column at the measured values and at the defaults."""
+    from scipy.optimize import minimize
+
+    from granflow.config import SCHEMA
+    from granflow.fitting.mu_rel import onto_columns
+
+    fine = np.linspace(57.0, 99.0, 8401)
+    columns = {}
+    for case in done:
+        table, prof = tables[case["H"]], measured(case)
+        pred = prof.response.read(fine, drawn_truth(case)(fine))
+        own = prof.omega_norm_err if prof.scale_err is None else np.sqrt(
+            np.maximum(prof.omega_norm_err**2 - prof.scale_err**2, 0.0))
+        rc, dev, err, _ = onto_columns(prof.r, prof.omega_norm - pred, own, table.r,
+                                       table.cell_size)
+        model = onto_columns(prof.r, pred, own, table.r, table.cell_size)[1]
+        steep = np.abs(np.gradient(model, rc)) * prof.response.d_bulk
+        columns.setdefault(case["family"], []).append((dev, err, steep))
+    columns["both"] = columns.get("synth", []) + columns.get("camera", [])
+
+    def variance(p, err, steep):
+        return err**2 + (p[0] * steep) ** 2 + p[1] ** 2
+
+    def nll(p, sel):
+        return sum(float(np.sum(dev**2 / variance(np.abs(p), err, steep)
+                                + np.log(variance(np.abs(p), err, steep))))
+                   for dev, err, steep in sel)
+
+    def chi2(p, sel):
+        return float(np.mean(np.concatenate([dev**2 / variance(p, err, steep)
+                                             for dev, err, steep in sel])))
+
+    defaults = (SCHEMA["fit"]["grain_sampling"].default, SCHEMA["zones"]["error_floor"].default)
+    out = {}
+    for family, sel in columns.items():
+        if not sel:
+            continue
+        best = np.abs(minimize(nll, [0.05, 0.001], args=(sel,), method="Nelder-Mead",
+                               options={"xatol": 1e-6, "fatol": 1e-6}).x)
+        out[family] = {"grain_sampling": float(best[0]), "floor": float(best[1]),
+                       "columns": int(sum(dev.size for dev, _, _ in sel)),
+                       "chi2_per_column": chi2(best, sel),
+                       "chi2_per_column_defaults": chi2(defaults, sel)}
+        print(f"width, {family}: grain_sampling {best[0]:.3f}, floor {best[1]:.5f} over "
+              f"{out[family]['columns']} columns; chi2/column {out[family]['chi2_per_column']:.2f}"
+              f" (defaults {defaults}: {out[family]['chi2_per_column_defaults']:.2f})",
+              flush=True)
+    return out
+
+
+MODELS = ("before", "response", "common scale", "after", "measured width")
 
 
 def share(rows: list[dict]) -> dict:
@@ -297,8 +410,11 @@ def main() -> None:
     done = generate(quick, work)
     if "--generate-only" in sys.argv:
         return
-    result = {"cases": done, "response": response_study(done), "coverage": coverage(done),
-              "seconds": time.perf_counter() - start}
+    tables = default_tables(done)
+    width = width_study(done, tables)
+    result = {"cases": done, "response": response_study(done), "width": width,
+              "coverage": coverage(done, tables, width["both"]),
+              "chain": chain_study(done, tables), "seconds": time.perf_counter() - start}
     name = "recording_coverage_quick.json" if quick else "recording_coverage.json"
     (out / name).write_text(json.dumps(result, indent=1))
 
