@@ -410,6 +410,8 @@ def main() -> None:
     done = generate(quick, work)
     if "--generate-only" in sys.argv:
         return
+    if not done:
+        sys.exit("recording_coverage: no recording was measured (see above)")
     tables = default_tables(done)
     width = width_study(done, tables)
     result = {"cases": done, "response": response_study(done), "width": width,
