@@ -29,6 +29,7 @@ called so only where both walls are the same ellipse beyond their errors.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Iterable
@@ -674,24 +675,80 @@ def rectify(mean: np.ndarray, centre: tuple[float, float], stretch: np.ndarray) 
                           borderMode=cv2.BORDER_CONSTANT, borderValue=float("nan"))
 
 
+def texture_image(frames: list[np.ndarray], d_px: float) -> np.ndarray:
+    """How textured each place of the frames is: the frames less their blur at
+    TEXTURE_BLUR_D of a bead, rms over the frames, over the local level (a wall's shadow
+    dims the grains' texture, not their contrast), smoothed at TEXTURE_BLUR_D. Grains have
+    it, moving or at rest; a wall's face, a metal top, a rim have little but along their
+    edges. Where the walls' intensity makes no clean circle (a metal top's highlights, a
+    texture of straight lines), the circle where it ends is the wall."""
+    import cv2
+
+    sigma = max(TEXTURE_BLUR_D * d_px, 0.5)
+    rough = np.zeros(frames[0].shape, np.float64)
+    level = np.zeros_like(rough)
+    for frame in frames:
+        f = np.asarray(frame, np.float32)
+        rough += np.square(f - cv2.GaussianBlur(f, (0, 0), sigma))
+        level += cv2.GaussianBlur(f, (0, 0), 4 * sigma)
+    level /= len(frames)
+    floor = 1e-3 * max(float(level.max()), 1e-12)
+    contrast = np.sqrt(rough / len(frames)) / np.maximum(level, floor)
+    return cv2.GaussianBlur(contrast.astype(np.float32), (0, 0), sigma)
+
+
 def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: float,
-               start: tuple[float, float] | None = None) -> AxisFit:
+               start: tuple[float, float] | None = None,
+               frames: list[np.ndarray] | None = None, d_bulk: float = math.nan) -> AxisFit:
     """Axis and walls, searched first at the scale `mm_per_px`. Unless that finds both
     walls in the cell's ratio of radii, the search goes on over scales up to 4x either way
     of it and of the scale at which the outer wall would fill 90 % of the frame, where only
-    such a pair is taken for the cell; failing that, one wall at `mm_per_px`."""
+    such a pair is taken for the cell; failing that, one wall at `mm_per_px`. Where the
+    mean frame shows no wall at all and `frames` (a few, with the bead size `d_bulk`, mm)
+    are given, the same search runs on their texture_image: the walls where the grains'
+    texture ends, each radius then known to STRONGEST_EDGE_SYSTEMATIC_D (the texture's
+    blur softens its end) and no tilt read from them."""
+    try:
+        return _search_walls(mean, r_inner, r_outer, mm_per_px, start)
+    except InputError as exc:
+        if not frames or not math.isfinite(d_bulk):
+            raise
+        told = str(exc)
+    try:
+        fit = _search_walls(texture_image(frames, d_bulk / mm_per_px), r_inner, r_outer,
+                            mm_per_px, start)
+    except InputError:
+        raise InputError(told.replace("no circular wall", "no circular wall (nor an end of "
+                                      "the grains' texture)")) from None
+    log.info("walls: no wall's edge in the mean frame; the walls taken where the grains' "
+             "texture ends (%.1f and %.1f px around (%.2f, %.2f) px)", fit.r_inner_px,
+             fit.r_outer_px, *fit.center_px)
+    return dataclasses.replace(fit, grain_edges=(False, False), tilt=False)
+
+
+def _search_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: float,
+                  start: tuple[float, float] | None) -> AxisFit:
     ratio = r_inner / r_outer
     one_wall = r_inner <= 0  # no inner cylinder
     reach = math.hypot(*mean.shape)
     smooth = _smoothed(mean)
 
+    # where no start is given, the Hough circle first, then the frame's centre: a wall's
+    # shadow, or straight lines of a texture, can draw a stronger circle than the wall
+    middle = ((mean.shape[1] - 1) / 2, (mean.shape[0] - 1) / 2)
+
     def attempt(scale: float, centre=start) -> AxisFit | None:
         if r_inner / scale > reach or r_outer / scale < 8:  # the cell cannot be in view
             return None
-        try:
-            return find_axis(mean, r_inner / scale, r_outer / scale, centre, smooth)
-        except InputError:
-            return None
+        starts = [centre] if centre is not None else [_hough_start(mean, r_outer / scale)]
+        if centre is None and math.dist(starts[0], middle) > 2:
+            starts.append(middle)
+        for where in starts:
+            try:
+                return find_axis(mean, r_inner / scale, r_outer / scale, where, smooth)
+            except InputError:
+                continue
+        return None
 
     def paired(fit: AxisFit | None) -> bool:
         if one_wall:
@@ -723,9 +780,11 @@ def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: floa
     if one_wall:
         raise InputError("found no cell: no circular wall near the outer wall's expected "
                          f"radius ({r_outer / mm_per_px:.0f} px at {mm_per_px:g} mm/px, nor "
-                         f"where it would fill 90 % of the frame); set camera.center_px, or "
-                         "check camera.mm_per_px and cell.r_outer")
+                         f"where it would fill 90 % of the frame); set camera.center_px and "
+                         "camera.mm_per_px (the axis and scale measured on a frame), or check "
+                         "cell.r_outer")
     raise InputError("found no cell: no circular wall near the expected radii "
                      f"({r_inner / mm_per_px:.0f} and {r_outer / mm_per_px:.0f} px at "
                      f"{mm_per_px:g} mm/px, nor at scales up to 4x either way); set "
-                     "camera.center_px, or check camera.mm_per_px and the cell's radii")
+                     "camera.center_px and camera.mm_per_px (the axis and scale measured on "
+                     "a frame), or check the cell's radii")

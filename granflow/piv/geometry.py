@@ -198,7 +198,7 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     first: list[np.ndarray] = []
     mean = mean_frame(iter(source), 50, first)
     try:
-        walls = find_walls(mean, c.r_inner, c.r_outer, search, given)
+        walls = find_walls(mean, c.r_inner, c.r_outer, search, given, first, c.d_bulk)
     except InputError as exc:
         if claimed == "auto":
             raise InputError(f'camera.mm_per_px = "auto" needs the walls, and {exc}') from None

@@ -1,0 +1,88 @@
+"""The walls where their intensity makes no circle (issue 21): a cell found where the grains'
+texture ends, or refused naming the keys to set; on frames drawn here (textured grains
+between walls of the grains' own mean level, so that only the texture marks the walls)
+with a known axis and radii."""
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from granflow.cli import main
+from granflow.errors import InputError
+from granflow.piv.calibration import find_walls, mean_frame, texture_image
+
+SIZE = 300
+CENTRE = (152.3, 146.7)  # px, off the frame's centre
+R_IN, R_OUT = 75.0, 135.0  # px
+D_PX = 4.0  # a bead, px
+MM = 0.5  # mm per px: the cell's radii 37.5 and 67.5 mm, beads of 2 mm
+
+
+def textured_frames(n: int, seed: int, annulus_only: bool = True) -> list[np.ndarray]:
+    """n frames (n even) of 0.5 +- 0.15 speckle of a bead's size inside the annulus (or
+    everywhere), 0.5 flat elsewhere; each pair of frames a speckle and its negative, so
+    that the grains wash out of the mean frame wholly and only each frame's texture ends
+    at the walls; and a sensor's noise of 0.01 everywhere."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:SIZE, :SIZE]
+    r = np.hypot(xx - CENTRE[0], yy - CENTRE[1])
+    inside = (r > R_IN) & (r < R_OUT) if annulus_only else np.ones(r.shape, bool)
+    frames = []
+    for _ in range(n // 2):
+        speckle = cv2.GaussianBlur(rng.standard_normal((SIZE, SIZE)).astype(np.float32),
+                                   (0, 0), D_PX / 4)
+        speckle *= 0.15 / speckle.std()
+        for sign in (1, -1):
+            noise = 0.01 * rng.standard_normal((SIZE, SIZE))
+            frames.append((np.where(inside, 0.5 + sign * speckle, 0.5) + noise
+                           ).astype(np.float32))
+    return frames
+
+
+def test_the_texture_image_ends_where_the_grains_end():
+    frames = textured_frames(4, 1)
+    tex = texture_image(frames, D_PX)
+    yy, xx = np.mgrid[:SIZE, :SIZE]
+    r = np.hypot(xx - CENTRE[0], yy - CENTRE[1])
+    grains = tex[(r > R_IN + 2 * D_PX) & (r < R_OUT - 2 * D_PX)]
+    walls = tex[(r < R_IN - 2 * D_PX) | ((r > R_OUT + 2 * D_PX) & (r < R_OUT + 4 * D_PX))]
+    assert np.median(grains) > 10 * np.median(walls)
+
+
+def test_a_cell_whose_walls_only_the_texture_marks_is_found_there():
+    frames = textured_frames(12, 2)
+    kept: list = []
+    mean = mean_frame(iter(frames), 12, kept)
+    with pytest.raises(InputError, match="found no cell"):  # the mean frame shows no wall
+        find_walls(mean, R_IN * MM, R_OUT * MM, MM)
+    fit = find_walls(mean, R_IN * MM, R_OUT * MM, MM, None, kept, D_PX * MM)
+    # the axis within 3 of its stated errors (either coordinate); the radii where the
+    # texture ends, to the half bead a texture's end is stated to (0.5 d per wall)
+    for got, true in zip(fit.center_px, CENTRE, strict=True):
+        assert abs(got - true) < 3 * fit.center_err_px
+    assert abs(fit.r_inner_px - R_IN) < 0.5 * D_PX
+    assert abs(fit.r_outer_px - R_OUT) < 0.5 * D_PX
+    assert fit.grain_edges == (False, False) and not fit.tilt
+    scale, err = fit.scale(R_IN * MM, R_OUT * MM, D_PX * MM)
+    assert abs(scale - MM) < 3 * err
+    assert err / scale < 0.02  # a scale, not a guess
+
+
+def test_no_cell_is_refused_in_one_line_naming_the_keys(tmp_path):
+    import h5py
+
+    frames = np.clip(np.stack(textured_frames(8, 4, annulus_only=False)) * 255, 0, 255)
+    path = tmp_path / "frames.h5"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("frames", data=frames.astype(np.uint8)).attrs["fps"] = 60.0
+    result = CliRunner().invoke(main, [
+        "piv", str(path), "-q", "-o", str(tmp_path / "out"), "--set", "cell.r_inner=37.5",
+        "--set", "cell.r_outer=67.5", "--set", "cell.d_bulk=2", "--set", "cell.d_wall=2",
+        "--set", 'camera.mm_per_px="auto"', "--set", 'camera.center_px="auto"'])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "found no cell" in lines[0] and "texture" in lines[0]
+    assert "camera.center_px" in lines[0] and "camera.mm_per_px" in lines[0]
+    assert not (tmp_path / "out" / "piv.h5").exists()
