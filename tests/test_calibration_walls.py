@@ -86,3 +86,31 @@ def test_no_cell_is_refused_in_one_line_naming_the_keys(tmp_path):
     assert len(lines) == 1 and "found no cell" in lines[0] and "texture" in lines[0]
     assert "camera.center_px" in lines[0] and "camera.mm_per_px" in lines[0]
     assert not (tmp_path / "out" / "piv.h5").exists()
+
+
+@pytest.mark.slow
+def test_the_auto_scales_refusal_says_how_well_to_give_it(tmp_path):
+    # bright walls (camera scenes): the walls' scale is right within its stated +-0.6 %,
+    # which costs this scene's 6 mm zone about 0.016 Omega rms (measured on seed 1: the
+    # profile's extra error with the walls' scale came out 1.00 times that cost at the
+    # scale's actual error): refused, saying to what precision to give the scale
+    import json
+
+    from camerascenes import render as camera_render
+
+    scene = camera_render("beads_bright_walls", 2, tmp_path / "scene", frames=12)
+    truth = json.loads((scene / "truth.json").read_text())
+    sets = [f"cell.{k}={truth[k]}" for k in ("r_inner", "r_outer", "d_bulk", "d_wall",
+                                              "omega")]
+    sets += [f"camera.fps={truth['fps']}", 'camera.mm_per_px="auto"',
+             'camera.center_px="auto"']
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["piv", str(scene / "frames.h5"), "-q", "-o", str(out),
+                                       *[a for s in sets for a in ("--set", s)]])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "set camera.mm_per_px to within" in lines[0], result.output
+    quoted = float(lines[0].split("measure the scale as ")[1].split(" mm/px")[0])
+    stated = float(lines[0].split("only to +- ")[1].split(" %")[0]) / 100
+    assert abs(quoted / truth["mm_per_px"] - 1) < 3 * stated  # the walls' value is right
+    assert not (out / "piv.h5").exists()

@@ -43,7 +43,10 @@ log = logging.getLogger(__name__)
 
 # the walls' scale is refused where its stated error costs the profile more than this (rms
 # over the rings, in units of the drive): twice the error then stays below the profile's
-# 0.005
+# 0.005. The cost (_scale_error: the local slope times r times the relative error) is
+# honest: on the camera scenes (seed 1, axis given, the walls' scale against the true one)
+# the profile's extra error came out 0.8-1.2 times the cost at the scale's actual error
+# (docs/piv.md)
 SCALE_COST_MAX = 0.0025
 # piv.background: frames spread over the recording for the median; a ring whose grains
 # travel fewer beads than this over the recording is flagged (the median keeps some of
@@ -196,12 +199,13 @@ def measure(frames, cfg: Config, *, progress: bool | None = None) -> PivResult:
     if cal.scale_method == "walls" and scale_err is not None:
         cost = float(np.sqrt(np.nanmean(scale_err**2))) / abs(omega_drive)
         if cost > SCALE_COST_MAX:
-            raise InputError(f"the walls measure the scale only to "
-                             f"{100 * cal.mm_per_px_walls_err / cal.mm_per_px:.2f} %, which "
-                             f"costs the profile {cost:.4f} Omega rms (more than "
-                             f"{SCALE_COST_MAX:g}); set camera.mm_per_px (from a ruler in "
-                             "view, or the cell's known size in the frame); no result was "
-                             "written")
+            rel = cal.mm_per_px_walls_err / cal.mm_per_px
+            raise InputError(f"the walls measure the scale as {cal.mm_per_px:.5f} mm/px only "
+                             f"to +- {100 * rel:.2f} %, which costs this profile {cost:.4f} "
+                             f"Omega rms (more than {SCALE_COST_MAX:g}); set "
+                             f"camera.mm_per_px to within {100 * rel * SCALE_COST_MAX / cost:.2f}"
+                             " % (from a ruler in view, or the cell's known size in the frame);"
+                             " no result was written")
     omega_err_stat = est.shift_err * to_omega
     return PivResult(
         r=sampler.ring_r, r_lo=sampler.ring_edges[:-1], r_hi=sampler.ring_edges[1:],
