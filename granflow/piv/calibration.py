@@ -22,7 +22,10 @@ known to 0.1 d. A wall whose crossing is not found keeps its strongest edge, wit
 of half a bead.
 
 Where the expected radii find no walls, the search is repeated over scales up to 4x either
-way, and only a pair of walls whose ratio is the cell's is taken for the cell. Walls that
+way, and only a pair of walls whose ratio is the cell's is taken for the cell; each attempt
+starts from the Hough circle and, failing that, from the frame's centre. Where the mean frame
+shows no wall at all, the same search runs on the first frames' texture (texture_image): the
+walls where the grains' texture ends. Walls that
 are ellipses (a tilted camera, frames stretched by their writer) are measured as such, and
 called so only where both walls are the same ellipse beyond their errors.
 """
