@@ -1,7 +1,10 @@
 """The walls where their intensity makes no circle (issue 21): a cell found where the grains'
-texture ends, or refused naming the keys to set; on frames drawn here (textured grains
-between walls of the grains' own mean level, so that only the texture marks the walls)
-with a known axis and radii."""
+texture ends, or from the frame's centre where the Hough circle is not the walls', or
+refused naming the keys to set, on frames drawn here (textured grains between walls of the
+grains' own mean level, so that only the texture marks the walls) with a known axis and
+radii; and the auto scale's cost refusal on a camera scene, saying how well to give it."""
+
+import math
 
 import numpy as np
 import pytest
@@ -114,3 +117,23 @@ def test_the_auto_scales_refusal_says_how_well_to_give_it(tmp_path):
     stated = float(lines[0].split("only to +- ")[1].split(" %")[0]) / 100
     assert abs(quoted / truth["mm_per_px"] - 1) < 3 * stated  # the walls' value is right
     assert not (out / "piv.h5").exists()
+
+
+def test_a_hough_circle_that_is_not_the_walls_is_left_for_the_frames_centre(monkeypatch):
+    # a wall's shadow can draw a stronger circle than the wall (camera scenes' shadows: the
+    # Hough circle 15 px off the axis, no wall found from it); here the Hough start is put
+    # 40 px off, beyond the +-12 % band the rays search, and the frame's centre, 4 px from
+    # the axis, finds the cell
+    import granflow.piv.calibration as calibration
+
+    frames = textured_frames(8, 5)
+    yy, xx = np.mgrid[:SIZE, :SIZE]
+    r = np.hypot(xx - CENTRE[0], yy - CENTRE[1])
+    walls = (np.abs(r - R_IN + 1) < 1.5) | (np.abs(r - R_OUT - 1) < 1.5)  # dark wall lines
+    frames = [np.where(walls, 0.1, f).astype(np.float32) for f in frames]
+    mean = mean_frame(iter(frames), 8)
+    monkeypatch.setattr(calibration, "_hough_start",
+                        lambda mean, r_outer_px: (CENTRE[0] + 40.0, CENTRE[1] - 10.0))
+    fit = find_walls(mean, R_IN * MM, R_OUT * MM, MM)
+    assert math.dist(fit.center_px, CENTRE) < 3 * fit.center_err_px + 0.5
+    assert abs(fit.r_inner_px - R_IN) < D_PX and abs(fit.r_outer_px - R_OUT) < D_PX
