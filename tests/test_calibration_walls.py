@@ -68,6 +68,7 @@ def test_a_cell_whose_walls_only_the_texture_marks_is_found_there():
     assert abs(fit.r_inner_px - R_IN) < 0.5 * D_PX
     assert abs(fit.r_outer_px - R_OUT) < 0.5 * D_PX
     assert fit.grain_edges == (False, False) and not fit.tilt
+    assert fit.center_err_px >= D_PX  # a texture's end gives the axis to a bead
     scale, err = fit.scale(R_IN * MM, R_OUT * MM, D_PX * MM)
     assert abs(scale - MM) < 3 * err
     assert err / scale < 0.02  # a scale, not a guess

@@ -85,6 +85,11 @@ LIT_BLUR_D = 0.15
 TEXTURE_BLUR_D = 0.5
 TEXTURE_SMOOTH_D = 0.25
 TEXTURE_EDGE_D = 0.3
+# walls found where the texture ends (texture_image, where the mean frame shows none): the
+# axis they give is known to a bead. Their centres missed the truth by 0.77 d (metal walls,
+# seed 2), 0.45 d (grass on a metal top), 0.005 d (brick) on the camera scenes: a texture's
+# end moves with a wall's highlights and shadows, which are not round about the axis
+TEXTURE_AXIS_D = 1.0
 # beside a wall, an extreme of the level counts as the wall band's if it departs from the
 # annulus's level by this share of the largest departure there and the level turns back
 FIRST_EXTREME = 0.3
@@ -710,7 +715,7 @@ def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: floa
     mean frame shows no wall at all and `frames` (a few, with the bead size `d_bulk`, mm)
     are given, the same search runs on their texture_image: the walls where the grains'
     texture ends, each radius then known to STRONGEST_EDGE_SYSTEMATIC_D (the texture's
-    blur softens its end) and no tilt read from them."""
+    blur softens its end), the axis to TEXTURE_AXIS_D, and no tilt read from them."""
     try:
         return _search_walls(mean, r_inner, r_outer, mm_per_px, start)
     except InputError as exc:
@@ -726,7 +731,11 @@ def find_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: floa
     log.info("walls: no wall's edge in the mean frame; the walls taken where the grains' "
              "texture ends (%.1f and %.1f px around (%.2f, %.2f) px)", fit.r_inner_px,
              fit.r_outer_px, *fit.center_px)
-    return dataclasses.replace(fit, grain_edges=(False, False), tilt=False)
+    found = (r_outer / fit.r_outer_px if math.isfinite(fit.r_outer_px)
+             else r_inner / fit.r_inner_px)  # mm per px, as these walls put it
+    return dataclasses.replace(fit, grain_edges=(False, False), tilt=False,
+                               center_err_px=max(fit.center_err_px,
+                                                 TEXTURE_AXIS_D * d_bulk / found))
 
 
 def _search_walls(mean: np.ndarray, r_inner: float, r_outer: float, mm_per_px: float,
