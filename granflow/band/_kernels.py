@@ -11,6 +11,7 @@ height: below the surface that band is a dome (see granflow.band.lattice).
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -147,17 +148,25 @@ def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, 
             return cell
         size = _pop(heap_d, heap_n, heap_pos, size)
         wa = grid[cell]
+        # which steps improve a distance, as the bits of a word (8 or 16 steps), found
+        # without a branch: a step improves about one time in eight, and a branch on it
+        # mispredicts; then the improving steps alone, lowest bit first (the steps' order)
+        better = 0
         for k in range(n_steps):
             nb = cell + step_delta[k]
+            better |= np.int64((d + (wa + grid[nb]) * step_half[k]) < dist[nb]) << k
+        while better:
+            k = trailing_zeros(better)
+            better &= better - 1
+            nb = cell + step_delta[k]
             nd = d + (wa + grid[nb]) * step_half[k]
-            if nd < dist[nb]:
-                dist[nb] = nd
-                pred[nb] = cell
-                slot = heap_pos[nb]
-                if slot < 0:
-                    slot = size
-                    size += 1
-                _sift_up(heap_d, heap_n, heap_pos, slot, nd, nb)
+            dist[nb] = nd
+            pred[nb] = cell
+            slot = heap_pos[nb]
+            if slot < 0:
+                slot = size
+                size += 1
+            _sift_up(heap_d, heap_n, heap_pos, slot, nd, nb)
     return -1
 
 
