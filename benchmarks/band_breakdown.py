@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 from granflow.band import Lattice
 from granflow.band import _kernels as K
@@ -70,13 +71,14 @@ def _relax(grids, order, n_settled, start, step_delta, step_half, dist, pred, co
             cell = order[s, p]
             d = dist[cell]
             wa = grid[cell]
-            for k in range(step_delta.shape[0]):
+            better = K.improving_steps(cell, d, wa, grid, dist, step_delta, step_half)
+            while better:
+                k = trailing_zeros(better)
+                better &= better - 1
                 nb = cell + step_delta[k]
-                nd = d + (wa + grid[nb]) * step_half[k]
-                if nd < dist[nb]:
-                    dist[nb] = nd
-                    pred[nb] = cell
-                    counts[0] += 1
+                dist[nb] = d + (wa + grid[nb]) * step_half[k]
+                pred[nb] = cell
+                counts[0] += 1
 
 
 @njit(cache=True)

@@ -113,6 +113,18 @@ def _pop(heap_d, heap_n, heap_pos, size):
     return size
 
 
+@njit(cache=True, nogil=True, inline="always")
+def improving_steps(cell, d, wa, grid, dist, step_delta, step_half):
+    """Bit k set where step k out of `cell` (distance d, weight wa) improves its
+    neighbour's distance: found without a branch, since a step improves about one time in
+    eight and a branch on it mispredicts (8 or 16 steps: one word)."""
+    better = 0
+    for k in range(step_delta.shape[0]):
+        nb = cell + step_delta[k]
+        better |= np.int64((d + (wa + grid[nb]) * step_half[k]) < dist[nb]) << k
+    return better
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, dist, pred,
                   heap_d, heap_n, heap_pos):
@@ -140,7 +152,6 @@ def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, 
     heap_n[0] = start
     heap_pos[start] = 0
     size = 1
-    n_steps = step_delta.shape[0]
     while size > 0:
         d = heap_d[0]
         cell = heap_n[0]
@@ -148,14 +159,8 @@ def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, 
             return cell
         size = _pop(heap_d, heap_n, heap_pos, size)
         wa = grid[cell]
-        # which steps improve a distance, as the bits of a word (8 or 16 steps), found
-        # without a branch: a step improves about one time in eight, and a branch on it
-        # mispredicts; then the improving steps alone, lowest bit first (the steps' order)
-        better = 0
-        for k in range(n_steps):
-            nb = cell + step_delta[k]
-            better |= np.int64((d + (wa + grid[nb]) * step_half[k]) < dist[nb]) << k
-        while better:
+        better = improving_steps(cell, d, wa, grid, dist, step_delta, step_half)
+        while better:  # the improving steps, lowest bit first (the steps' order)
             k = trailing_zeros(better)
             better &= better - 1
             nb = cell + step_delta[k]
