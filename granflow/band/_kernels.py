@@ -11,6 +11,7 @@ height: below the surface that band is a dome (see granflow.band.lattice).
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -112,6 +113,18 @@ def _pop(heap_d, heap_n, heap_pos, size):
     return size
 
 
+@njit(cache=True, nogil=True, inline="always")
+def improving_steps(cell, d, wa, grid, dist, step_delta, step_half):
+    """Bit k set where step k out of `cell` (distance d, weight wa) improves its
+    neighbour's distance: found without a branch, since a step improves about one time in
+    eight and a branch on it mispredicts (8 or 16 steps: one word)."""
+    better = 0
+    for k in range(step_delta.shape[0]):
+        nb = cell + step_delta[k]
+        better |= np.int64((d + (wa + grid[nb]) * step_half[k]) < dist[nb]) << k
+    return better
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, dist, pred,
                   heap_d, heap_n, heap_pos):
@@ -139,7 +152,6 @@ def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, 
     heap_n[0] = start
     heap_pos[start] = 0
     size = 1
-    n_steps = step_delta.shape[0]
     while size > 0:
         d = heap_d[0]
         cell = heap_n[0]
@@ -147,17 +159,19 @@ def shortest_band(weights, n_r, n_h, source, axis, step_delta, step_half, grid, 
             return cell
         size = _pop(heap_d, heap_n, heap_pos, size)
         wa = grid[cell]
-        for k in range(n_steps):
+        better = improving_steps(cell, d, wa, grid, dist, step_delta, step_half)
+        while better:  # the improving steps, lowest bit first (the steps' order)
+            k = trailing_zeros(better)
+            better &= better - 1
             nb = cell + step_delta[k]
             nd = d + (wa + grid[nb]) * step_half[k]
-            if nd < dist[nb]:
-                dist[nb] = nd
-                pred[nb] = cell
-                slot = heap_pos[nb]
-                if slot < 0:
-                    slot = size
-                    size += 1
-                _sift_up(heap_d, heap_n, heap_pos, slot, nd, nb)
+            dist[nb] = nd
+            pred[nb] = cell
+            slot = heap_pos[nb]
+            if slot < 0:
+                slot = size
+                size += 1
+            _sift_up(heap_d, heap_n, heap_pos, slot, nd, nb)
     return -1
 
 
