@@ -33,7 +33,7 @@ from granflow.context import check_memory
 from granflow.errors import InputError
 from granflow.fitting.profiles import read_profile
 from granflow.fitting.zones import Eq3
-from granflow.synthetic import _render
+from granflow.synthetic import _render, _weight
 from granflow.synthetic.truth import Truth
 
 if TYPE_CHECKING:
@@ -207,26 +207,14 @@ def _marks(rng, n, r_lo, r_hi, size_lo, size_hi, value_lo, value_hi, omega):
             rng.uniform(value_lo, value_hi, n))
 
 
-def _grain_weight(x: np.ndarray, radius: float, value: float, sigma: float,
-                  contrast: float) -> np.ndarray:
-    """Gradient energy along the circle of one bead's image, at radial offsets x (mm) from
-    its centre, seen at resolution sigma (mm): what the bead adds to a correlation peak's
-    curvature there."""
-    y = np.arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
-    xx = np.arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
-    rho2 = (xx[:, None] ** 2 + y[None, :] ** 2) / radius**2
-    inside = rho2 < 1
-    gap, depth = _contrast_levels(contrast)
-    shade = value * (1 - depth * (1 - np.sqrt(np.clip(1 - rho2, 0, None))))
-    img = np.where(inside, shade, gap)
-    from scipy.ndimage import gaussian_filter
-
-    img = gaussian_filter(img, 4.0, mode="nearest")  # sigma in grid steps of sigma / 4
-    energy = (np.gradient(img, y, axis=1) ** 2).sum(axis=1) * (y[1] - y[0])
-    return np.interp(x, xx, energy, left=0.0, right=0.0)
-
-
 def _truth(cfg, r, radius, value, omega, omega_norm):
+    """The grain-weighted true omega on a fine radial grid, its weight density, and the
+    prescribed omega there. A grain's weight at radial offset x from its centre is the
+    gradient energy along the circle of its image (shaded bead on the gaps' level, seen at
+    the resolution sigma of an ideal measurement): what it adds to a correlation peak's
+    curvature there (granflow.synthetic._weight computes it)."""
+    from scipy.ndimage._filters import _gaussian_kernel1d
+
     c = cfg.cell
     d = c.d_bulk
     step = d / 40
@@ -237,12 +225,17 @@ def _truth(cfg, r, radius, value, omega, omega_norm):
     # PIV's shortest (a Gaussian of sigma d/18 halves the amplitude at d/3.4), and the pixels
     sigma = math.hypot(d / 18, 0.5 * cfg.camera.mm_per_px)
     reach = radius + 4 * sigma
-    for g in range(r.size):
-        lo, hi = np.searchsorted(grid, [r[g] - reach[g], r[g] + reach[g]])
-        w = _grain_weight(grid[lo:hi] - r[g], radius[g], value[g], sigma,
-                          cfg.synth.contrast)
-        num[lo:hi] += w * omega[g]
-        den[lo:hi] += w
+    lo = np.searchsorted(grid, r - reach)
+    hi = np.searchsorted(grid, r + reach)
+    gap, depth = _contrast_levels(cfg.synth.contrast)
+    # the bead's image is sampled at sigma / 4 and blurred by a Gaussian of 4 samples:
+    # scipy.ndimage.gaussian_filter's taps (truncated at 4 sigma)
+    taps = np.ascontiguousarray(_gaussian_kernel1d(4.0, 0, 16)[::-1])
+    # libm's pow, as these weights were first computed with (x * x differs from it in the
+    # last bit for about one radius in a thousand)
+    squared = np.array([a ** 2 for a in radius.tolist()])
+    _weight.weighted_sums(grid, lo, hi, r, radius, squared, value, omega, sigma, gap, depth,
+                          taps, num, den)
     with np.errstate(invalid="ignore", divide="ignore"):
         truth = np.where(den > 0, num / den, np.nan)
     return grid, truth, den, omega_norm(grid) * c.omega
