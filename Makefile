@@ -9,6 +9,10 @@ STAMP := $(VENV)/.installed
 DEV_STAMP := $(VENV)/.installed-dev
 # make all runs the chain's independent stages side by side, this many at a time
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+# the install leaves bytecode to the first import (--no-compile, below); with this set
+# every one of the chain's 40-odd processes and the suite's workers compiled the ~850
+# modules it imports again, 3 CPU-s a process (the environment some shells carry)
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: all chain paper install test lint bench clean FORCE
 
