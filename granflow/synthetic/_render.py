@@ -37,3 +37,24 @@ def draw_discs(image, xs, ys, radii, values, shaded, shade_depth):
                 else:
                     level = val
                 image[i, j] = image[i, j] * (1.0 - alpha) + alpha * level
+
+
+@njit(cache=True, nogil=True)
+def expose(image, illumination, scale, noise, normals, out):
+    """The camera's 8-bit frame `out` of the scene's `image`: lit by `illumination`, times
+    `scale` (float32 throughout, as numpy computed it), plus `noise` times `normals`
+    (float64, rounded to float32 first; none when noise is 0), rounded half to even and
+    clipped to 0..255."""
+    ny, nx = image.shape
+    for i in range(ny):
+        for j in range(nx):
+            v = image[i, j] * illumination[i, j]
+            v = v * scale
+            if noise != 0:
+                v = v + noise * np.float32(normals[i, j])
+            v = np.rint(v)
+            if v < 0:
+                v = np.float32(0)
+            elif v > 255:
+                v = np.float32(255)
+            out[i, j] = np.uint8(v)

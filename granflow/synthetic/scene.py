@@ -362,7 +362,8 @@ class Renderer:
             times = t + exposure * ((np.arange(self.substeps) + 0.5) / self.substeps - 0.5)
             img = sum(self._draw(tt, jx, jy) for tt in times) / self.substeps
         gain = 1.0 + s.flicker * self.rng.standard_normal()
-        img = img * sc.illumination * (230.0 * gain)
-        if s.noise > 0:
-            img += s.noise * self.rng.standard_normal(img.shape).astype(np.float32)
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        normals = self.rng.standard_normal(img.shape) if s.noise > 0 else img  # unread
+        out = np.empty(img.shape, np.uint8)
+        _render.expose(img, sc.illumination, np.float32(230.0 * gain), np.float32(s.noise),
+                       normals, out)
+        return out
