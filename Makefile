@@ -153,6 +153,7 @@ bench: $(DEV_STAMP)
 	$(BIN)/python benchmarks/bench_cache.py
 	$(BIN)/python benchmarks/bench_piv.py
 	$(BIN)/python benchmarks/piv_breakdown.py
+	$(BIN)/python benchmarks/bench_synth.py
 	$(BIN)/python benchmarks/piv_stability.py
 	$(BIN)/python benchmarks/piv_recordings.py
 	$(BIN)/python benchmarks/fit_stability.py

@@ -1,0 +1,80 @@
+"""synth's cost, this tree against a baseline version, with the outputs compared.
+
+    python benchmarks/bench_synth.py [--against REV]
+
+For make all's series scene (0.25 mm/px, 60 frames) and the tests' default scene (0.2 mm/px,
+1 Mpx): the CPU of building the scene (its truth: the grains' weights) and of a frame, each
+version in its own subprocess (synth_timed.py), alternately, the lower of two runs; and a
+digest of the frames and the truth, which must be equal (the kernels keep numpy's and
+scipy's order of operations). Writes bench_synth.json into benchmarks/results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from bench_common import RESULTS as OUT
+from bench_piv import baseline_tree
+
+HERE = Path(__file__).resolve().parent
+SCENES = {"series 0.25 mm/px": ("camera.mm_per_px=0.25", "synth.noise=3.0"),
+          "default 0.2 mm/px": ("camera.mm_per_px=0.2",)}
+FRAMES = 12
+
+
+def timed(tree: Path | None, overrides) -> dict:
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree)] + env.get("PYTHONPATH", "").split(
+            os.pathsep)).rstrip(os.pathsep)
+    out = subprocess.run([sys.executable, str(HERE / "synth_timed.py"), str(FRAMES),
+                          *overrides], env=env, cwd=tempfile.gettempdir(),
+                         capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    expected = (tree or HERE.parent).resolve()
+    if not Path(r["granflow"]).resolve().is_relative_to(expected):
+        raise RuntimeError(f"measured {r['granflow']}, not the granflow of {expected}")
+    return r
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--against", default="main", metavar="REV")
+    rev = parser.parse_args().against
+    results = {"against": rev}
+    with baseline_tree(rev) as tree:
+        if tree is None:
+            sys.exit(f"no baseline tree of {rev}")
+        for name, overrides in SCENES.items():
+            best: dict = {}
+            for _ in range(2):
+                for version, where in (("baseline", tree), ("this", None)):
+                    r = timed(where, overrides)
+                    old = best.setdefault(version, r)
+                    for key in ("scene_cpu", "frame_cpu"):
+                        old[key] = min(old[key], r[key])
+            b, t = best["baseline"], best["this"]
+            row = {"grains": t["grains"], "identical": b["digest"] == t["digest"],
+                   **{f"{v}_{k}": best[v][k] for v in best for k in ("scene_cpu", "frame_cpu")},
+                   "scene_speedup": b["scene_cpu"] / t["scene_cpu"],
+                   "frame_speedup": b["frame_cpu"] / t["frame_cpu"]}
+            results[name] = row
+            print(f"{name}, {row['grains']} beads: scene {b['scene_cpu']:.2f} -> "
+                  f"{t['scene_cpu']:.2f} CPU s ({row['scene_speedup']:.2f} x), frame "
+                  f"{1e3 * b['frame_cpu']:.1f} -> {1e3 * t['frame_cpu']:.1f} CPU ms "
+                  f"({row['frame_speedup']:.2f} x); frames and truth "
+                  f"{'identical' if row['identical'] else 'DIFFER'} to {rev}'s", flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "bench_synth.json").write_text(json.dumps(results, indent=1))
+    if not all(r["identical"] for k, r in results.items() if k != "against"):
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
