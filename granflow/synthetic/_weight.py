@@ -111,7 +111,7 @@ def _pairwise_sum(a, n):
 @njit(cache=True, nogil=True)
 def _energy(radius, squared_radius, value, sigma, gap, depth, taps):
     """(grid, energy): the gradient energy along the circle of one bead's image at radial
-    offsets `grid` from its centre (see scene._grain_weight, which this computes)."""
+    offsets `grid` from its centre (tests/test_synth_weight.py keeps the numpy reference)."""
     y = _arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
     n = y.shape[0]
     img = np.empty((n, n))
