@@ -8,6 +8,12 @@ full versions; the report prefers those when present).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
@@ -15,6 +21,43 @@ REPO = Path(__file__).resolve().parents[1]
 # the last commit before the padded-lattice band kernel and the block-mean PIV frame: what
 # bench_band and bench_piv measure their speed-ups against, in the same run
 BASELINE_COMMIT = "7720709"
+
+
+@contextlib.contextmanager
+def baseline_tree(rev: str = BASELINE_COMMIT):
+    """A temporary git worktree of `rev` (None where there is none to make)."""
+    with tempfile.TemporaryDirectory(prefix="granflow-baseline-") as tmp:
+        tree = Path(tmp) / "baseline"
+        made = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach",
+                               str(tree), rev], capture_output=True, text=True)
+        if made.returncode:
+            print(f"no worktree of {rev} ({made.stderr.strip()}): no baseline",
+                  flush=True)
+            yield None
+            return
+        try:
+            yield tree
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
+                            str(tree)], capture_output=True)
+
+
+def timed_in(tree: Path | None, script: Path, args: list[str]) -> dict:
+    """Run the timing `script` (it prints a JSON line last, with the `granflow` it
+    imported) with this tree's granflow (tree None) or with the one in `tree` (first on
+    PYTHONPATH), so that both versions are measured alike; its JSON, checked to come from
+    the granflow asked for."""
+    env = dict(os.environ)
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree)] + env.get("PYTHONPATH", "").split(
+            os.pathsep)).rstrip(os.pathsep)
+    out = subprocess.run([sys.executable, str(script), *args], env=env,
+                         cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    expected = (tree or REPO).resolve()
+    if not Path(r["granflow"]).resolve().is_relative_to(expected):
+        raise RuntimeError(f"measured {r['granflow']}, not the granflow of {expected}")
+    return r
 
 
 def write_truth_csv(path: Path, point, omega: float) -> Path:

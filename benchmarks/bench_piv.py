@@ -24,20 +24,16 @@ Results: benchmarks/results/piv.json.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import os
 import resource
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import h5py
 import numpy as np
-from bench_common import BASELINE_COMMIT
+from bench_common import BASELINE_COMMIT, baseline_tree, timed_in
 from bench_common import RESULTS as OUT
 
 from granflow import config
@@ -48,7 +44,6 @@ from granflow.synthetic.scene import Renderer, build_scene
 from granflow.synthetic.truth import ring_truth
 
 OMEGA = 0.15
-REPO = Path(__file__).resolve().parents[1]
 TIMED = Path(__file__).resolve().parent / "piv_timed.py"
 
 
@@ -173,42 +168,12 @@ def render_recording(path: Path, mm_per_px: float, n: int, size_px: int = 0):
     return cfg, scene
 
 
-@contextlib.contextmanager
-def baseline_tree(rev: str = BASELINE_COMMIT):
-    """A temporary git worktree of `rev` (None where there is none to make)."""
-    with tempfile.TemporaryDirectory(prefix="granflow-baseline-") as tmp:
-        tree = Path(tmp) / "baseline"
-        made = subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach",
-                               str(tree), rev], capture_output=True, text=True)
-        if made.returncode:
-            print(f"no worktree of {rev} ({made.stderr.strip()}): no baseline",
-                  flush=True)
-            yield None
-            return
-        try:
-            yield tree
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
-                            str(tree)], capture_output=True)
-
-
 def timed_stage(tree: Path | None, path: Path, scene, threads=2, max_frames=0) -> dict:
-    """The shipped measurement of a recording in a subprocess: with this tree's granflow
-    (tree None) or with the one in `tree` (first on PYTHONPATH)."""
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(tree)] + env.get("PYTHONPATH", "").split(
-            os.pathsep)).rstrip(os.pathsep)
+    """The shipped measurement of a recording in a subprocess (piv_timed.py): with this
+    tree's granflow (tree None) or with the one in `tree`."""
     cx, cy = scene.centre
-    args = [sys.executable, str(TIMED), str(path), str(scene.mm_per_px), str(float(cx)),
-            str(float(cy)), str(threads), str(max_frames)]
-    out = subprocess.run(args, env=env, cwd=tempfile.gettempdir(), capture_output=True,
-                         text=True, check=True)
-    r = json.loads(out.stdout.strip().splitlines()[-1])
-    expected = (tree or REPO).resolve()
-    if not Path(r["granflow"]).resolve().is_relative_to(expected):
-        raise RuntimeError(f"measured {r['granflow']}, not the granflow of {expected}")
-    return r
+    return timed_in(tree, TIMED, [str(path), str(scene.mm_per_px), str(float(cx)),
+                                  str(float(cy)), str(threads), str(max_frames)])
 
 
 def against_baseline(path: Path, scene, tree: Path | None, rev: str = BASELINE_COMMIT,

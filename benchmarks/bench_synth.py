@@ -13,14 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from bench_common import RESULTS as OUT
-from bench_piv import baseline_tree
+from bench_common import baseline_tree, timed_in
 
 HERE = Path(__file__).resolve().parent
 SCENES = {"series 0.25 mm/px": ("camera.mm_per_px=0.25", "synth.noise=3.0"),
@@ -29,18 +26,7 @@ FRAMES = 12
 
 
 def timed(tree: Path | None, overrides) -> dict:
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(tree)] + env.get("PYTHONPATH", "").split(
-            os.pathsep)).rstrip(os.pathsep)
-    out = subprocess.run([sys.executable, str(HERE / "synth_timed.py"), str(FRAMES),
-                          *overrides], env=env, cwd=tempfile.gettempdir(),
-                         capture_output=True, text=True, check=True)
-    r = json.loads(out.stdout.strip().splitlines()[-1])
-    expected = (tree or HERE.parent).resolve()
-    if not Path(r["granflow"]).resolve().is_relative_to(expected):
-        raise RuntimeError(f"measured {r['granflow']}, not the granflow of {expected}")
-    return r
+    return timed_in(tree, HERE / "synth_timed.py", [str(FRAMES), *overrides])
 
 
 def main() -> None:
