@@ -515,14 +515,11 @@ def _hough_start(mean: np.ndarray, r_outer_px: float) -> tuple[float, float]:
 
 
 def find_axis(mean: np.ndarray, r_inner_px: float, r_outer_px: float,
-              start: tuple[float, float] | None = None,
-              smooth: np.ndarray | None = None) -> AxisFit:
-    """The axis and both wall radii, in pixels, from the mean frame; the search starts at
-    `start` if given, else at a Hough circle. `smooth`: the mean frame smoothed as here,
-    if the caller has it (a search over scales needs it once, not per scale)."""
-    cx, cy = start if start is not None else _hough_start(mean, r_outer_px)
-    if smooth is None:
-        smooth = _smoothed(mean)
+              start: tuple[float, float], smooth: np.ndarray) -> AxisFit:
+    """The axis and both wall radii, in pixels, from the mean frame, the search starting at
+    `start` (a given axis, a Hough circle, the frame's centre: _search_walls tries them).
+    `smooth`: the mean frame _smoothed (a search over scales needs it once, not per scale)."""
+    cx, cy = start
     fits: dict[str, tuple] = {}
     for _ in range(2):  # a second pass from the refined centre
         fits, signs = {}, {}
@@ -564,8 +561,8 @@ def _edges(fits: dict, signs: dict, crossings) -> tuple[Edge, ...]:
     for wall, side in (("inner", 1), ("outer", -1)):  # side: from the wall to the annulus
         if wall in fits:
             x, y, _, rms, n, _ = fits[wall]
-            edges.append(Edge(f"{wall} strongest", (float(x), float(y)),
-                              max(rms, 0.05) * math.sqrt(2 / n), signs[wall] == side))
+            edges.append(Edge(f"{wall} strongest", (float(x), float(y)), _centre_err(rms, n),
+                              signs[wall] == side))
     for (r, pts), wall in zip(crossings, ("inner", "outer"), strict=True):
         if pts.shape[0] < 30 or not math.isfinite(r):
             continue
@@ -573,9 +570,14 @@ def _edges(fits: dict, signs: dict, crossings) -> tuple[Edge, ...]:
         if fit is None:
             continue
         x, y, _, rms, n, _ = fit
-        edges.append(Edge(f"{wall} grains'", (float(x), float(y)),
-                          max(rms, 0.05) * math.sqrt(2 / n), None))
+        edges.append(Edge(f"{wall} grains'", (float(x), float(y)), _centre_err(rms, n), None))
     return tuple(edges)
+
+
+def _centre_err(rms: float, n: int) -> float:
+    """A circle's centre from n points of scatter rms (0.05 px at least): rms sqrt(2 / n)
+    in each coordinate."""
+    return max(rms, 0.05) * math.sqrt(2 / n)
 
 
 def _smoothed(mean: np.ndarray) -> np.ndarray:
