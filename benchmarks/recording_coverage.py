@@ -153,6 +153,8 @@ def generate(quick: bool, work: Path) -> list[dict]:
 
 
 FOOTPRINTS = np.round(np.arange(0.0, 2.01, 0.25), 2)
+# the paper cell's gap every 5 um: where a profile is read through the rings (the response)
+FINE_R = np.linspace(57.0, 99.0, 8401)
 
 
 def drawn_truth(case: dict):
@@ -178,13 +180,12 @@ def response_study(done: list[dict]) -> dict:
     """Each ring's omega against the drawn truth read at the ring's centre and through the
     response with footprints FOOTPRINTS (in units of d_bulk / 2): chi^2 per ring, rms
     over the steep rings (|d omega/dr| d_bulk > 0.05), and the footprint fitting best."""
-    fine = np.linspace(57.0, 99.0, 8401)
     rows = []
     for case in done:
         prof, truth = measured(case), drawn_truth(case)
         err = np.hypot(prof.omega_norm_err, prof.realisation_err)
-        steep = np.abs(np.gradient(truth(fine), fine))
-        steep = np.interp(prof.r, fine, steep) * prof.response.d_bulk > 0.05
+        steep = np.abs(np.gradient(truth(FINE_R), FINE_R))
+        steep = np.interp(prof.r, FINE_R, steep) * prof.response.d_bulk > 0.05
         point = truth(prof.r)
         row = {"family": case["family"], "region": case["region"], "H": case["H"],
                "mu_rel": case["mu_rel"], "rings": int(prof.r.size),
@@ -195,7 +196,7 @@ def response_study(done: list[dict]) -> dict:
                "footprints": {}}
         for c in FOOTPRINTS:
             resp = dataclasses.replace(prof.response, footprint=float(c))
-            pred = resp.read(fine, truth(fine))
+            pred = resp.read(FINE_R, truth(FINE_R))
             dev = prof.omega_norm - pred
             row["footprints"][str(c)] = {
                 "chi2_per_ring": float(np.mean((dev / err) ** 2)),
@@ -295,7 +296,6 @@ def chain_study(done: list[dict], tables: dict) -> dict:
     realisation alone, of its columns read linearly through the rings, of the drawn profile
     through the rings, and of the PIV profile; the mean of each step by family and region
     in units of the PIV fit's 68 % half-width."""
-    fine = np.linspace(57.0, 99.0, 8401)
     rows = []
     for case in done:
         table, prof = tables[case["H"]], measured(case)
@@ -303,8 +303,8 @@ def chain_study(done: list[dict], tables: dict) -> dict:
         noise = DataNoise.of(prof, prof.response.d_bulk)
         own = fit_mu_rel(cols[:, 0], cols[:, 1] / OMEGA,
                          DataNoise(realisation=cols[:, 2] / OMEGA), table)
-        linear = prof.response.read(fine, np.interp(fine, cols[:, 0], cols[:, 1] / OMEGA))
-        drawn = prof.response.read(fine, drawn_truth(case)(fine))
+        linear = prof.response.read(FINE_R, np.interp(FINE_R, cols[:, 0], cols[:, 1] / OMEGA))
+        drawn = prof.response.read(FINE_R, drawn_truth(case)(FINE_R))
         fits = {"own": own}
         for name, values in (("linear", linear), ("drawn", drawn), ("piv", prof.omega_norm)):
             fits[name] = fit_mu_rel(prof.r, values, noise, table, response=prof.response)
@@ -339,11 +339,10 @@ def width_study(done: list[dict], tables: dict) -> dict:
     from granflow.config import SCHEMA
     from granflow.fitting.mu_rel import onto_columns
 
-    fine = np.linspace(57.0, 99.0, 8401)
     columns = {}
     for case in done:
         table, prof = tables[case["H"]], measured(case)
-        pred = prof.response.read(fine, drawn_truth(case)(fine))
+        pred = prof.response.read(FINE_R, drawn_truth(case)(FINE_R))
         own = prof.omega_norm_err if prof.scale_err is None else np.sqrt(
             np.maximum(prof.omega_norm_err**2 - prof.scale_err**2, 0.0))
         rc, dev, err, _ = onto_columns(prof.r, prof.omega_norm - pred, own, table.r,
@@ -357,9 +356,11 @@ def width_study(done: list[dict], tables: dict) -> dict:
         return err**2 + (p[0] * steep) ** 2 + p[1] ** 2
 
     def nll(p, sel):
-        return sum(float(np.sum(dev**2 / variance(np.abs(p), err, steep)
-                                + np.log(variance(np.abs(p), err, steep))))
-                   for dev, err, steep in sel)
+        total = 0.0
+        for dev, err, steep in sel:
+            var = variance(np.abs(p), err, steep)
+            total += float(np.sum(dev**2 / var + np.log(var)))
+        return total
 
     def chi2(p, sel):
         return float(np.mean(np.concatenate([dev**2 / variance(p, err, steep)
