@@ -1,6 +1,8 @@
 import fcntl
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 # one BLAS thread per test process (set before numpy is first imported; the CLI
@@ -20,6 +22,23 @@ def session_folder(tmp_path_factory) -> Path:
     each worker's own base folder, as pytest-xdist documents); without xdist, the base."""
     base = tmp_path_factory.getbasetemp()
     return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def pytest_configure(config):
+    """Under xdist, the controller compiles every numba kernel into the on-disk cache
+    before the workers start (tests/warm_kernels.py): from a fresh clone, each worker and
+    each CLI or Dask process the first tests start compiled them again (about 20 CPU-s a
+    process). The band model's and the images' kernels in two processes side by side."""
+    if hasattr(config, "workerinput") or getattr(config.option, "dist", "no") == "no":
+        return
+    script = str(Path(__file__).with_name("warm_kernels.py"))
+    warming = [subprocess.Popen([sys.executable, script, part], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+               for part in ("band", "images")]
+    for proc in warming:
+        output = proc.communicate()[0]
+        if proc.returncode:
+            raise pytest.UsageError(f"tests/warm_kernels.py failed:\n{output}")
 
 
 def pytest_collection_modifyitems(config, items):
