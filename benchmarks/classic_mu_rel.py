@@ -12,9 +12,9 @@ Then (not with --quick) the fits' own intervals, before any recording: 18 band-m
 profiles of 100 000 slips on their own streams (H = 45 mm, 12 mu_rel, and 60 mm, 6: the
 profiles docs/classic-cell.md's recordings were drawn from), each fitted alone with the
 default table at its H, with the error floor and without, and the share of 68 % and 95 %
-intervals holding the truth, as fitted and with the table's noise in mu_rel as its own
-replicas measure it (the spread of the replicas' fits over sqrt(R)) added in quadrature to
-each side. Writes classic_own_fits.json.
+intervals holding the truth, of chi^2 alone and as fit_mu_rel reports them, with the
+table's noise in mu_rel as its own replicas measure it (the spread of the replicas' fits
+over sqrt(R)) added in quadrature to each side. Writes classic_own_fits.json.
 """
 
 from __future__ import annotations
@@ -85,17 +85,15 @@ OWN_CASES = ((45.0, 0.5, 101), (45.0, 1.0, 102), (45.0, 0.7, 103), (45.0, 1.3, 1
              (60.0, 1.1, 205), (60.0, 1.3, 206))
 
 
-def with_table_spread(fit) -> dict:
-    """The fit's intervals, and the same with the table's noise in mu_rel (the replicas'
-    spread over sqrt(R)) added in quadrature to each side."""
-    spread = float(np.std(fit.replica_values, ddof=1) / np.sqrt(fit.replica_values.size))
-    v = fit.value
-    return {"value": v, "ci68": [fit.ci_low, fit.ci_high], "ci95": [fit.ci95_low, fit.ci95_high],
-            "chi2_dof": fit.chi2_min / fit.dof, "table_spread": spread,
-            "ci68_spread": [v - np.hypot(v - fit.ci_low, spread),
-                            v + np.hypot(fit.ci_high - v, spread)],
-            "ci95_spread": [v - np.hypot(v - fit.ci95_low, 1.96 * spread),
-                            v + np.hypot(fit.ci95_high - v, 1.96 * spread)]}
+def intervals(fit) -> dict:
+    """The fit's intervals, of chi^2 alone ("ci68", "ci95") and as fit_mu_rel reports them,
+    with the table's noise in mu_rel (the replicas' spread over sqrt(R)) added in
+    quadrature to each side ("ci68_spread", "ci95_spread")."""
+    return {"value": fit.value, "ci68": [fit.ci_data_low, fit.ci_data_high],
+            "ci95": [fit.ci95_data_low, fit.ci95_data_high],
+            "chi2_dof": fit.chi2_min / fit.dof, "table_spread": fit.table_noise,
+            "ci68_spread": [fit.ci_low, fit.ci_high], "ci95_spread": [fit.ci95_low,
+                                                                    fit.ci95_high]}
 
 
 def own_fits(out) -> None:
@@ -110,7 +108,7 @@ def own_fits(out) -> None:
             (Lattice(0.0, R_OUTER, h, CELL_SIZE, mu, 16, R_SPLIT), seed))
         row = {"H": h, "mu_rel": mu, "seed": seed}
         for name, floor in (("floor", cfg.zones.error_floor), ("no floor", 1e-6)):
-            row[name] = with_table_spread(fit_mu_rel(
+            row[name] = intervals(fit_mu_rel(
                 p.lattice.r, p.omega_norm, DataNoise(realisation=p.omega_norm_err), tables[h],
                 error_floor=floor))
         rows.append(row)

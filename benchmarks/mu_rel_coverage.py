@@ -10,7 +10,8 @@ independent streams per H: the table's own noise is part of what an interval cov
   measured by `granflow piv` (60 frames at 0.25 mm/px), fitted from its piv.h5.
 
 Reported per class: the share of 68 % and 95 % intervals holding the truth (with the
-binomial error of that share), the median relative half-width, and both against mu_rel, H
+binomial error of that share; the 68 % share of chi^2 alone too, without the table's
+noise in mu_rel), the median relative half-width, and both against mu_rel, H
 and the table's cost (band-model class of 20 000 slips fitted with cheaper tables).
 Targets (issue 10): 68 % coverage in 61-75 %, 95 % coverage >= 92 %, median half-width
 <= 3 % wherever the profile constrains mu_rel. Results: benchmarks/results/coverage.json
@@ -111,7 +112,8 @@ def fit_all(cases, **options):
             rows.append({"class": c["class"], "mu_rel": c["mu_rel"], "H": c["H"],
                          "value": f.value, "ci_low": f.ci_low, "ci_high": f.ci_high,
                          "ci95_low": f.ci95_low, "ci95_high": f.ci95_high,
-                         "identifiable": bool(f.identifiable),
+                         "table_err": f.table_err, "ci_data_low": f.ci_data_low,
+                         "ci_data_high": f.ci_data_high, "identifiable": bool(f.identifiable),
                          "chi2_dof": f.chi2_min / f.dof, "table_slips": slips})
     return rows
 
@@ -119,11 +121,14 @@ def fit_all(cases, **options):
 def summary(rows):
     hold68 = [r["ci_low"] <= r["mu_rel"] <= r["ci_high"] for r in rows]
     hold95 = [r["ci95_low"] <= r["mu_rel"] <= r["ci95_high"] for r in rows]
+    # the 68 % intervals of chi^2 alone, without the table's noise in mu_rel
+    data68 = [r["ci_data_low"] <= r["mu_rel"] <= r["ci_data_high"] for r in rows]
     n = len(rows)
     width = [0.5 * (r["ci_high"] - r["ci_low"]) / r["value"] for r in rows if r["identifiable"]]
     return {"n": n, "coverage68": float(np.mean(hold68)) if n else np.nan,
             "coverage68_err": float(np.sqrt(0.68 * 0.32 / n)) if n else np.nan,
             "coverage95": float(np.mean(hold95)) if n else np.nan,
+            "coverage68_data": float(np.mean(data68)) if n else np.nan,
             "median_half_width": float(np.median(width)) if width else np.nan,
             "identifiable": float(np.mean([r["identifiable"] for r in rows])) if n else np.nan}
 

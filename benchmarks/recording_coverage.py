@@ -36,6 +36,9 @@ cache (35, 50, 65, 80 mm). The recordings are kept in --work (resumable); then
    onto the model's columns as the fit compares them, var = (measurement error)^2 +
    (g d |d omega/dr|)^2 + f^2, per family and over both.
 
+Every coverage counts the intervals as fit_mu_rel reports them (the table's noise in mu_rel
+included) and of chi^2 alone (the table's noise left out). `--own`: only the band-model
+profiles the recordings follow, each fitted alone (no recording: recording_own_fits.json).
 Results: recording_coverage.json in --out. --quick: four recordings (one H), two per family.
 """
 
@@ -267,15 +270,27 @@ def coverage(done: list[dict], tables: dict, width: dict) -> dict:
                 ("measured width", split, prof.response, widths)):
             f = fit_mu_rel(prof.r, prof.omega_norm, noise, tables[h], response=response,
                            **options)
-            rows.append({**{k: case[k] for k in ("family", "region", "H", "mu_rel", "seed",
-                                                  "variant")}, "model": model,
-                         "value": f.value, "ci_low": f.ci_low, "ci_high": f.ci_high,
-                         "ci95_low": f.ci95_low, "ci95_high": f.ci95_high,
-                         "identifiable": bool(f.identifiable), "chi2_dof": f.chi2_min / f.dof,
-                         "pull": (f.value - case["mu_rel"]) / (0.5 * (f.ci_high - f.ci_low))
-                         if f.identifiable else None})
+            rows.append(fit_row(case, model, f))
+    return {"rows": rows, "summary": shares(rows, MODELS)}
+
+
+def fit_row(case: dict, model: str, f) -> dict:
+    """One fit of one case: its intervals as fit_mu_rel reports them (the table's noise in
+    mu_rel included) and of chi^2 alone (ci_data_*), and its pull."""
+    return {**{k: case[k] for k in ("family", "region", "H", "mu_rel", "seed", "variant")},
+            "model": model, "value": f.value, "ci_low": f.ci_low, "ci_high": f.ci_high,
+            "ci95_low": f.ci95_low, "ci95_high": f.ci95_high, "table_err": f.table_err,
+            "ci_data_low": f.ci_data_low, "ci_data_high": f.ci_data_high,
+            "ci95_data_low": f.ci95_data_low, "ci95_data_high": f.ci95_data_high,
+            "identifiable": bool(f.identifiable), "chi2_dof": f.chi2_min / f.dof,
+            "pull": (f.value - case["mu_rel"]) / (0.5 * (f.ci_high - f.ci_low))
+            if f.identifiable else None}
+
+
+def shares(rows: list[dict], models) -> dict:
+    """share() of the rows of each model, by family and region, printed."""
     result = {}
-    for model in MODELS:
+    for model in models:
         for family in ("synth", "camera", "both"):
             for region in ("low", "high", "all"):
                 sel = [r for r in rows if r["model"] == model and family in ("both", r["family"])
@@ -284,11 +299,27 @@ def coverage(done: list[dict], tables: dict, width: dict) -> dict:
                     result[f"{model}, {family}, {region}"] = share(sel)
     for key, s in result.items():
         print(f"{key:28s}: n {s['n']:2d}, 68 % {s['hold68']:2d} ({100 * s['coverage68']:.0f} "
-              f"+- {100 * s['coverage68_err']:.0f} %), 95 % {s['hold95']:2d} "
-              f"({100 * s['coverage95']:.0f} +- {100 * s['coverage95_err']:.0f} %), "
+              f"+- {100 * s['coverage68_err']:.0f} %; chi^2 alone {s['hold68_data']:2d}), "
+              f"95 % {s['hold95']:2d} ({100 * s['coverage95']:.0f} +- "
+              f"{100 * s['coverage95_err']:.0f} %; chi^2 alone {s['hold95_data']:2d}), "
               f"mean pull {s['mean_pull']:+.2f}, median chi2/dof {s['median_chi2_dof']:.2f}",
               flush=True)
-    return {"rows": rows, "summary": result}
+    return result
+
+
+def own_fits(quick: bool) -> dict:
+    """`--own`: the band-model profiles the recordings follow, each fitted alone with the
+    default table at its H (no rendering, no PIV; no recording needed): what the table and
+    the likelihood give before any measurement, with and without the table's noise."""
+    done = cases(quick)
+    tables = default_tables(done)
+    rows = []
+    for case in done:
+        p = truth_profile(case)
+        rows.append(fit_row(case, "own", fit_mu_rel(
+            p.lattice.r, p.omega_norm, DataNoise(realisation=p.omega_norm_err),
+            tables[case["H"]])))
+    return {"rows": rows, "summary": shares(rows, ("own",))}
 
 
 def chain_study(done: list[dict], tables: dict) -> dict:
@@ -393,8 +424,11 @@ def share(rows: list[dict]) -> dict:
     n = len(rows)
     h68 = sum(r["ci_low"] <= r["mu_rel"] <= r["ci_high"] for r in rows)
     h95 = sum(r["ci95_low"] <= r["mu_rel"] <= r["ci95_high"] for r in rows)
+    d68 = sum(r["ci_data_low"] <= r["mu_rel"] <= r["ci_data_high"] for r in rows)
+    d95 = sum(r["ci95_data_low"] <= r["mu_rel"] <= r["ci95_data_high"] for r in rows)
     pulls = [r["pull"] for r in rows if r["pull"] is not None]
-    return {"n": n, "hold68": int(h68), "hold95": int(h95), "coverage68": h68 / n,
+    return {"n": n, "hold68": int(h68), "hold95": int(h95), "hold68_data": int(d68),
+            "hold95_data": int(d95), "coverage68": h68 / n,
             "coverage68_err": float(np.sqrt(0.68 * 0.32 / n)), "coverage95": h95 / n,
             "coverage95_err": float(np.sqrt(0.95 * 0.05 / n)),
             "mean_pull": float(np.mean(pulls)) if pulls else float("nan"),
@@ -408,6 +442,11 @@ def main() -> None:
         out / ("recordings_quick" if quick else "recordings")
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
+    if "--own" in sys.argv:
+        result = {**own_fits(quick), "seconds": time.perf_counter() - start}
+        name = "recording_own_fits_quick.json" if quick else "recording_own_fits.json"
+        (out / name).write_text(json.dumps(result, indent=1))
+        return
     done = generate(quick, work)
     if "--generate-only" in sys.argv:
         return

@@ -14,15 +14,21 @@ from granflow import config
 from granflow.band import Lattice, simulate_seeded
 from granflow.executor import ThreadExecutor
 from granflow.fitting.mu_rel import (
+    DELTA_CHI2,
     DataNoise,
     ModelTable,
+    MuRelFit,
+    beyond_covariance,
     data_error,
     fit_mu_rel,
     joint_mu_rel,
     model_tables,
     refinement_points,
+    shared_shift,
     shrunk_correlation,
+    table_error,
     table_slips,
+    widened,
 )
 
 CELL, SLIPS = 4.0, 4000
@@ -139,13 +145,13 @@ def test_noisy_profiles_with_the_table_sized_to_them_keep_their_coverage():
 def test_one_material_at_several_heights_shares_one_mu_rel_and_another_is_caught():
     hs = (40.0, 60.0, 80.0)
     same = [fit(pseudo([0.7], h, 4 * SLIPS, 9100 + int(h))[0], h) for h in hs]
-    joint = joint_mu_rel("a", [0, 1, 2], same)
+    joint = joint_mu_rel("a", [0, 1, 2], same, list(hs))
     assert joint.ci_low <= 0.7 <= joint.ci_high or abs(joint.value - 0.7) < 0.03
     assert joint.p_constant > 0.01
     # the joint interval is narrower than any member's
     assert joint.ci_high - joint.ci_low < min(f.ci_high - f.ci_low for f in same)
     other = fit(pseudo([1.3], 60.0, 4 * SLIPS, 9300)[0], 60.0)
-    mixed = joint_mu_rel("a", [0, 1, 2, 3], [*same, other])
+    mixed = joint_mu_rel("a", [0, 1, 2, 3], [*same, other], [*hs, 60.0])
     assert mixed.p_constant < 0.01
     assert int(np.nanargmax(np.abs(mixed.pulls))) == 3
 
@@ -210,3 +216,109 @@ def test_refined_tables_leave_no_jump_above_the_step_but_at_the_finest_gap():
     wide = ((jump > 0.08) & (jump > 3 * np.hypot(err[1:], err[:-1]))).any(axis=1)
     finest = (start[1] - start[0]) / 8
     assert np.allclose(np.diff(t.mu_rel)[wide], finest)
+
+
+def parabola_fit(value, sigma, noise, noise_cov=0.0):
+    """A MuRelFit whose chi^2 is the parabola ((mu - value) / sigma)^2, whose table's
+    noise in mu_rel is `noise`, `noise_cov` of it in the covariance (so in sigma)
+    already; its intervals as fit_mu_rel forms them."""
+    grid = np.linspace(0.3, 1.6, 2001)
+    added = beyond_covariance(noise, noise_cov)
+    ci = {level: widened(value, value - np.sqrt(d) * sigma, value + np.sqrt(d) * sigma,
+                         added, level) for level, d in DELTA_CHI2.items()}
+    return MuRelFit(value, *ci[68], *ci[95], 0.0, 20, 1.0, np.full(4, value), True, "",
+                    grid, ((grid - value) / sigma) ** 2, grid[:1], grid[:1], None, grid[:1],
+                    grid[:1], noise, noise_cov, value - sigma, value + sigma, value - 1.96 * sigma,
+                    value + 1.96 * sigma)
+
+
+def test_the_tables_noise_is_the_replicas_spread_beyond_the_covariance_on_each_side():
+    values = np.array([0.80, 0.84, 0.78, 0.82])
+    s = np.std(values, ddof=1) / 2
+    assert table_error(values) == pytest.approx(s, rel=1e-12)
+    assert np.isnan(table_error(values[:1]))
+    low, high = widened(0.8, 0.79, 0.83, s, 68)
+    assert (0.8 - low, high - 0.8) == pytest.approx((np.hypot(0.01, s), np.hypot(0.03, s)))
+    low, high = widened(0.8, 0.79, 0.83, s, 95)
+    assert high - 0.8 == pytest.approx(np.hypot(0.03, 1.96 * s), rel=1e-3)
+    assert np.isnan(widened(0.8, np.nan, 0.83, s, 68)[0])
+    # only what the covariance does not carry already is added
+    assert beyond_covariance(0.05, 0.03) == pytest.approx(0.04)
+    assert beyond_covariance(0.02, 0.03) == 0.0
+    assert np.isnan(beyond_covariance(float("nan"), 0.01))
+
+
+def test_a_shared_shift_widens_a_parabola_by_its_noise_in_quadrature():
+    grid = np.linspace(0.3, 1.6, 2001)
+    curve = ((grid - 0.9) / 0.02) ** 2
+    shifted = shared_shift(grid, curve, 0.015)
+    exact = (grid - 0.9) ** 2 / (0.02**2 + 0.015**2)
+    near = np.abs(grid - 0.9) < 0.1
+    assert np.allclose(shifted[near], exact[near], atol=2e-3 * exact[near].max())
+    assert shared_shift(grid, curve, float("nan")) is curve
+
+
+def test_recordings_at_one_height_do_not_average_their_tables_noise_down():
+    """n profiles of chi^2 variance sigma^2 (c^2 of it the table's, as the covariance
+    carries it) sharing one table of noise s in mu_rel: the joint variance is
+    (sigma^2 - c^2) / n + s^2 (the table's noise is common to them); n profiles at n
+    heights, each its own table: (sigma^2 - c^2 + s^2) / n."""
+    sigma, s, c, n = 0.02, 0.015, 0.01, 4
+    fits = [parabola_fit(0.9, sigma, s, c) for _ in range(n)]
+    one_table = joint_mu_rel("a", list(range(n)), fits, [60.0] * n)
+    half = 0.5 * (one_table.ci_high - one_table.ci_low)
+    assert half == pytest.approx(np.sqrt((sigma**2 - c**2) / n + s**2), rel=0.01)
+    assert 0.5 * (one_table.ci_data_high - one_table.ci_data_low) == pytest.approx(
+        sigma / np.sqrt(n), rel=0.01)
+    assert np.allclose(one_table.table_err, np.sqrt(s**2 - c**2 / n))
+    heights = joint_mu_rel("a", list(range(n)), fits, [30.0, 45.0, 60.0, 75.0])
+    half = 0.5 * (heights.ci_high - heights.ci_low)
+    assert half == pytest.approx(np.sqrt((sigma**2 - c**2 + s**2) / n), rel=0.01)
+    # one profile alone: the joint interval is its own
+    alone = joint_mu_rel("a", [0], fits[:1], [60.0])
+    assert (alone.ci_low, alone.ci_high) == pytest.approx((fits[0].ci_low, fits[0].ci_high),
+                                                          abs=2e-4)
+
+
+def test_the_constancy_test_counts_the_tables_noise_where_it_differs():
+    """Two profiles 0.05 apart (data error 0.02 each, table noise 0.02): at one H they share
+    the table's shift, which cannot reconcile them (chi^2 = 0.05^2 / (2 * 0.02^2)); at two
+    H their tables are independent (chi^2 = 0.05^2 / (2 * (0.02^2 + 0.02^2)))."""
+    from scipy.stats import chi2
+
+    fits = [parabola_fit(0.85, 0.02, 0.02), parabola_fit(0.90, 0.02, 0.02)]
+    same = joint_mu_rel("a", [0, 1], fits, [60.0, 60.0])
+    apart = joint_mu_rel("a", [0, 1], fits, [45.0, 60.0])
+    assert same.p_constant == pytest.approx(chi2.sf(0.05**2 / (2 * 0.02**2), 1), rel=0.02)
+    assert apart.p_constant == pytest.approx(chi2.sf(0.05**2 / (4 * 0.02**2), 1), rel=0.02)
+    assert same.value == pytest.approx(0.875, abs=1e-3)
+
+
+@pytest.mark.slow
+def test_intervals_with_the_tables_noise_hold_the_truth_where_that_noise_dominates():
+    """Profiles of 32 000 slips against tables of 4 x 1 000 (the table's noise in mu_rel
+    0.5-1 times the chi^2 interval's half-width), each case with a table of its own (model.seed):
+    the cases are independent, so the coverage is binomial. The intervals with the table's
+    noise beyond the covariance hold the truth at the nominal rate. (On this lattice the
+    covariance carries most of that noise already, a median share of 0.8 of the interval's
+    variance, and the intervals of chi^2 alone do not under-cover here: 45 of 60 at 68 %;
+    on the default lattice they do, docs/fit.md.)"""
+    rng = np.random.default_rng(12)
+    n = 40
+    hits68 = hits95 = 0
+    for k in range(n):
+        h = (40.0, 80.0)[k % 2]
+        cfg = config.load(None, (f"model.cell_size={CELL}", "fit.slips=1000",
+                                 "model.transient=200", f"model.seed={3000 + 10 * k}",
+                                 "run.cache=off"))
+        tab = model_tables(cfg, [h], ThreadExecutor(1))[h]
+        mu = float(rng.uniform(0.4, 1.1))
+        p = pseudo([mu], h, 32 * 1000, 600_000 + k)[0]
+        f = fit_mu_rel(p.lattice.r, p.omega_norm, DataNoise(realisation=p.omega_norm_err),
+                       tab)
+        assert 0 <= f.table_err_cov <= 0.5 * (f.ci_data_high - f.ci_data_low) + 1e-12
+        assert f.ci_low <= f.ci_data_low and f.ci_high >= f.ci_data_high
+        hits68 += f.ci_low <= mu <= f.ci_high
+        hits95 += f.ci95_low <= mu <= f.ci95_high
+    assert binom.ppf(0.0015, n, 0.68) <= hits68 <= binom.ppf(0.9985, n, 0.68), hits68
+    assert hits95 >= binom.ppf(0.0015, n, 0.95), hits95

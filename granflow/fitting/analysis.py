@@ -114,8 +114,9 @@ def fit_profile(item: FitItem, cfg: Config, *, table: ModelTable | None = None
                         grain_sampling=cfg.fit.grain_sampling,
                         response=p.response if cfg.fit.radial_response else None)
         if mu.identifiable:
-            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
-                     mu.value, mu.ci_low, mu.ci_high, item.fill_height)
+            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%; the table's noise "
+                     "%.4f in it) at H = %g mm", p.source, mu.value, mu.ci_low, mu.ci_high,
+                     mu.table_err, item.fill_height)
             if (mu.ci_high - mu.ci_low) > 0.2 * mu.value:
                 log.warning("fit: %s: mu_rel is only weakly constrained at H = %g mm "
                             "(68 %% interval wider than 20 %%)", p.source, item.fill_height)
@@ -200,11 +201,14 @@ def joint_fit(material: str, fits: Sequence[ProfileFit]) -> JointFit:
     members = [k for k, res in enumerate(fits) if res.item.material == material]
     if not members or any(fits[k].mu_rel is None for k in members):
         raise InputError(f"no profile of material '{material}' with a mu_rel fit")
-    joint = joint_mu_rel(material, members, [fits[k].mu_rel for k in members])
     hs = [fits[k].item.fill_height for k in members]
-    log.info("fit: material %s: joint mu_rel = %.4f [%.4f, %.4f] (68 %%) from %d profiles at "
-             "H = %s mm; constant in H: p = %.3g", material, joint.value, joint.ci_low,
-             joint.ci_high, len(members), ", ".join(f"{x:g}" for x in hs), joint.p_constant)
+    # the profiles at one H were fitted against one table: they share its noise
+    joint = joint_mu_rel(material, members, [fits[k].mu_rel for k in members], hs)
+    log.info("fit: material %s: joint mu_rel = %.4f [%.4f, %.4f] (68 %%, the tables' noise "
+             "included; %.4f-%.4f without) from %d profiles at H = %s mm; constant in H: "
+             "p = %.3g", material, joint.value, joint.ci_low, joint.ci_high,
+             joint.ci_data_low, joint.ci_data_high, len(members),
+             ", ".join(f"{x:g}" for x in hs), joint.p_constant)
     if len(members) > 2 and joint.p_constant < P_INCONSISTENT:
         worst = int(np.nanargmax(np.abs(joint.pulls)))
         log.warning("fit: material %s: its profiles do not share one mu_rel (p = %.2g); %s "

@@ -16,8 +16,10 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
    band-model profile is a cumulative distribution of band ends: neighbouring columns share
    bands; the correlation is measured from the table's batches), and the error floor;
 4. 68 % and 95 % intervals where chi^2 rises by 1 and 3.84 (times chi^2/dof where the
-   model does not describe the data within their errors). docs/fit.md gives the coverage
-   these intervals were measured to have (benchmarks/mu_rel_coverage.py).
+   model does not describe the data within their errors), widened by the table's noise in
+   mu_rel as the table's own replicas measure it (table_error). docs/fit.md gives the
+   coverage these intervals were measured to have (benchmarks/mu_rel_coverage.py,
+   classic_mu_rel.py, recording_coverage.py).
 """
 
 from __future__ import annotations
@@ -90,7 +92,7 @@ class ModelTable:
 @dataclass
 class MuRelFit:
     value: float
-    ci_low: float  # 68 % interval
+    ci_low: float  # 68 % interval, the table's noise in mu_rel included (table_err)
     ci_high: float
     ci95_low: float
     ci95_high: float
@@ -107,6 +109,13 @@ class MuRelFit:
     data_err: np.ndarray | None  # None: read from a fit.h5, which does not keep it
     model: np.ndarray  # surrogate at the best mu_rel
     model_err: np.ndarray
+    table_err: float  # the table's noise in mu_rel (table_error)
+    table_err_cov: float  # the part of it the covariance carries: the rest is in ci_* above
+    ci_data_low: float  # the intervals of chi^2 alone, without the table's noise beyond
+    # the covariance (beyond_covariance)
+    ci_data_high: float
+    ci95_data_low: float
+    ci95_data_high: float
 
 
 @dataclass(frozen=True)
@@ -385,7 +394,9 @@ class _Misfit:
             values, errs = values[:, self.cols], errs[:, self.cols]
         return values, errs
 
-    def covariance(self, mu_cov: float) -> np.ndarray:
+    def covariance(self, mu_cov: float, table: bool = True) -> np.ndarray:
+        """The residual's covariance at mu_cov (table = False: without the table's own
+        realisation noise)."""
         model, model_err = (x[0] for x in self.model_at(mu_cov))
         rho, self.dof = self.table.correlation(mu_cov, self.rc)
         n = self.noise
@@ -406,7 +417,7 @@ class _Misfit:
             rho_m = np.eye(self.rc.size) if n.subsets is None else shrunk_correlation(
                 n.subsets)
             cov += rho_m * np.outer(n.measurement, n.measurement)
-        realisation = model_err**2
+        realisation = model_err**2 if table else np.zeros_like(model_err)
         if n.realisation is not None:
             realisation = realisation + n.realisation**2
         sd = np.sqrt(realisation)
@@ -432,9 +443,54 @@ class _Misfit:
                                options={"xatol": 1e-6})
         return float(best.x), float(best.fun), curve, k
 
+    def table_share(self, mu: float) -> float:
+        """The share of the table's realisation noise in the variance of mu_rel that this
+        covariance gives, linearised at mu: 1 - (J^T C^-1 J) / (J^T C0^-1 J), J the
+        surrogate's slope in mu_rel and C0 the covariance without the table's term."""
+        step = 1e-3 * (self.s.hi - self.s.lo)
+        ends = np.clip([mu - step, mu + step], self.s.lo, self.s.hi)
+        values = self.model_at(ends)[0]
+        slope = (values[1] - values[0]) / (ends[1] - ends[0])
+        info = [slope @ np.linalg.solve(self.covariance(mu, table=t), slope)
+                for t in (True, False)]
+        return float(np.clip(1.0 - info[0] / info[1], 0.0, 1.0)) if info[1] > 0 else 0.0
+
 
 # chi^2 rise of the 68 % and 95 % intervals of one parameter
 DELTA_CHI2 = {68: 1.0, 95: 3.841}
+
+
+def table_error(replica_values: np.ndarray) -> float:
+    """The pooled table's noise in mu_rel: the spread of the replicas' own fits (each
+    replica's surrogate against the same data) over sqrt(R). The data are common to the
+    replicas, so only the table's noise spreads them; it includes what the covariance's
+    per-column table term cannot, the noise's correlation across mu_rel through the
+    surrogate (docs/fit.md, "The table's noise in mu_rel"). NaN with fewer than two
+    replicas fitted."""
+    v = np.asarray(replica_values, float)
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return float("nan")
+    return float(np.std(v, ddof=1) / np.sqrt(v.size))
+
+
+def beyond_covariance(table_err: float, table_err_cov: float) -> float:
+    """The part of the table's noise in mu_rel (table_error) that the covariance's
+    per-column table term does not already carry (table_err_cov): in quadrature, 0 where
+    the covariance carries it all, NaN without a table_err (one replica)."""
+    return float(np.sqrt(max(table_err**2 - table_err_cov**2, 0.0))) if np.isfinite(
+        table_err) else float("nan")
+
+
+def widened(value: float, low: float, high: float, noise: float, level: int
+            ) -> tuple[float, float]:
+    """An interval of chi^2 alone with a further noise added in quadrature to each side,
+    at its level's width (noise is a standard error); a side that is not constrained
+    (NaN) stays so, and without a noise (NaN: one replica) the interval is unchanged."""
+    if not np.isfinite(noise):
+        return low, high
+    z = np.sqrt(DELTA_CHI2[level]) * noise
+    return value - np.hypot(value - low, z), value + np.hypot(high - value, z)
 
 
 def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
@@ -446,7 +502,9 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
     chi^2(mu) against the pooled table with the full covariance of the residual (_Misfit),
     fixed at a first estimate of mu_rel and refitted once with it fixed at the result; the
     value is its minimum, the 68 % and 95 % intervals where it rises by 1 and 3.84, times
-    max(1, chi^2/dof) where the model does not describe the data within their errors.
+    max(1, chi^2/dof) where the model does not describe the data within their errors, and
+    the table's noise in mu_rel (table_error) beyond what the covariance carries of it
+    (beyond_covariance) added in quadrature to each side.
     With the `response` of the rings r (a PIV profile's), the model is compared as the PIV
     reads it: passed through the rings' response and averaged onto the columns as the data.
     """
@@ -514,14 +572,25 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
 
     values, errs = misfit.model_at(mu_best)
     cov = misfit.covariance(mu_best)
+    data_ci = {level: tuple(edge(x) for x in b) for level, b in bounds.items()}
+    # the table's noise in mu_rel the replicas show, and the part of it the covariance
+    # carries already (its share of the interval's variance): only the rest is added
+    table_err = table_error(replica_values)
+    sides = [abs(x - mu_best) for x in data_ci[68] if np.isfinite(x)]
+    table_err_cov = (float(np.sqrt(misfit.table_share(mu_best)) * np.mean(sides))
+                     if sides else 0.0)
+    added = beyond_covariance(table_err, table_err_cov)
+    ci = {level: widened(mu_best, *b, added, level) for level, b in data_ci.items()}
     return MuRelFit(
-        value=mu_best, ci_low=edge(low), ci_high=edge(high), ci95_low=edge(bounds[95][0]),
-        ci95_high=edge(bounds[95][1]), chi2_min=chi2_min, dof=dof,
+        value=mu_best, ci_low=ci[68][0], ci_high=ci[68][1], ci95_low=ci[95][0],
+        ci95_high=ci[95][1], chi2_min=chi2_min, dof=dof,
         birge=float(np.sqrt(factor)), replica_values=replica_values,
         identifiable=low is not None and high is not None,
         message="; ".join(messages) if messages else "constrained", mu_grid=grid,
         chi2_grid=curve, r=rc, data=data, data_err=np.sqrt(np.diag(cov)),
-        model=values[0], model_err=errs[0])
+        model=values[0], model_err=errs[0], table_err=table_err, table_err_cov=table_err_cov,
+        ci_data_low=data_ci[68][0], ci_data_high=data_ci[68][1],
+        ci95_data_low=data_ci[95][0], ci95_data_high=data_ci[95][1])
 
 
 def _first_above(curve: np.ndarray, k: int, threshold: float, side: int) -> int | None:
@@ -547,32 +616,105 @@ class JointFit:
     material: str
     members: list[int]  # indices of the profiles in the series
     value: float
-    ci_low: float
+    ci_low: float  # the tables' noise in mu_rel included, correlated within one table
     ci_high: float
     ci95_low: float
     ci95_high: float
     chi2_min: float
     p_constant: float  # of "every profile has this one mu_rel" (NaN for one profile)
-    pulls: np.ndarray  # per member: (its value - the joint value) / its 68 % half-width
+    pulls: np.ndarray  # per member: its value less the joint value of the others, over
+    # both 68 % half-widths in quadrature (NaN for one profile)
     message: str
+    ci_data_low: float  # the interval of the summed chi^2 alone, without the tables' noise
+    ci_data_high: float
+    table_err: np.ndarray  # per member: the shift in mu_rel its table's noise gives
+    # the members of that table together (shared_shift)
 
 
-def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit]) -> JointFit:
+def shared_shift(grid: np.ndarray, curve: np.ndarray, noise: float) -> np.ndarray:
+    """chi^2(mu) of profiles that share one table whose noise moves all their mu_rel by
+    one common shift d of standard error `noise`: min over d of curve(mu - d) + (d/noise)^2
+    (the shift profiled out; for a parabola of variance s^2 a parabola of s^2 + noise^2).
+    Unchanged without a noise (0 or NaN)."""
+    if not np.isfinite(noise) or noise <= 0:
+        return curve
+    shift = grid[:, None] - grid[None, :]
+    return (curve[None, :] + (shift / noise) ** 2).min(axis=1)
+
+
+def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit],
+                 tables: list[float]) -> JointFit:
     """The mu_rel that the profiles of one material share: the sum of their chi^2(mu)
     curves (each scaled by its own factor max(1, chi^2/dof), as its intervals are),
-    minimised, with intervals where the sum rises by 1 and 3.84. Constancy in H (the
-    paper's claim) is tested by how much the sum at the joint value exceeds the sum of
-    each profile's own minimum: chi^2 with (profiles - 1) degrees of freedom."""
+    minimised, with intervals where the sum rises by 1 and 3.84. The profiles fitted
+    against one table (`tables`: its key per profile, the fill height) share that table's
+    noise: their summed curve gets one common shift (shared_shift) of that noise in mu_rel
+    (the members' table_err weighted as their chi^2) less what the summed curve carries of
+    it already (each member's table_err_cov, as if independent), so several recordings at
+    one H do not average it down; tables of different H are independent. Constancy
+    in H (the paper's claim) is tested by how much the sum at the joint value exceeds the
+    sum of each profile's own minimum: chi^2 with (profiles - 1) degrees of freedom. Each
+    profile's pull is taken against the joint value of the others (a profile that differs
+    drags the joint value of all towards itself, the more so the more the tables' noise
+    widens the others)."""
     from scipy.stats import chi2 as chi2_dist
 
     grid = fits[0].mu_grid
     if any(f.mu_grid.shape != grid.shape or not np.allclose(f.mu_grid, grid) for f in fits):
         raise ValueError("the profiles' mu_rel tables span different ranges")
     scaled = np.array([f.chi2_grid / f.birge**2 for f in fits])
-    total = scaled.sum(axis=0)
+    keys = np.asarray(tables, float)
+    everyone = np.ones(len(fits), bool)
+    shifted, noise = _shared_total(grid, scaled, keys, fits, everyone)
+    data_ci = _minimum_and_intervals(grid, scaled.sum(axis=0))[2][68]
+    value, chi2_min, ci = _minimum_and_intervals(grid, shifted)
+    own = np.array([c.min() for c in scaled])
+    p = float("nan")
+    pulls = np.full(len(fits), np.nan)
+    if len(fits) > 1:
+        p = float(chi2_dist.sf(chi2_min - own.sum(), len(fits) - 1))
+        for k, f in enumerate(fits):
+            others = everyone.copy()
+            others[k] = False
+            rest = _shared_total(grid, scaled, keys, fits, others)[0]
+            v, _, rest_ci = _minimum_and_intervals(grid, rest)
+            half = np.hypot(0.5 * (f.ci_high - f.ci_low), 0.5 * (rest_ci[68][1] - rest_ci[68][0]))
+            pulls[k] = (f.value - v) / half if np.isfinite(half) and half > 0 else np.nan
+    lo, hi = ci[68]
+    message = "constrained" if np.isfinite(lo) and np.isfinite(hi) else (
+        "the joint chi^2 stays within its threshold to an end of the table")
+    return JointFit(material, list(members), value, lo, hi, *ci[95], chi2_min, p, pulls,
+                    message, *data_ci, noise)
+
+
+def _shared_total(grid: np.ndarray, scaled: np.ndarray, keys: np.ndarray,
+                  fits: list[MuRelFit], use: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The summed chi^2 curve of the profiles `use` selects, those of one table (one key)
+    shifted together by that table's noise beyond what their curves carry (joint_mu_rel),
+    and that noise per profile (NaN where not used or not known)."""
+    half = np.array([0.5 * (f.ci_data_high - f.ci_data_low) for f in fits])
+    err = np.array([f.table_err for f in fits])
+    err_cov = np.array([f.table_err_cov for f in fits])
+    noise = np.full(len(fits), np.nan)
+    total = np.zeros_like(grid)
+    for key in np.unique(keys[use]):
+        group = use & (keys == key)
+        known = group & np.isfinite(err) & np.isfinite(half) & (half > 0)
+        if known.any():
+            w = half[known] ** -2 / np.sum(half[known] ** -2)
+            noise[group] = beyond_covariance(float(w @ err[known]),
+                                             float(np.sqrt(w**2 @ err_cov[known] ** 2)))
+        total += shared_shift(grid, scaled[group].sum(axis=0), noise[group][0])
+    return total, noise
+
+
+def _minimum_and_intervals(grid: np.ndarray, total: np.ndarray):
+    """The minimum of a chi^2 curve on a grid (the parabola through its three lowest
+    points), its value there, the 68 % and 95 % intervals where it rises by 1 and 3.84
+    (linear between grid points; NaN where it stays below to an end)."""
     k = int(np.argmin(total))
     value = float(grid[k])
-    if 0 < k < grid.size - 1:  # the parabola through the three lowest grid points
+    if 0 < k < grid.size - 1:
         y0, y1, y2 = total[k - 1:k + 2]
         denom = y0 - 2 * y1 + y2
         if denom > 0:
@@ -589,16 +731,5 @@ def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit]) -> Joi
         frac = (chi2_min + rise - total[i]) / (total[j] - total[i])
         return float(grid[i] + frac * (grid[j] - grid[i]))
 
-    own = np.array([s.min() for s in scaled])
-    p = float("nan")
-    if len(fits) > 1:
-        p = float(chi2_dist.sf(chi2_min - own.sum(), len(fits) - 1))
-    pulls = []
-    for f in fits:
-        half = 0.5 * (f.ci_high - f.ci_low)
-        pulls.append((f.value - value) / half if np.isfinite(half) and half > 0 else np.nan)
-    lo, hi = edge(-1, 1.0), edge(+1, 1.0)
-    message = "constrained" if np.isfinite(lo) and np.isfinite(hi) else (
-        "the joint chi^2 stays within its threshold to an end of the table")
-    return JointFit(material, list(members), value, lo, hi, edge(-1, 3.841), edge(+1, 3.841),
-                    chi2_min, p, np.array(pulls), message)
+    ci = {level: (edge(-1, d), edge(+1, d)) for level, d in DELTA_CHI2.items()}
+    return value, chi2_min, ci

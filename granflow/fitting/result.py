@@ -142,6 +142,7 @@ class ProfileFit:
                                                       "misfit against the pooled table"})
             attrs.update(mu_rel=mu.value, mu_rel_ci_low=mu.ci_low, mu_rel_ci_high=mu.ci_high,
                          mu_rel_ci95_low=mu.ci95_low, mu_rel_ci95_high=mu.ci95_high,
+                         mu_rel_table_err=mu.table_err,
                          mu_rel_identifiable=int(mu.identifiable))
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
@@ -201,7 +202,7 @@ class FitResult:
             data[f"weight_{z}"] = ("profile", [f.best.weights[z] for f in fits], {
                 "units": "1", "long_name": f"drop in omega/Omega of the {z} zone"})
         if self.config.fit.mu_rel:
-            for key in ("value", "ci_low", "ci_high", "ci95_low", "ci95_high"):
+            for key in ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "table_err"):
                 data[f"mu_rel_{key}" if key != "value" else "mu_rel"] = (
                     "profile", [getattr(f.mu_rel, key) for f in fits], {"units": "1"})
             data["mu_rel_identifiable"] = ("profile", [bool(f.mu_rel.identifiable)

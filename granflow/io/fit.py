@@ -48,12 +48,20 @@ from granflow.io.hdf5 import (
 
 INTERVAL = ("68 % and 95 %: chi^2 with the residual's full covariance (measurement, "
             "realisation noise of profile and table with the band model's correlation along "
-            "r, error floor) rising by 1 and 3.84, times max(1, chi^2/dof)")
-JOINT_TEST = ("p_constant: chi^2 of the joint value above the sum of each profile's own "
-              "minimum, with (profiles - 1) degrees of freedom")
-MU_KEYS = ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "identifiable", "message")
+            "r, error floor) rising by 1 and 3.84, times max(1, chi^2/dof) (ci_data_*); with "
+            "the table's noise in mu_rel beyond the covariance's, sqrt(table_err^2 - "
+            "table_err_cov^2) (table_err: the replicas' fits' spread over sqrt(replicas); "
+            "table_err_cov: the part the covariance carries), added in quadrature to each "
+            "side, 1 and 1.96 times (ci_*)")
+JOINT_TEST = ("the members' chi^2 curves summed, those at one H (one table) shifted together "
+              "by their table's noise beyond the covariance's (member_table_err; ci_data_*: "
+              "without); p_constant: chi^2 of the joint value above the sum of each "
+              "profile's own minimum, with (profiles - 1) degrees of freedom")
+MU_KEYS = ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "identifiable", "message",
+           "table_err", "table_err_cov", "ci_data_low", "ci_data_high", "ci95_data_low",
+           "ci95_data_high")
 JOINT_KEYS = ("value", "ci_low", "ci_high", "ci95_low", "ci95_high", "p_constant",
-              "chi2_min", "material", "message")
+              "chi2_min", "material", "message", "ci_data_low", "ci_data_high")
 
 
 def pack(values: list):
@@ -196,6 +204,7 @@ def _write_joints(g, joints: list[JointFit], fits) -> None:
             [fits[k].item.profile.source for k in j.members], dtype=h5py.string_dtype())
         group.attrs["member_fill_height"] = [fits[k].item.fill_height for k in j.members]
         group.attrs["member_pulls"] = j.pulls
+        group.attrs["member_table_err"] = j.table_err
         group.attrs["test"] = JOINT_TEST
 
     fill(g, joints[0])
@@ -331,7 +340,10 @@ def read_mu_rel(f, g, k: int, n: int, cfg, fill_height: float
                       float(_at(ma["birge"], k, n)), mg["replica_values"][()],
                       bool(a["identifiable"]), _str(a["message"]), mg["mu_grid"][()],
                       mg["chi2"][()], mg["r"][()], mg["data"][()], None, mg["model"][()],
-                      mg["model_err"][()])
+                      mg["model_err"][()], float(a["table_err"]), float(a["table_err_cov"]),
+                      float(a["ci_data_low"]),
+                      float(a["ci_data_high"]), float(a["ci95_data_low"]),
+                      float(a["ci95_data_high"]))
         tg = mg["table"]
         columns = Lattice.of(cfg, fill_height, cfg.model.mu_rel)  # the table's cells
         table = ModelTable(fill_height, tg["mu_rel"][()], tg["r"][()], columns.dr,
@@ -352,7 +364,8 @@ def _read_joint(a) -> JointFit:
     return JointFit(_str(a["material"]), [int(k) for k in a["members"]], float(a["value"]),
                     float(a["ci_low"]), float(a["ci_high"]), float(a["ci95_low"]),
                     float(a["ci95_high"]), float(a["chi2_min"]), float(a["p_constant"]),
-                    a["member_pulls"], _str(a["message"]))
+                    a["member_pulls"], _str(a["message"]), float(a["ci_data_low"]),
+                    float(a["ci_data_high"]), a["member_table_err"])
 
 
 def _read_series(f) -> SeriesFit:
