@@ -14,7 +14,8 @@ profiles docs/classic-cell.md's recordings were drawn from), each fitted alone w
 default table at its H, with the error floor and without, and the share of 68 % and 95 %
 intervals holding the truth, of chi^2 alone and as fit_mu_rel reports them, with the
 table's noise in mu_rel as its own replicas measure it (the spread of the replicas' fits
-over sqrt(R)) added in quadrature to each side. Writes classic_own_fits.json.
+over sqrt(R)), beyond the part the covariance carries, added in quadrature to each side.
+Writes classic_own_fits.json.
 """
 
 from __future__ import annotations
@@ -87,11 +88,13 @@ OWN_CASES = ((45.0, 0.5, 101), (45.0, 1.0, 102), (45.0, 0.7, 103), (45.0, 1.3, 1
 
 def intervals(fit) -> dict:
     """The fit's intervals, of chi^2 alone ("ci68", "ci95") and as fit_mu_rel reports them,
-    with the table's noise in mu_rel (the replicas' spread over sqrt(R)) added in
-    quadrature to each side ("ci68_spread", "ci95_spread")."""
+    with the table's noise in mu_rel (the replicas' spread over sqrt(R)) beyond what the
+    covariance carries of it ("table_spread_cov") added in quadrature to each side
+    ("ci68_spread", "ci95_spread")."""
     return {"value": fit.value, "ci68": [fit.ci_data_low, fit.ci_data_high],
             "ci95": [fit.ci95_data_low, fit.ci95_data_high],
-            "chi2_dof": fit.chi2_min / fit.dof, "table_spread": fit.table_noise,
+            "chi2_dof": fit.chi2_min / fit.dof, "table_spread": fit.table_err,
+            "table_spread_cov": fit.table_err_cov,
             "ci68_spread": [fit.ci_low, fit.ci_high], "ci95_spread": [fit.ci95_low,
                                                                     fit.ci95_high]}
 

@@ -282,8 +282,9 @@ def fit_classic_items(items: Sequence[FitItem], cfg: Config, *,
                             error_floor=cfg.zones.error_floor,
                             grain_sampling=cfg.fit.grain_sampling,
                             response=p.response if cfg.fit.radial_response else None)
-            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%; the table's noise %.4f "
-                     "in it)%s", p.source, mu.value, mu.ci_low, mu.ci_high, mu.table_err,
+            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%, with the table's noise "
+                     "in mu_rel %.4f, %.4f of it in the covariance)%s", p.source, mu.value,
+                     mu.ci_low, mu.ci_high, mu.table_err, mu.table_err_cov,
                      "" if mu.identifiable else f": {mu.message}")
         fits.append(ClassicProfileFit(it, res, mu, table))
     series = None
