@@ -213,7 +213,7 @@ def joint_fit(material: str, fits: Sequence[ProfileFit]) -> JointFit:
     if len(members) > 2 and joint.p_constant < P_INCONSISTENT:
         worst = int(np.nanargmax(np.abs(joint.pulls)))
         log.warning("fit: material %s: its profiles do not share one mu_rel (p = %.2g); %s "
-                    "sits %.1f of its errors from the joint value: another material, or "
+                    "sits %.1f errors from the others' joint value: another material, or "
                     "another cell?", material, joint.p_constant,
                     fits[members[worst]].item.profile.source, joint.pulls[worst])
     return joint

@@ -17,7 +17,8 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
    bands; the correlation is measured from the table's batches), and the error floor;
 4. 68 % and 95 % intervals where chi^2 rises by 1 and 3.84 (times chi^2/dof where the
    model does not describe the data within their errors), widened by the table's noise in
-   mu_rel as the table's own replicas measure it (table_error). docs/fit.md gives the
+   mu_rel as the table's own replicas measure it (table_error), beyond the part the
+   covariance carries already (beyond_covariance). docs/fit.md gives the
    coverage these intervals were measured to have (benchmarks/mu_rel_coverage.py,
    classic_mu_rel.py, recording_coverage.py).
 """
@@ -678,7 +679,8 @@ def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit],
             others[k] = False
             rest = _shared_total(grid, scaled, keys, fits, others)[0]
             v, _, rest_ci = _minimum_and_intervals(grid, rest)
-            half = np.hypot(0.5 * (f.ci_high - f.ci_low), 0.5 * (rest_ci[68][1] - rest_ci[68][0]))
+            (lo, hi) = rest_ci[68]
+            half = np.hypot(0.5 * (f.ci_high - f.ci_low), 0.5 * (hi - lo))
             pulls[k] = (f.value - v) / half if np.isfinite(half) and half > 0 else np.nan
     lo, hi = ci[68]
     message = "constrained" if np.isfinite(lo) and np.isfinite(hi) else (
