@@ -162,6 +162,7 @@ bench: $(DEV_STAMP)
 	$(BIN)/python benchmarks/mu_rel_coverage.py
 	$(BIN)/python benchmarks/recording_coverage.py
 	$(BIN)/python benchmarks/pareto.py
+	$(BIN)/python benchmarks/table_focus.py
 	$(BIN)/python benchmarks/bench_dynamics.py
 	$(BIN)/python benchmarks/classic_cell.py
 	$(BIN)/python benchmarks/classic_mu_rel.py

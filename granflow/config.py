@@ -198,6 +198,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            "columns, of the most precise profile at that H); 0 (default): "
                            "always fit.slips (0.5 lowered coverage, docs/fit.md)", low=0.0,
                            high=10.0),
+        "table_focus": Key("float", 0.0, "1", "run the table only where the profiles "
+                           "need it: a locating pass (the first replica at the starting "
+                           "grid) finds each H's 95 % intervals, and only the grid values "
+                           "within this margin in mu_rel of them (and one beyond) get every "
+                           "replica and the refinement; widened while a fit reaches its "
+                           "end; 0 (default): the whole fit.mu_rel_range", low=0.0,
+                           high=10.0),
         "grain_sampling": Key("float", 0.08, "1", "a measured (PIV) profile's error from "
                               "where its grains sit: this times d_bulk times |d omega/dr| "
                               "(0.077 measured on rendered scenes; 0 leaves it out)",

@@ -235,3 +235,38 @@ def test_the_table_is_sized_by_the_profile_noise(tmp_path, profile_slips, table_
         slips = f["mu_rel"].attrs["slips_per_run"]
         assert f["profiles/000/mu_rel/table"].attrs["slips"] == slips
     assert (slips < 8000) == sized and slips in (2000, 4000, 8000)
+
+
+def test_a_focused_table_runs_part_of_the_range_and_says_which(tmp_path):
+    from granflow.band import Lattice, simulate_point
+
+    lat = Lattice(RI, RO, 40.0, 4.0, 0.9, 16)
+    p = simulate_point(lat, slips=20_000, transient=100, batches=20, seed=13)
+    csv = tmp_path / "p.csv"
+    pd.DataFrame({"r_mm": lat.r, "omega": OMEGA * p.omega_norm,
+                  "omega_err": OMEGA * p.omega_norm_err}).to_csv(csv, index=False)
+    tables = {}
+    for focus in (0.0, 0.1):
+        out = tmp_path / f"out{focus}"
+        result = invoke(f"{csv}@H=40", "-o", out, "--set", "model.cell_size=4", "--set",
+                        "fit.slips=4000", "--set", f"fit.table_focus={focus}", "-q")
+        assert result.exit_code == 0, result.output
+        with h5py.File(out / "fit.h5") as f:
+            a = f["mu_rel"].attrs
+            mus = f["profiles/000/mu_rel/table/mu_rel"][()]
+            assert a["table_focus"] == focus
+            assert (a["table_low"], a["table_high"]) == (mus[0], mus[-1])
+            assert mus[0] <= a["ci95_low"] < a["ci95_high"] <= mus[-1]
+            tables[focus] = mus, f["profiles/000/mu_rel/table/omega_norm"][()]
+    (whole, whole_omega), (part, part_omega) = tables[0.0], tables[0.1]
+    assert part.size < whole.size and np.isin(part, whole).all()
+    # the same runs as the whole table's, bit for bit
+    assert np.array_equal(part_omega, whole_omega[:, np.isin(whole, part)])
+
+
+@pytest.mark.parametrize("value", ["-0.1", "11"])
+def test_a_table_focus_out_of_range_is_refused(tmp_path, value):
+    result = invoke(write_profile(tmp_path / "p.csv", Eq3(a_w=0.9, r_w=80, xi=8)), "-o",
+                    tmp_path / "out", "--set", f"fit.table_focus={value}", "-q")
+    assert result.exit_code == 2, result.output
+    assert not (tmp_path / "out" / "fit.h5").exists()

@@ -210,3 +210,57 @@ def test_refined_tables_leave_no_jump_above_the_step_but_at_the_finest_gap():
     wide = ((jump > 0.08) & (jump > 3 * np.hypot(err[1:], err[:-1]))).any(axis=1)
     finest = (start[1] - start[0]) / 8
     assert np.allclose(np.diff(t.mu_rel)[wide], finest)
+
+
+def test_focused_points_cover_the_interval_and_its_margin():
+    from granflow.fitting.mu_rel import focused_points
+
+    base = np.linspace(0.3, 1.6, 14)
+    kept = focused_points(base, 0.44, 0.47, 0.1)
+    assert kept[0] <= 0.34 and kept[-1] >= 0.57  # the margin, bracketed by grid values
+    assert np.isin(kept, base).all() and kept.size == 5  # 0.3 .. 0.7: the spline's 5
+    kept = focused_points(base, 0.93, 1.02, 0.1)
+    assert kept[0] == pytest.approx(0.8) and kept[-1] == pytest.approx(1.2)
+    assert focused_points(base, -np.inf, 0.5, 0.1)[0] == base[0]
+    assert focused_points(base, 1.5, np.inf, 0.1)[-1] == base[-1]
+    assert focused_points(base, 1.58, 1.59, 0.1).size == 5
+
+
+@pytest.mark.slow
+def test_a_focused_table_never_loses_the_truths_region():
+    """Profiles of known mu_rel at several H, each fitted alone with the table focused on
+    it (fit.table_focus = 0.1): the focused table's range holds the truth and the whole
+    table's 95 % interval, its runs are the whole table's, its intervals hold the truth as
+    often as a 68 % interval may, and its values move by a part of their half-width (the
+    table's noise through a spline over fewer values: 0.25 on average here, docs/fit.md)."""
+    cfg = config.load(None, (f"model.cell_size={CELL}", f"fit.slips={SLIPS}",
+                             "model.transient=200", "fit.table_focus=0.1"))
+    shifts, hits = [], 0
+    mus = (0.4, 0.55, 0.75, 0.95, 1.2, 1.45)
+    for h in (40.0, 60.0, 80.0):
+        whole = table(h)
+        for mu, p in zip(mus, pseudo(mus, h, 4 * SLIPS, 9500 + int(h)), strict=True):
+            full = fit(p, h)
+
+            def locate(tables, p=p, h=h):
+                f = fit_mu_rel(p.lattice.r, p.omega_norm,
+                               DataNoise(realisation=p.omega_norm_err), tables[h])
+                return {h: (np.nan_to_num(f.ci95_low, nan=-np.inf),
+                            np.nan_to_num(f.ci95_high, nan=np.inf))}
+
+            part = model_tables(cfg, [h], ThreadExecutor(2), locate=locate)[h]
+            assert part.mu_rel[0] <= np.nan_to_num(full.ci95_low, nan=whole.mu_rel[0])
+            assert part.mu_rel[-1] >= np.nan_to_num(full.ci95_high, nan=whole.mu_rel[-1])
+            assert part.mu_rel[0] <= mu <= part.mu_rel[-1]
+            kept = np.isin(whole.mu_rel, part.mu_rel)
+            assert kept.sum() == part.mu_rel.size < whole.mu_rel.size
+            assert np.array_equal(whole.omega_norm[:, kept], part.omega_norm)
+            focused = fit_mu_rel(p.lattice.r, p.omega_norm,
+                                 DataNoise(realisation=p.omega_norm_err), part)
+            hits += focused.ci_low <= mu <= focused.ci_high
+            if full.identifiable:
+                shifts.append((focused.value - full.value) / (0.5 * (full.ci_high
+                                                                     - full.ci_low)))
+    n = len(mus) * 3
+    assert binom.ppf(0.0015, n, 0.68) <= hits <= binom.ppf(0.9985, n, 0.68), hits
+    assert len(shifts) >= 12 and np.abs(shifts).mean() < 0.5, shifts

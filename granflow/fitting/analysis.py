@@ -4,6 +4,7 @@ material, mu_rel against the wall roughness, and one joint mu_rel per material."
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Sequence
@@ -19,6 +20,7 @@ from granflow.fitting.mu_rel import (
     DataNoise,
     JointFit,
     ModelTable,
+    MuRelFit,
     data_error,
     fit_mu_rel,
     joint_mu_rel,
@@ -53,11 +55,13 @@ def fit(items: Sequence[FitItem], cfg: Config, *, executor: Executor | None = No
     if not items:
         raise InputError("fit needs at least one profile")
     start = time.monotonic()
-    tables = {}
+    tables, fitted = {}, {}
     if cfg.fit.mu_rel:
         with executor_or_open(executor, cfg.run) as ex:
-            tables = mu_rel_tables(items, cfg, ex, progress=progress)
-    fits = tuple(fit_profile(it, cfg, table=tables.get(it.fill_height)) for it in items)
+            tables = mu_rel_tables(items, cfg, ex, progress=progress, fitted=fitted)
+    fits = tuple(fit_profile(it, cfg, table=tables.get(it.fill_height),
+                             mu_rel=fitted_with(fitted, it, tables.get(it.fill_height)))
+                 for it in items)
     seconds = time.monotonic() - start
     log.info("fit: %d profile(s) in %.1f s", len(fits), seconds)
     series = fit_series(fits, cfg) if len(fits) > 1 else None
@@ -65,9 +69,12 @@ def fit(items: Sequence[FitItem], cfg: Config, *, executor: Executor | None = No
 
 
 def mu_rel_tables(items: Sequence[FitItem], cfg: Config, executor: Executor, *,
-                  progress: Progress | None = None) -> dict[float, ModelTable]:
+                  progress: Progress | None = None, fitted: dict | None = None
+                  ) -> dict[float, ModelTable]:
     """One mu_rel table per distinct H, its slips per run sized by the most precise of
-    the profiles at that H (table_slips); all their runs share the executor's workers."""
+    the profiles at that H (table_slips); all their runs share the executor's workers.
+    A focused table (fit.table_focus) fits the items to find its range: `fitted` keeps
+    the last of those fits (fitted_with reads them back)."""
     slips = {}
     for h in sorted({it.fill_height for it in items}):
         lat = Lattice.of(cfg, h, cfg.model.mu_rel)  # the columns only: any mu_rel
@@ -80,13 +87,54 @@ def mu_rel_tables(items: Sequence[FitItem], cfg: Config, executor: Executor, *,
                  cfg.fit.table_noise)
     return model_tables(cfg, list(slips), executor,
                         advance=progress.advance if progress else None,
-                        more_work=progress.extend if progress else None, slips=slips)
+                        more_work=progress.extend if progress else None, slips=slips,
+                        locate=functools.partial(_needed_intervals, items, cfg,
+                                                 {} if fitted is None else fitted))
 
 
-def fit_profile(item: FitItem, cfg: Config, *, table: ModelTable | None = None
-                ) -> ProfileFit:
+def fitted_with(fitted: dict, item: FitItem, table: ModelTable | None) -> MuRelFit | None:
+    """The item's mu_rel fit that mu_rel_tables made against `table`, if it made one."""
+    table_of, mu = fitted.get(id(item), (None, None))
+    return mu if table is not None and table_of is table else None
+
+
+def _needed_intervals(items: Sequence[FitItem], cfg: Config, fitted: dict,
+                      tables: dict[float, ModelTable]) -> dict[float, tuple[float, float]]:
+    """What a focused table at each H must cover (fit.table_focus): the 95 % intervals of
+    the profiles at that H fitted with `tables`, and those of the same material at any
+    other H (its joint fit sums the profiles' chi^2 over the range their tables share);
+    a side a fit leaves open reaches the range's end (-inf / inf)."""
+    by_material: dict[str, tuple[float, float]] = {}
+    for it in items:
+        table = tables[it.fill_height]
+        mu = mu_rel_of(it, cfg, table)
+        fitted[id(it)] = (table, mu)
+        lo = mu.ci95_low if np.isfinite(mu.ci95_low) else -np.inf
+        hi = mu.ci95_high if np.isfinite(mu.ci95_high) else np.inf
+        old = by_material.get(it.material, (np.inf, -np.inf))
+        by_material[it.material] = (min(old[0], lo), max(old[1], hi))
+    need: dict[float, tuple[float, float]] = {}
+    for it in items:
+        lo, hi = by_material[it.material]
+        old = need.get(it.fill_height, (np.inf, -np.inf))
+        need[it.fill_height] = (min(old[0], lo), max(old[1], hi))
+    return need
+
+
+def mu_rel_of(item: FitItem, cfg: Config, table: ModelTable) -> MuRelFit:
+    """One profile's mu_rel against `table`, as [fit] and [zones] set the fit."""
+    p = item.profile
+    return fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, item.d_bulk), table,
+                      error_floor=cfg.zones.error_floor,
+                      grain_sampling=cfg.fit.grain_sampling,
+                      response=p.response if cfg.fit.radial_response else None)
+
+
+def fit_profile(item: FitItem, cfg: Config, *, table: ModelTable | None = None,
+                mu_rel: MuRelFit | None = None) -> ProfileFit:
     """One profile: the subset of Eq. 3 zones it supports (fit.form, zones.*), the same zones
-    in the other form, and mu_rel against `table` (the band model at its H) if given."""
+    in the other form, and mu_rel against `table` (the band model at its H) if given
+    (`mu_rel`: that fit, made already)."""
     p, c = item.profile, cfg.cell
     rules = ZoneRules.from_config(cfg)
     form = cfg.fit.form
@@ -109,10 +157,7 @@ def fit_profile(item: FitItem, cfg: Config, *, table: ModelTable | None = None
                         ", ".join(best.at_bound))
     mu = None
     if table is not None:
-        mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, item.d_bulk), table,
-                        error_floor=rules.error_floor,
-                        grain_sampling=cfg.fit.grain_sampling,
-                        response=p.response if cfg.fit.radial_response else None)
+        mu = mu_rel if mu_rel is not None else mu_rel_of(item, cfg, table)
         if mu.identifiable:
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%) at H = %g mm", p.source,
                      mu.value, mu.ci_low, mu.ci_high, item.fill_height)

@@ -36,8 +36,8 @@ from granflow.config import Config
 from granflow.errors import InputError
 from granflow.executor import Executor, executor_or_open
 from granflow.fitting import series as laws
-from granflow.fitting.analysis import mu_rel_tables
-from granflow.fitting.mu_rel import DataNoise, ModelTable, MuRelFit, fit_mu_rel
+from granflow.fitting.analysis import fitted_with, mu_rel_of, mu_rel_tables
+from granflow.fitting.mu_rel import ModelTable, MuRelFit
 from granflow.fitting.result import FitItem
 from granflow.progress import Progress
 
@@ -255,10 +255,10 @@ def fit_classic_items(items: Sequence[FitItem], cfg: Config, *,
     `executor`, default the one run.scheduler selects) and, with several items, the laws in
     H over those that are not domes."""
     start = time.monotonic()
-    tables = {}
+    tables, fitted = {}, {}
     if cfg.fit.mu_rel:
         with executor_or_open(executor, cfg.run) as ex:
-            tables = mu_rel_tables(items, cfg, ex, progress=progress)
+            tables = mu_rel_tables(items, cfg, ex, progress=progress, fitted=fitted)
     fits = []
     for it in items:
         p = it.profile
@@ -278,10 +278,7 @@ def fit_classic_items(items: Sequence[FitItem], cfg: Config, *,
         table = tables.get(it.fill_height)
         mu = None
         if table is not None:
-            mu = fit_mu_rel(p.r, p.omega_norm, DataNoise.of(p, it.d_bulk), table,
-                            error_floor=cfg.zones.error_floor,
-                            grain_sampling=cfg.fit.grain_sampling,
-                            response=p.response if cfg.fit.radial_response else None)
+            mu = fitted_with(fitted, it, table) or mu_rel_of(it, cfg, table)
             log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%)%s", p.source, mu.value,
                      mu.ci_low, mu.ci_high, "" if mu.identifiable else f": {mu.message}")
         fits.append(ClassicProfileFit(it, res, mu, table))

@@ -23,6 +23,7 @@ The model is stochastic, so its misfit is never minimised slip by slip. Instead:
 from __future__ import annotations
 
 import functools
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -35,6 +36,8 @@ from granflow.band import ERROR_PER_SLIP, Lattice, PointResult, recorded_slips, 
 from granflow.band.cache import ResultCache
 from granflow.config import SCHEMA
 from granflow.fitting.response import RadialResponse
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from granflow.config import Config
@@ -194,46 +197,122 @@ def _table_run(run: tuple[Lattice, int], on_progress=None, *, cache: ResultCache
                      slips=slips[lattice.fill_height], **settings)
 
 
+# what a focused table must cover at each H: the locating fits' 95 % intervals, (low, high)
+# in mu_rel (-inf / inf: not constrained on that side)
+Locate = Callable[[dict[float, ModelTable]], dict[float, tuple[float, float]]]
+
+
 def model_tables(cfg: Config, heights, executor: Executor,
                  advance: Callable[[int], None] | None = None,
                  more_work: Callable[[int], None] | None = None,
-                 slips: dict[float, int] | None = None) -> dict[float, ModelTable]:
+                 slips: dict[float, int] | None = None,
+                 locate: Locate | None = None) -> dict[float, ModelTable]:
     """The mu_rel table of every fill height in `heights`, as [fit] and [model] set it:
     fit.mu_rel_points values over fit.mu_rel_range, fit.replicas replicas of fit.slips
     slips each (or `slips[H]`: table_slips), refined where the profile moves fast
     (refinement_points); all the tables' runs share the executor's workers, and go
     through the result cache run.cache names. `more_work(slips)` is told of each round's
-    runs before they start (a progress bar's total grows by them)."""
+    runs before they start (a progress bar's total grows by them).
+
+    With fit.table_focus > 0 and `locate` (the interval each H's profiles need, fitted
+    with the tables given), only the part of the range the profiles reach is run: a
+    locating pass (the first replica at the starting grid), then every replica at the
+    grid values within fit.table_focus of the located interval (focused_points), refined
+    as the full table is; a range is widened and run again while a fit with the focused
+    table comes within half the margin of its end. Every run is one the full table has
+    (same lattice, stream and slips): the two share the result cache."""
     f, m, c = cfg.fit, cfg.model, cfg.cell
-    done: dict[float, dict[float, list[PointResult]]] = {h: {} for h in sorted(set(heights))}
-    per_h = {h: (slips or {}).get(h, f.slips) for h in done}
+    hs = sorted(set(heights))
+    per_h = {h: (slips or {}).get(h, f.slips) for h in hs}
     task = functools.partial(_table_run, cache=ResultCache.from_config(cfg.run), slips=per_h,
                              transient=m.transient, batches=m.batches)
-    pending = {h: np.linspace(*f.mu_rel_range, f.mu_rel_points) for h in done}
-    tables: dict[float, ModelTable] = {}
-    for round_ in range(REFINE_ROUNDS + 1):
-        plans = [TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
-                                f.replicas, m.seed, c.r_split)
-                 for h, mus in pending.items() if mus.size]
-        if not plans:
-            break
-        runs = [run for plan in plans for run in plan.runs()]  # one pass over the workers
+    done: dict[float, dict[float, dict[int, PointResult]]] = {h: {} for h in hs}
+
+    def plan(h, mus, first: int = 0, replicas: int = f.replicas) -> TablePlan:
+        """Replicas first .. first + replicas - 1 at `mus` (replica q: stream seed + q)."""
+        return TablePlan.make(c.r_inner, c.r_outer, h, m.cell_size, m.neighbours, mus,
+                              replicas, m.seed + first, c.r_split)
+
+    def run(plans: list[TablePlan]) -> None:
+        plans = [p for p in plans if p.mu_rel]
+        runs = [run for p in plans for run in p.runs()]  # one pass over the workers
+        if not runs:
+            return
         if more_work is not None:
             more_work(sum(recorded_slips(per_h[lat.fill_height], m.batches)
                           for lat, _ in runs))
-        results = executor.map(task, runs, cost=lambda run: run[0].n_nodes, advance=advance)
-        start = 0
-        for plan in plans:
-            by_mu = done[plan.fill_height]
-            for mu in plan.mu_rel * plan.replicas:  # the order of runs(): replica-major
-                by_mu.setdefault(mu, []).append(results[start])
-                start += 1
-            tables[plan.fill_height] = _assemble(plan.fill_height, by_mu, f.replicas, c, m)
-        if round_ == REFINE_ROUNDS:
-            break
-        pending = {plan.fill_height: refinement_points(tables[plan.fill_height],
-                                                       f.mu_rel_step) for plan in plans}
-    return tables
+        results = iter(executor.map(task, runs, cost=lambda run: run[0].n_nodes,
+                                    advance=advance))
+        for p in plans:
+            for q in range(p.seed - m.seed, p.seed - m.seed + p.replicas):
+                for mu in p.mu_rel:  # the order of runs(): replica-major
+                    done[p.fill_height].setdefault(mu, {})[q] = next(results)
+
+    def complete(h, mus) -> list[TablePlan]:
+        """Every replica of `mus` not run yet (the locating pass ran the first)."""
+        rest = [mu for mu in mus if 0 in done[h].get(mu, {})]
+        return [plan(h, [mu for mu in mus if mu not in done[h]]),
+                plan(h, [mu for mu in rest if len(done[h][mu]) < f.replicas], first=1,
+                     replicas=f.replicas - 1)]
+
+    def tables_of(kept) -> dict[float, ModelTable]:
+        out = {}
+        for h in hs:
+            mus = [mu for mu in sorted(done[h]) if len(done[h][mu]) == f.replicas
+                   and kept[h][0] <= mu <= kept[h][-1]]
+            out[h] = _assemble(h, {mu: [done[h][mu][q] for q in range(f.replicas)]
+                                   for mu in mus}, f.replicas, c, m)
+        return out
+
+    base = np.linspace(*f.mu_rel_range, f.mu_rel_points)
+    # a gap of the starting grid is halved at most REFINE_ROUNDS times
+    finest = 1.5 * (base[-1] - base[0]) / (base.size - 1) / 2**REFINE_ROUNDS
+    focus = f.table_focus if locate is not None else 0.0
+    need: dict[float, tuple[float, float]] = {}
+    if focus > 0:
+        run([plan(h, base, replicas=1) for h in hs])
+        locating = {h: _assemble(h, {mu: [done[h][mu][0]] for mu in base}, 1, c, m)
+                    for h in hs}
+        need = locate(locating)
+    kept = {h: focused_points(base, *need.get(h, (-np.inf, np.inf)), focus) for h in hs}
+    while True:
+        run([p for h in hs for p in complete(h, kept[h])])
+        tables = tables_of(kept)
+        while True:  # refined as the full table: to the finest gap, wherever it moves
+            mids = {h: [mu for mu in refinement_points(tables[h], f.mu_rel_step, finest)
+                        if mu not in done[h]] for h in hs}
+            if not any(mids.values()):
+                break
+            run([plan(h, mus) for h, mus in mids.items()])
+            tables = tables_of(kept)
+        if focus <= 0:
+            return tables
+        grown = {}
+        for h, (lo, hi) in locate(tables).items():
+            t = tables[h].mu_rel
+            if (lo - focus / 2 < t[0] and t[0] > base[0]) or (
+                    hi + focus / 2 > t[-1] and t[-1] < base[-1]):
+                need[h] = (min(need[h][0], lo), max(need[h][1], hi))
+                grown[h] = focused_points(base, *need[h], focus)
+        if not grown:
+            return tables
+        log.info("fit: the focused mu_rel table widened at H = %s mm (a fit reached its "
+                 "end)", ", ".join(f"{h:g}" for h in grown))
+        kept.update(grown)
+
+
+def focused_points(base: np.ndarray, low: float, high: float, margin: float
+                   ) -> np.ndarray:
+    """The values of the starting grid `base` a table focused on [low, high] runs: those
+    within `margin` of it and the next one beyond each end (so the table covers the
+    margin), at least the 5 a smoothing spline needs."""
+    lo = int(np.searchsorted(base, low - margin, side="right")) - 1
+    hi = int(np.searchsorted(base, high + margin, side="left"))
+    lo, hi = max(lo, 0), min(hi, base.size - 1)
+    while hi - lo < min(5, base.size) - 1:
+        lo, hi = (lo - 1, hi) if lo > 0 and (hi == base.size - 1 or lo + hi > base.size - 1) \
+            else (lo, hi + 1)
+    return base[lo:hi + 1]
 
 
 def _assemble(h: float, by_mu: dict[float, list[PointResult]], replicas: int, c, m
@@ -244,18 +323,20 @@ def _assemble(h: float, by_mu: dict[float, list[PointResult]], replicas: int, c,
     return plan.assemble([by_mu[mu][q] for q in range(replicas) for mu in mus])
 
 
-def refinement_points(table: ModelTable, step: float) -> np.ndarray:
+def refinement_points(table: ModelTable, step: float, finest: float = 0.0) -> np.ndarray:
     """Midpoints of the table's gaps across which the pooled profile changes by more
     than `step` (omega/Omega) at some column, and by more than 3 standard errors there
-    (a noisy table is not refined for its noise); 0: none. The surrogate interpolates in
-    mu_rel at fixed r, so where a zone's edge moves by more than that between two table
-    values it blurs the edge, and the fitted mu_rel is biased (docs/fit.md)."""
-    if step <= 0:
+    (a noisy table is not refined for its noise); 0: none. Gaps no wider than `finest`
+    are left as they are. The surrogate interpolates in mu_rel at fixed r, so where a
+    zone's edge moves by more than that between two table values it blurs the edge, and
+    the fitted mu_rel is biased (docs/fit.md)."""
+    if step <= 0 or table.mu_rel.size < 2:
         return np.empty(0)
     mean, err = table.pooled()
     jump = np.abs(np.diff(mean, axis=0))
     noise = np.hypot(err[1:], err[:-1])
-    wide = np.flatnonzero(((jump > step) & (jump > 3 * noise)).any(axis=1))
+    wide = np.flatnonzero(((jump > step) & (jump > 3 * noise)).any(axis=1)
+                          & (np.diff(table.mu_rel) > finest))
     return 0.5 * (table.mu_rel[wide] + table.mu_rel[wide + 1])
 
 
@@ -566,9 +647,16 @@ def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit]) -> Joi
     from scipy.stats import chi2 as chi2_dist
 
     grid = fits[0].mu_grid
+    curves = [f.chi2_grid for f in fits]
     if any(f.mu_grid.shape != grid.shape or not np.allclose(f.mu_grid, grid) for f in fits):
-        raise ValueError("the profiles' mu_rel tables span different ranges")
-    scaled = np.array([f.chi2_grid / f.birge**2 for f in fits])
+        # focused tables (fit.table_focus) span different ranges: the range they share,
+        # which holds every member's interval (each table covers its material's)
+        lo, hi = max(f.mu_grid[0] for f in fits), min(f.mu_grid[-1] for f in fits)
+        if not lo < hi:
+            raise ValueError("the profiles' mu_rel tables share no range")
+        grid = np.linspace(lo, hi, max(f.mu_grid.size for f in fits))
+        curves = [np.interp(grid, f.mu_grid, f.chi2_grid) for f in fits]
+    scaled = np.array([c / f.birge**2 for c, f in zip(curves, fits, strict=True)])
     total = scaled.sum(axis=0)
     k = int(np.argmin(total))
     value = float(grid[k])
@@ -589,7 +677,7 @@ def joint_mu_rel(material: str, members: list[int], fits: list[MuRelFit]) -> Joi
         frac = (chi2_min + rise - total[i]) / (total[j] - total[i])
         return float(grid[i] + frac * (grid[j] - grid[i]))
 
-    own = np.array([s.min() for s in scaled])
+    own = np.array([f.chi2_grid.min() / f.birge**2 for f in fits])  # over its own range
     p = float("nan")
     if len(fits) > 1:
         p = float(chi2_dist.sf(chi2_min - own.sum(), len(fits) - 1))

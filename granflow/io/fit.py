@@ -111,6 +111,11 @@ def write_mu_rel_summary(f: h5py.File, fits, cfg) -> None:
         g.attrs["replicas"] = f_cfg.replicas
         g.attrs["slips_per_run"] = pack([r.table.slips for r in fits])
         g.attrs["table_noise"] = f_cfg.table_noise
+        # the part of fit.mu_rel_range each table ran (fit.table_focus; its values are in
+        # /profiles/k/mu_rel/table/mu_rel)
+        g.attrs["table_focus"] = f_cfg.table_focus
+        g.attrs["table_low"] = pack([float(r.table.mu_rel[0]) for r in fits])
+        g.attrs["table_high"] = pack([float(r.table.mu_rel[-1]) for r in fits])
     else:
         for key in ("value", "ci_low", "ci_high"):
             g.attrs[key] = pack([float("nan")] * len(fits))
