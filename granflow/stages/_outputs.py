@@ -6,16 +6,19 @@ import contextlib
 import logging
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 
-from granflow.band.cache import ResultCache
 from granflow.config import Config, to_toml
 from granflow.context import RunContext
 from granflow.errors import InputError
 from granflow.executor import Executor
 from granflow.io.hdf5 import Provenance
 from granflow.store import ResultSet, result_set
+
+if TYPE_CHECKING:  # the band model is imported by the stages that run it, not by every stage
+    from granflow.band.cache import ResultCache
 
 log = logging.getLogger("granflow")
 

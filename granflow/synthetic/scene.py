@@ -32,7 +32,6 @@ from scipy.special import erfc
 from granflow.context import check_memory
 from granflow.errors import InputError
 from granflow.fitting.profiles import read_profile
-from granflow.fitting.zones import Eq3
 from granflow.synthetic import _render, _weight
 from granflow.synthetic.truth import Truth
 
@@ -130,6 +129,10 @@ def omega_norm_function(cfg: Config, sched: Schedule | None):
     if s.profile == "erf":
         return lambda r: 0.5 * erfc((np.asarray(r) - s.r_w) / s.xi)
     if s.profile == "eq3":
+        # only here: the fit's module imports scipy.optimize, 0.4 CPU-s every synth process
+        # would pay for a profile it rarely draws
+        from granflow.fitting.zones import Eq3
+
         eq = Eq3.from_list(s.eq3)
         return lambda r: eq.omega(r, ri, ro)
     if sched is not None:  # the truth of a changing flow: its mean over the recording
