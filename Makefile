@@ -62,7 +62,7 @@ chain: runs/report/index.html
 OFF_PATH := runs/piv-sample/piv.h5 runs/simulate/simulate.h5 \
 	runs/dynamics/dynamics.h5 $(foreach b,$(QUICK_BENCHES),runs/bench-quick/$(b).json)
 # from a fresh clone each kernel is compiled by the first process that calls it, and by
-# every other one that starts before it is cached (two band-model runs at once: 4.5 CPU-s
+# every other one that starts before it is cached (two band-model runs at once: 3-4.5 CPU-s
 # more than one after the other). So the chain starts with one truth (the band kernels)
 # beside the default scene (synth's kernels, then piv's in piv-synth); the other truths
 # and the recordings come after, loading the kernels
