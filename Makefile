@@ -59,17 +59,10 @@ chain: runs/report/index.html
 # the 12 recordings, fit, phase) would take the cores while the recordings wait. In the
 # chain they wait for fit (order only: they do not depend on its result); a target made
 # on its own does not
-OFF_PATH := runs/piv-sample/piv.h5 runs/simulate/simulate.h5 \
+OFF_PATH := runs/synth/frames.h5 runs/piv-sample/piv.h5 runs/simulate/simulate.h5 \
 	runs/dynamics/dynamics.h5 $(foreach b,$(QUICK_BENCHES),runs/bench-quick/$(b).json)
-# from a fresh clone each kernel is compiled by the first process that calls it, and by
-# every other one that starts before it is cached (two band-model runs at once: 3-4.5 CPU-s
-# more than one after the other). So the chain starts with one truth (the band kernels)
-# beside the default scene (synth's kernels, then piv's in piv-synth); the other truths
-# and the recordings come after, loading the kernels
-LATER_TRUTHS := runs/truth-materials/simulate.h5 runs/truth-bulk/simulate.h5
 ifeq ($(MAKECMDGOALS),chain)
 $(OFF_PATH): | runs/fit/fit.h5
-$(LATER_TRUTHS): | runs/truth/simulate.h5
 endif
 
 runs/report/index.html: $(FIGURES)
