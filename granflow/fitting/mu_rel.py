@@ -245,7 +245,7 @@ def model_tables(cfg: Config, heights, executor: Executor,
 
     def run(plans: list[TablePlan]) -> None:
         plans = [p for p in plans if p.mu_rel]
-        runs = [run for p in plans for run in p.runs()]  # one pass over the workers
+        runs = [one for p in plans for one in p.runs()]  # one pass over the workers
         if not runs:
             return
         if more_work is not None:
