@@ -151,6 +151,36 @@ def _tmp_file(results):
     return path
 
 
+def test_a_fit_h5_from_before_the_tables_noise_reads_its_intervals_as_chi2s(results):
+    """A fit.h5 written before the table's noise entered the intervals (no table_err, no
+    ci_data_*: its intervals are chi^2's alone) is read, not refused: its intervals become
+    the chi^2 intervals and the table's noise NaN."""
+    tmp, made = results
+    path = tmp / "older.h5"
+    _written(made["series"], path)
+    new = ("table_err", "table_err_cov", "ci_data_low", "ci_data_high", "ci95_data_low",
+           "ci95_data_high", "member_table_err")
+    with h5py.File(path, "a") as f:
+        def strip(_, obj):
+            for key in new:
+                if key in obj.attrs:
+                    del obj.attrs[key]
+        f.visititems(strip)
+        strip(None, f)
+    older = fit_io.read(path)
+    for written, read in zip(made["series"].profiles, older.profiles, strict=True):
+        mu = read.mu_rel
+        assert np.isnan(mu.table_err) and np.isnan(mu.table_err_cov)
+        w = written.mu_rel  # NaN where an interval stays open to the table's end
+        np.testing.assert_array_equal([mu.ci_data_low, mu.ci_data_high, mu.ci95_data_low,
+                                       mu.ci95_data_high],
+                                      [w.ci_low, w.ci_high, w.ci95_low, w.ci95_high])
+    for written, read in zip(made["series"].series.joints, older.series.joints, strict=True):
+        np.testing.assert_array_equal([read.ci_data_low, read.ci_data_high],
+                                      [written.ci_low, written.ci_high])
+        assert np.isnan(read.table_err).all() and read.table_err.size == len(read.members)
+
+
 def test_fit_h5_is_valid_nexus(results):
     from nexusformat.nexus import nxload
     from silx.io import nxdata

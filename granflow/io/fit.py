@@ -345,10 +345,7 @@ def read_mu_rel(f, g, k: int, n: int, cfg, fill_height: float
                       float(_at(ma["birge"], k, n)), mg["replica_values"][()],
                       bool(a["identifiable"]), _str(a["message"]), mg["mu_grid"][()],
                       mg["chi2"][()], mg["r"][()], mg["data"][()], None, mg["model"][()],
-                      mg["model_err"][()], float(a["table_err"]), float(a["table_err_cov"]),
-                      float(a["ci_data_low"]),
-                      float(a["ci_data_high"]), float(a["ci95_data_low"]),
-                      float(a["ci95_data_high"]))
+                      mg["model_err"][()], *_table_noise(a))
         tg = mg["table"]
         columns = Lattice.of(cfg, fill_height, cfg.model.mu_rel)  # the table's cells
         table = ModelTable(fill_height, tg["mu_rel"][()], tg["r"][()], columns.dr,
@@ -365,12 +362,27 @@ def _read_law(name: str, a) -> Law:
                determined=bool(a["determined"]))
 
 
+def _table_noise(a) -> tuple[float, ...]:
+    """table_err, table_err_cov and the intervals of chi^2 alone (68 %, 95 %) of a profile's
+    /mu_rel attrs. A fit.h5 written before the table's noise entered the intervals has
+    intervals of chi^2 alone and no table_err: those are read as its ci_data_*, and NaN."""
+    if "table_err" not in a:
+        return (float("nan"), float("nan"), float(a["ci_low"]), float(a["ci_high"]),
+                float(a["ci95_low"]), float(a["ci95_high"]))
+    return tuple(float(a[key]) for key in ("table_err", "table_err_cov", "ci_data_low",
+                                           "ci_data_high", "ci95_data_low", "ci95_data_high"))
+
+
 def _read_joint(a) -> JointFit:
-    return JointFit(_str(a["material"]), [int(k) for k in a["members"]], float(a["value"]),
+    members = [int(k) for k in a["members"]]
+    if "member_table_err" in a:  # see _table_noise: an older file's intervals are chi^2's
+        data = (float(a["ci_data_low"]), float(a["ci_data_high"]), a["member_table_err"])
+    else:
+        data = (float(a["ci_low"]), float(a["ci_high"]), np.full(len(members), np.nan))
+    return JointFit(_str(a["material"]), members, float(a["value"]),
                     float(a["ci_low"]), float(a["ci_high"]), float(a["ci95_low"]),
                     float(a["ci95_high"]), float(a["chi2_min"]), float(a["p_constant"]),
-                    a["member_pulls"], _str(a["message"]), float(a["ci_data_low"]),
-                    float(a["ci_data_high"]), a["member_table_err"])
+                    a["member_pulls"], _str(a["message"]), *data)
 
 
 def _read_series(f) -> SeriesFit:
