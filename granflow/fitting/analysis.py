@@ -159,10 +159,7 @@ def fit_profile(item: FitItem, cfg: Config, *, table: ModelTable | None = None,
     if table is not None:
         mu = mu_rel if mu_rel is not None else mu_rel_of(item, cfg, table)
         if mu.identifiable:
-            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%, with the table's noise "
-                     "in mu_rel %.4f, %.4f of it in the covariance) at H = %g mm", p.source,
-                     mu.value, mu.ci_low, mu.ci_high, mu.table_err, mu.table_err_cov,
-                     item.fill_height)
+            log.info("fit: %s: %s at H = %g mm", p.source, mu.summary(), item.fill_height)
             if (mu.ci_high - mu.ci_low) > 0.2 * mu.value:
                 log.warning("fit: %s: mu_rel is only weakly constrained at H = %g mm "
                             "(68 %% interval wider than 20 %%)", p.source, item.fill_height)

@@ -279,9 +279,7 @@ def fit_classic_items(items: Sequence[FitItem], cfg: Config, *,
         mu = None
         if table is not None:
             mu = fitted_with(fitted, it, table) or mu_rel_of(it, cfg, table)
-            log.info("fit: %s: mu_rel = %.4f [%.4f, %.4f] (68 %%, with the table's noise "
-                     "in mu_rel %.4f, %.4f of it in the covariance)%s", p.source, mu.value,
-                     mu.ci_low, mu.ci_high, mu.table_err, mu.table_err_cov,
+            log.info("fit: %s: %s%s", p.source, mu.summary(),
                      "" if mu.identifiable else f": {mu.message}")
         fits.append(ClassicProfileFit(it, res, mu, table))
     series = None

@@ -121,6 +121,12 @@ class MuRelFit:
     ci95_data_low: float
     ci95_data_high: float
 
+    def summary(self) -> str:
+        """The value and 68 % interval with the table's noise in it, as the fit logs them."""
+        return (f"mu_rel = {self.value:.4f} [{self.ci_low:.4f}, {self.ci_high:.4f}] (68 %, "
+                f"with the table's noise in mu_rel {self.table_err:.4f}, "
+                f"{self.table_err_cov:.4f} of it in the covariance)")
+
 
 @dataclass(frozen=True)
 class TablePlan:
