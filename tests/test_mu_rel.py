@@ -8,6 +8,7 @@ import functools
 
 import numpy as np
 import pytest
+from model_results import assert_same
 from scipy.stats import binom
 
 from granflow import config
@@ -189,6 +190,31 @@ def front_table(mus, err):
     shape = (1, len(mus), r.size)
     return ModelTable(80.0, np.asarray(mus, float), r, 2.0, omega.reshape(shape),
                       np.full(shape, err), 1000, 0, np.zeros(shape[:2] + (2, r.size)))
+
+
+def test_a_tables_surrogates_are_built_once_and_fit_as_fresh_ones_do():
+    """Every profile fitted against one table shares its splines (ModelTable.surrogate):
+    the fits are bit for bit those against a fresh copy of the table, at each error floor
+    (a floor is part of the splines' weights: its own surrogates)."""
+    rng = np.random.default_rng(8)
+    mus = np.linspace(0.3, 1.6, 14)
+    front = front_table(mus, 0.01).omega_norm[0][:, ::3]  # every third column: 7
+    shape = (2, *front.shape)
+    fields = dict(fill_height=80.0, mu_rel=mus, r=np.arange(58.0, 99.0, 6.0), cell_size=6.0,
+                  omega_norm=front + 0.01 * rng.standard_normal(shape),
+                  omega_norm_err=np.full(shape, 0.01), slips=1000, seed=0,
+                  batches=0.045 * rng.standard_normal((2, mus.size, 20, front.shape[1])))
+    shared = ModelTable(**fields)
+    data = front[int(np.argmin(np.abs(mus - 0.8)))]
+    noise = DataNoise(measurement=np.full(data.size, 0.005))
+    for floor, seed in ((0.002, 1), (0.002, 2), (0.01, 1)):
+        profile = data + 0.005 * np.random.default_rng(seed).standard_normal(data.size)
+        once = fit_mu_rel(shared.r, profile, noise, shared, error_floor=floor)
+        fresh = fit_mu_rel(shared.r, profile, noise, ModelTable(**fields), error_floor=floor)
+        assert_same(once, fresh)
+    assert shared.surrogate(None, 0.002) is shared.surrogate(None, 0.002)
+    assert shared.surrogate(0, 0.002) is not shared.surrogate(0, 0.01)
+    assert shared.surrogate(0, 0.002) is not shared.surrogate(1, 0.002)
 
 
 def test_the_table_is_refined_where_the_profile_moves_and_only_there():

@@ -70,6 +70,18 @@ class ModelTable:
         return (self.omega_norm.mean(axis=0),
                 np.sqrt((self.omega_norm_err**2).sum(axis=0)) / n)
 
+    def surrogate(self, replica: int | None, error_floor: float) -> Surrogate:
+        """The surrogate through the pooled table (replica None) or through one replica,
+        built once per table and error floor: every profile fitted against this table
+        (the recordings of one H, a coverage study's cases) shares its splines."""
+        built = self.__dict__.setdefault("_surrogates", {})  # not a field: not compared
+        key = (replica, error_floor)
+        if key not in built:
+            mean, err = self.pooled() if replica is None else (
+                self.omega_norm[replica], self.omega_norm_err[replica])
+            built[key] = Surrogate(self.mu_rel, self.r, mean, err, error_floor)
+        return built[key]
+
     def correlation(self, mu: float, at: np.ndarray, nearest: int = 3
                     ) -> tuple[np.ndarray, int]:
         """The correlation along r of the band model's realisation noise near `mu`, at the
@@ -616,7 +628,6 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
                  for part in noise.subsets if np.all(np.isfinite(part))]
         if len(parts) >= 3 and all(p.shape == data.shape for p in parts):
             on_cols.subsets = np.array(parts)
-    mean, mean_err = table.pooled()
 
     def fitted(surrogate: Surrogate, mu_cov: float):
         misfit = _Misfit(surrogate, table, rc, data, on_cols, cols, error_floor,
@@ -624,7 +635,7 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
         misfit.fix_covariance(mu_cov)
         return misfit, misfit.minimum(grid)
 
-    pooled = Surrogate(table.mu_rel, table.r, mean, mean_err, error_floor)
+    pooled = table.surrogate(None, error_floor)
     grid = np.linspace(pooled.lo, pooled.hi, fine)
     # the covariance depends on mu_rel: first at the table's middle, then at that estimate
     _, (mu_first, *_) = fitted(pooled, float(np.median(table.mu_rel)))
@@ -643,8 +654,7 @@ def fit_mu_rel(r, omega, noise: DataNoise, table: ModelTable, *,
               for level, d in DELTA_CHI2.items()}
     low, high = bounds[68]
     replica_values = np.array([
-        fitted(Surrogate(table.mu_rel, table.r, table.omega_norm[q], table.omega_norm_err[q],
-                         error_floor), mu_best)[1][0]
+        fitted(table.surrogate(q, error_floor), mu_best)[1][0]
         for q in range(table.omega_norm.shape[0])])
     messages = []
     if low is None:
