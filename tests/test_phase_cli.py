@@ -214,15 +214,26 @@ CLASSIC = ["--set", "cell.r_inner=0", "--set", "cell.r_outer=105", "--set", "cel
            "--set", "sweep.mu_rel=[1.0]", "--set", "sweep.fill_height=[20]"]
 
 
+@pytest.fixture(scope="module")
+def classic_sweep(built_once):
+    """The folder of a finished classic-cell sweep (the tests resume copies of it)."""
+
+    def make(out):
+        result = phase("-o", out, *SMALL, *CLASSIC)
+        assert result.exit_code == 0, result.output
+
+    return built_once("phase-small-classic", make)
+
+
 @pytest.mark.parametrize(("change", "named"), [
     (["--set", "cell.r_split=75"], "cell.r_split"),  # another split inside
     (["--set", "cell.r_split=0"], "cell.r_split"),  # the split at the outer wall
     (["--set", "cell.r_inner=10"], "cell.r_inner"),  # an inner cylinder
 ])
-def test_a_sweep_resumed_in_another_cell_geometry_is_refused(tmp_path, change, named):
+def test_a_sweep_resumed_in_another_cell_geometry_is_refused(classic_sweep, tmp_path, change,
+                                                             named):
     out = tmp_path / "classic"
-    result = phase("-o", out, *SMALL, *CLASSIC)
-    assert result.exit_code == 0, result.output
+    shutil.copytree(classic_sweep, out)
     result = phase("-o", out, *SMALL, *CLASSIC, *change)
     assert result.exit_code == 2, result.output
     assert "different config" in result.output and named in result.output
