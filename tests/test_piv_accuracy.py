@@ -52,13 +52,16 @@ def test_rigid_rotation_is_measured_without_bias(tmp_path):
     assert np.max(np.abs(m["omega"] / OMEGA - 1)) < 3e-4
 
 
+# half the default scene's 100 frames: under these five conditions the rms (0.0011-0.0015
+# over scene seeds 1-3) and the stated errors (rms 0.0020-0.0023) were those of 100 frames
+# (0.0013-0.0015, 0.0020-0.0022); renewal (rms 0.0041 at 100 frames) keeps all 100
 @pytest.mark.slow
-@pytest.mark.parametrize("condition", [
-    "synth.noise=10", "synth.flicker=0.1", "synth.blur=0.5", "synth.contrast=0.2",
-    "synth.jitter=0.05", "synth.renew=0.2",
+@pytest.mark.parametrize(("condition", "n_frames"), [
+    ("synth.noise=10", 50), ("synth.flicker=0.1", 50), ("synth.blur=0.5", 50),
+    ("synth.contrast=0.2", 50), ("synth.jitter=0.05", 50), ("synth.renew=0.2", 100),
 ])
-def test_stability_conditions_stay_within_0_005(tmp_path, condition):
-    frames = render(tmp_path / "scene", condition)
+def test_stability_conditions_stay_within_0_005(tmp_path, condition, n_frames):
+    frames = render(tmp_path / "scene", condition, f"synth.frames={n_frames}")
     m = measure(frames, tmp_path)
     assert np.all(m["flag"] == 0)
     assert rms(m) <= 0.005
