@@ -89,6 +89,9 @@ def band_profiles(built_once):
 
 @pytest.mark.slow
 def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
+    # the default table (most of this test's CPU): its own noise in mu_rel (table_err) is
+    # 0.19 / 0.39 / 1.07 % of 0.5 / 0.8 / 1.1 here; half its slips would put 1.1's at 1.5 %,
+    # the 3 % bound at two of its standard errors: its size stays
     truths = [0.5, 0.8, 1.1]
     # three walls: each profile is its own material, with a joint fit of its own
     specs = [f"{band_profiles}@mu_rel={mu},material=m{mu}" for mu in truths]
