@@ -32,6 +32,14 @@ def tilted_view(stack: np.ndarray, centre, degrees: float, mm_per_px: float,
     axis at `axis_deg`, sees them: a homography, the cell's axis kept at `centre`."""
     import cv2
 
+    h = tilt_homography(centre, degrees, mm_per_px, axis_deg)
+    rows, cols = stack.shape[1:]
+    return np.stack([cv2.warpPerspective(im, h, (cols, rows)) for im in stack])
+
+
+def tilt_homography(centre, degrees: float, mm_per_px: float, axis_deg: float = 30.0
+                    ) -> np.ndarray:
+    """tilted_view's 3 x 3 map from the square-on frame's pixels to the tilted one's."""
     f_px = 1000 / mm_per_px
     c = np.array([centre[0], centre[1], 1.0])
     k = np.array([[f_px, 0, c[0]], [0, f_px, c[1]], [0, 0, 1]])
@@ -41,9 +49,21 @@ def tilted_view(stack: np.ndarray, centre, degrees: float, mm_per_px: float,
     rot = np.eye(3) + math.sin(t) * ux + (1 - math.cos(t)) * ux @ ux
     h = k @ rot @ np.linalg.inv(k)
     q = h @ c
-    h = np.array([[1, 0, c[0] - q[0] / q[2]], [0, 1, c[1] - q[1] / q[2]], [0, 0, 1]]) @ h
-    rows, cols = stack.shape[1:]
-    return np.stack([cv2.warpPerspective(im, h, (cols, rows)) for im in stack])
+    return np.array([[1, 0, c[0] - q[0] / q[2]], [0, 1, c[1] - q[1] / q[2]], [0, 0, 1]]) @ h
+
+
+def homography_ellipse(h: np.ndarray, centre) -> tuple[float, float]:
+    """(1 - minor / major, the major axis's angle counter-clockwise as displayed, degrees)
+    of the map `h` (3 x 3, image pixels, y down) near `centre`: the tilt a view made."""
+    def at(x, y):
+        q = h @ np.array([x, y, 1.0])
+        return q[:2] / q[2]
+
+    x, y, d = centre[0], centre[1], 0.5
+    jac = np.stack([(at(x + d, y) - at(x - d, y)) / (2 * d),
+                    (at(x, y + d) - at(x, y - d)) / (2 * d)], axis=1)
+    u, sv, _ = np.linalg.svd(jac)
+    return 1 - sv[1] / sv[0], math.degrees(math.atan2(-u[1, 0], u[0, 0])) % 180
 
 
 def _polar(shape, centre, mm_per_px):
