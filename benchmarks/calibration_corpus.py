@@ -43,7 +43,11 @@ from camerascenes import VARIANTS, render  # noqa: E402
 GRANFLOW = REPO / ".venv" / "bin" / "granflow"
 LIMITS = (0.002, 0.005)  # omega/Omega rms: good, and the line beyond which a result is wrong
 MODES = ("auto", "scale given", "both given")
-TILT_WORDS = "walls are ellipses"
+TILT_WORDS = ("walls are ellipses", "flow turns as in an elliptic view")  # the walls', the flow's
+
+
+def tilt_said(text: str) -> bool:
+    return any(words in text for words in TILT_WORDS)
 
 
 def mode_settings(mode: str, truth: dict) -> list[str]:
@@ -112,9 +116,9 @@ def measure(frames_h5: Path, truth: dict, mode: str, out: Path) -> dict:
     if proc.returncode == 0:
         run.update(read_run(out / "piv.h5", truth))
         stretch = run["calibration"]["stretch"]
-        run["tilt_reported"] = stretch is not None or TILT_WORDS in proc.stderr
+        run["tilt_reported"] = stretch is not None or tilt_said(proc.stderr)
     else:
-        run["tilt_reported"] = TILT_WORDS in proc.stderr
+        run["tilt_reported"] = tilt_said(proc.stderr)
     return run
 
 
@@ -272,7 +276,7 @@ def calibrate_only(path: Path, cell: dict, mm_per_px, truth_centre, truth_mm: fl
     try:
         cal = calibrate(config.load(None, sets), source, source.info)
     except InputError as exc:
-        return {"refused": str(exc), "tilt": TILT_WORDS in str(exc)}
+        return {"refused": str(exc), "tilt": tilt_said(str(exc))}
     finally:
         logging.getLogger("granflow").removeHandler(handler)
     axis = [cal.center_px[i] - truth_centre[i] for i in (0, 1)]

@@ -14,14 +14,28 @@ import numpy as np
 import pytest
 from camerascenes import render as camera_render
 from click.testing import CliRunner
-from scenes import bright_rim, render_once, shadowed, tilted_view, vignetted
+from scenes import (
+    bright_rim,
+    homography_ellipse,
+    render_once,
+    shadowed,
+    tilt_homography,
+    tilted_view,
+    vignetted,
+)
 
 from granflow import config
 from granflow.cli import main
 from granflow.errors import InputError
 from granflow.frames.readers import open_frames
-from granflow.piv.calibration import lit_shift_px, texture_edge_px, witnessed_scale
-from granflow.piv.geometry import AXIS_ERR_MAX_MM, calibrate
+from granflow.piv.calibration import (
+    lit_shift_px,
+    stretch_matrix,
+    texture_edge_px,
+    witnessed_scale,
+)
+from granflow.piv.geometry import AXIS_ERR_MAX_MM, FLOW_TILT_Z, _flow_witnessed, calibrate
+from granflow.piv.polar import Calibration
 from granflow.synthetic.truth import ring_truth
 
 MM = 0.25
@@ -79,11 +93,62 @@ def test_no_tilt_on_round_cells_and_the_correct_scale_kept(scene, looks, look):
     assert cal.stretch is None and abs(cal.mm_per_px_walls - MM) < 3 * cal.mm_per_px_walls_err
 
 
-def test_a_real_tilt_is_found_and_rectified(looks):
+def test_a_real_tilt_is_found_and_rectified(scene, looks):
     cal = calibration(looks["tilted"], 'camera.mm_per_px="auto"')
     assert cal.stretch is not None
     q = np.linalg.det(np.array(cal.stretch)) / np.linalg.norm(np.array(cal.stretch), 2) ** 2
     assert math.degrees(math.acos(q)) == pytest.approx(4.0, abs=0.5)
+    # the flow witnesses the same tilt, whatever the walls look like
+    eps, phase = homography_ellipse(tilt_homography(scene[2], 4, MM), scene[2])
+    assert abs(cal.flow_eps - eps) < 3 * cal.flow_eps_err
+    assert abs((cal.flow_phase_deg - phase + 90) % 180 - 90) < 15
+
+
+def test_walls_elliptic_where_the_flow_turns_round_are_not_rectified(scene, caplog):
+    # the round scene as if its walls had read 0.99 minor / major (as shadows once made
+    # them): the flow, read through that map, turns as in an elliptic view the other way
+    # round, and the two together are round
+    path, _, centre = scene
+    cfg = config.load(None, ("camera.fps=60", f"camera.mm_per_px={MM}",
+                             f"camera.center_px=[{centre[0]:.4f}, {centre[1]:.4f}]"))
+    source = open_frames(str(path))
+    wrong = Calibration(centre, MM, "config",
+                        stretch=tuple(map(tuple, stretch_matrix(0.99, 30.0))))
+    with caplog.at_level(logging.WARNING, logger="granflow"):
+        cal = _flow_witnessed(wrong, cfg, source, source.info)
+    assert cal.stretch is None and "not a tilt, not rectified" in caplog.text
+    # the two together within the threshold of the flow's errors, not within 3 of them:
+    # 0.0027 +- 0.0007 (the flow read 0.0073 of the map's 0.01; granflow's shear zone
+    # answers a radial shift of the rings unevenly from ring to ring, docs/piv.md)
+    assert cal.flow_eps < FLOW_TILT_Z * cal.flow_eps_err
+
+
+@pytest.mark.slow
+def test_a_camera_tilt_the_walls_miss_is_found_by_the_flow_and_rectified(tmp_path):
+    """The camera scenes' 5.5 degree tilt: the walls' ellipticity is lost in how they look
+    (exit 0 at 0.0086 Omega rms before); the flow's 2 phi harmonic finds it (7 of its
+    errors), the frames are rectified, and the profile is within 0.005 (0.0046: an affine
+    map leaves the tilt's perspective, 0.0046 with the true tilt as well)."""
+    scene = camera_render("beads_tilt5", 1, tmp_path / "scene", frames=30)
+    truth = json.loads((scene / "truth.json").read_text())
+    sets = camera_settings(truth) + [f"camera.mm_per_px={truth['mm_per_px']:.8g}"]
+    out = tmp_path / "piv"
+    result = CliRunner().invoke(main, ["piv", str(scene / "frames.h5"), "-o", str(out),
+                                       *[a for s in sets for a in ("--set", s)]])
+    assert result.exit_code == 0, result.output
+    assert "the flow turns as in an elliptic view" in result.output
+    with h5py.File(out / "piv.h5") as f:
+        r, w = f["profile/r"][()], f["profile/omega_norm"][()]
+        a = f["calibration"].attrs
+        stretch, eps, err, phase = (a["stretch"], a["flow_eps"], a["flow_eps_err"],
+                                    a["flow_phase_deg"])
+    eps_true = 1 - truth["mm_per_px"] / truth["mm_per_px_minor"]
+    assert abs(eps - eps_true) < 3 * err
+    assert abs((phase - truth["camera"]["tilt_azimuth_deg"] + 90) % 180 - 90) < 15
+    assert 1 - np.linalg.det(stretch) / np.linalg.norm(stretch, 2) ** 2 == pytest.approx(eps)
+    prof = truth["profile"]
+    seen = np.interp(r, prof["r_mm"], prof.get("omega_norm_seen", prof["omega_norm"]))
+    assert np.sqrt(np.nanmean((w - seen) ** 2)) <= 0.005
 
 
 def test_a_given_scale_is_warned_about_and_kept_or_refused_when_gross(scene, caplog):
@@ -196,6 +261,7 @@ def test_camera_scenes_round_cells_never_tilted_nor_silently_wrong(variant, tmp_
                                            *[a for s in sets + camera for a in ("--set", s)]])
         said = result.output
         assert "walls are ellipses" not in said
+        assert "flow turns as in an elliptic view" not in said  # nor the flow's
         if mode == "scale":  # a correct scale is never what is refused
             assert "disagrees with the walls" not in said
         if result.exit_code == 2:  # refused: one line naming the key to set
@@ -205,6 +271,8 @@ def test_camera_scenes_round_cells_never_tilted_nor_silently_wrong(variant, tmp_
         assert result.exit_code == 0, said
         with h5py.File(out / "piv.h5") as f:
             r, w = f["profile/r"][()], f["profile/omega_norm"][()]
+            a = f["calibration"].attrs
+            assert "stretch" not in a and a["flow_eps"] < FLOW_TILT_Z * a["flow_eps_err"]
         prof = truth["profile"]
         seen = np.interp(r, prof["r_mm"], prof.get("omega_norm_seen", prof["omega_norm"]))
         assert np.sqrt(np.nanmean((w - seen) ** 2)) <= 0.005, said

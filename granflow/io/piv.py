@@ -6,6 +6,7 @@ r, with piv.series_window) and the root's input, frames, time_base, static_secto
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import h5py
@@ -85,6 +86,9 @@ def write(f: h5py.File, res: PivResult) -> None:
         cg.attrs["drive_omega_norm_err"] = res.drive.err
     if cal.stretch is not None:
         cg.attrs["stretch"] = np.array(cal.stretch)
+    cg.attrs["flow_eps"] = cal.flow_eps
+    cg.attrs["flow_eps_err"] = cal.flow_eps_err
+    cg.attrs["flow_phase_deg"] = cal.flow_phase_deg
     cg.attrs["fps"] = res.fps
     cg.attrs["working_scale"] = res.working_scale
     cg.attrs["n_theta"] = res.n_theta
@@ -138,7 +142,10 @@ def read(path: str | Path) -> PivResult:
             mm_per_px_walls_err=float(a["mm_per_px_walls_err"]),
             center_px_err=float(a["center_px_err"]),
             stretch=None if stretch is None else tuple(tuple(map(float, row))
-                                                       for row in stretch))
+                                                       for row in stretch),
+            # piv.h5 written before the flow's tilt witness have none
+            **{k: float(a.get(k, math.nan)) for k in ("flow_eps", "flow_eps_err",
+                                                       "flow_phase_deg")})
         drive = (DriveReading(float(a["drive_omega_norm"]), float(a["drive_omega_norm_err"]))
                  if "drive_omega_norm" in a else None)
         sg = f.get("series")

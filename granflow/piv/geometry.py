@@ -6,6 +6,7 @@ found by granflow.piv.calibration."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -27,6 +28,7 @@ from granflow.piv.calibration import (
     witnessed_scale,
 )
 from granflow.piv.polar import Calibration, check_axis
+from granflow.piv.tilt import flow_tilt
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +39,12 @@ log = logging.getLogger(__name__)
 # diameters away): beyond MAX_TILT_DEG the recording is refused
 ELLIPSE_MIN = 0.001
 MAX_TILT_DEG = 10.0
+# the flow's 2 phi harmonic (granflow.piv.tilt) beyond this many of its errors is a tilt.
+# Over both families (benchmarks/tilt_flow.py: 30 camera variants x seeds 1-2 and granflow's
+# 7 looks, 30 frames, about the true axis) round cells reached 4.1 (a brick photograph's
+# oriented texture; 3.6 the next), the 5.5 degree tilts 5.8 and 7.5, granflow's 4 / 6
+# degree views 5.5 / 14; 3 degrees (eps 0.0014-0.0017) is within the noise (2.0-4.7)
+FLOW_TILT_Z = 5.0
 # a given scale is refused only where the walls put it further off than this: walls read
 # from correct scales stayed within 0.3 % on granflow's scenes and their variants, but
 # reached 3.7 % (bright walls) and 6.8 % (a camera 0.5 m above walls 30 mm high) on the
@@ -270,7 +278,66 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
                  "" if given is None else
                  f", {math.hypot(axis[0] - given[0], axis[1] - given[1]):.2f} px from the "
                  "given one")
-    return Calibration(axis, mm, axis_method, scale_method=how, mm_per_px_walls=measured,
-                       mm_per_px_walls_err=err,
-                       center_px_err=surface_err,
-                       stretch=None if stretch is None else tuple(map(tuple, stretch)))
+    cal = Calibration(axis, mm, axis_method, scale_method=how, mm_per_px_walls=measured,
+                      mm_per_px_walls_err=err,
+                      center_px_err=surface_err,
+                      stretch=None if stretch is None else tuple(map(tuple, stretch)))
+    return _flow_witnessed(cal, cfg, source, info)
+
+
+def _stretch_vector(stretch) -> np.ndarray:
+    """A stretch's tilt as the flow's components eps (cos 2 phi0, sin 2 phi0), phi0 its major
+    axis counter-clockwise as displayed (0 without one)."""
+    if stretch is None:
+        return np.zeros(2)
+    m = np.asarray(stretch, float)
+    values, vectors = np.linalg.eigh(0.5 * (m + m.T))
+    major = vectors[:, np.argmax(values)]  # image x towards y: clockwise as displayed
+    phi = -math.atan2(major[1], major[0])
+    return (1 - stretch_ratio(m)) * np.array([math.cos(2 * phi), math.sin(2 * phi)])
+
+
+def _flow_witnessed(cal: Calibration, cfg: Config, source, info: FrameInfo) -> Calibration:
+    """The calibration as the flow witnesses its tilt (granflow.piv.tilt): read in the
+    frames as the walls left them, the flow's 2 phi harmonic is what is left of a tilt.
+    Within FLOW_TILT_Z of its errors the walls' decision stands (a tilt both saw, or none);
+    beyond, the recording is rectified by the walls' map and the flow's together where
+    that is a tilt beyond FLOW_TILT_Z, and not at all where it is not (the walls' ellipse,
+    not in the flow, was their appearance)."""
+    from granflow.piv.measurement import read_mask  # it builds on this module
+
+    flow = flow_tilt(source, cal, cfg, first_ring_radius(cfg.cell),
+                     read_mask(cfg.piv.mask, info.shape))
+    if flow is None:
+        log.info("piv: too few rings move for the flow to witness a tilt; the walls' "
+                 "decision stands")
+        return cal
+    walls = _stretch_vector(cal.stretch)
+    total = walls + flow.vector
+    eps = float(np.hypot(*total))
+    phase = math.degrees(0.5 * math.atan2(total[1], total[0])) % 180.0
+    z_total = float(math.sqrt(total @ np.linalg.solve(flow.cov, total)))
+    cal = dataclasses.replace(cal, flow_eps=eps, flow_eps_err=flow.err, flow_phase_deg=phase)
+    writer = cal.stretch is not None and abs(np.linalg.norm(cal.stretch, 2) - 1) > 1e-9
+    if flow.significance <= FLOW_TILT_Z or writer:
+        # frames stretched by their writer carry the scale along their minor axis: the
+        # walls' map stays (a view and a writer's stretch look alike to the flow)
+        log.info("piv: the flow sees the view %s (ellipticity %.4f +- %.4f at %.0f degrees)",
+                 "round" if cal.stretch is None else "as rectified", eps, flow.err, phase)
+        return cal
+    if z_total <= FLOW_TILT_Z:
+        log.warning("piv: the walls look elliptic (minor / major axis %.4f) but the flow turns "
+                    "as in a round view (ellipticity %.4f +- %.4f): not a tilt, not rectified",
+                    stretch_ratio(np.asarray(cal.stretch)), eps, flow.err)
+        return dataclasses.replace(cal, stretch=None)
+    tilt = math.degrees(math.acos(1 - eps))
+    if tilt > MAX_TILT_DEG:
+        raise InputError(f"the flow turns as in a view of axis ratio {1 - eps:.3f}: a camera "
+                         f"tilted by {tilt:.1f} degrees, more than the {MAX_TILT_DEG:g} an "
+                         "affine rectification is good for; record square-on, or rectify the "
+                         "frames first")
+    log.warning("piv: the flow turns as in an elliptic view (minor / major axis %.4f +- %.4f, "
+                "major axis at %.0f degrees, %.1f of its errors): a camera tilted by %.1f "
+                "degrees; the frames are rectified", 1 - eps, flow.err, phase, z_total, tilt)
+    return dataclasses.replace(cal, stretch=tuple(map(tuple, stretch_matrix(1 - eps,
+                                                                            -phase))))

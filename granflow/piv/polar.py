@@ -52,6 +52,12 @@ class Calibration:
     # camera, frames stretched by their writer), None where they are circles; mm_per_px is
     # then per px of that plane (the walls' major axis; the minor for a writer's stretch)
     stretch: tuple[tuple[float, float], tuple[float, float]] | None = None
+    # the tilt the flow witnesses (granflow.piv.tilt): 1 - minor / major of the recording's
+    # view, its standard error and the major axis's angle (degrees, counter-clockwise as
+    # displayed); NaN where it was not measured
+    flow_eps: float = float("nan")
+    flow_eps_err: float = float("nan")
+    flow_phase_deg: float = float("nan")
 
 
 def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float]) -> None:
