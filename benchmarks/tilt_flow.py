@@ -133,7 +133,7 @@ def main():
             for name, stack, centre, mm, eps, phase in granflow_scenes(work, frames):
                 run = witness(stack, cell, 60.0, centre, mm)
                 record(run | {"family": "granflow", "variant": name, "seed": 0,
-                              "round": eps == 0, "eps_true": float(eps),
+                              "round": bool(eps == 0), "eps_true": float(eps),
                               "phase_true": float(phase)})
         for name in VARIANTS:
             if only and name not in only:
