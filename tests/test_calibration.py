@@ -173,18 +173,11 @@ def test_a_correct_given_axis_kept_and_a_grossly_wrong_one_refused_naming_the_ke
     assert not (tmp_path / "piv.h5").exists()
 
 
-# Known silent error, open in issue 21 part 3: the shadows scene, scale given, finds its
-# inner wall alone (the walls' second start), whose edges the shadow moves alike: the axis
-# 1.5 px off at a stated +- 0.50, and the profile 0.0053 Omega rms (the same with the true
-# axis given, which those walls refine; 0.0040 with it used as it is). Strict: once it
-# holds, the mark must go.
-SHADOWED_LONE_WALL = pytest.mark.xfail(strict=True, reason="issue 21: a shadowed lone wall's "
-                                       "axis, 1.5 px off at +- 0.5, exits 0 at 0.0053 Omega")
-
-
+# the shadows scene, scale given, finds its inner wall alone, the axis 1.5 px off at a
+# stated +- 0.5: 0.0053 Omega rms while each ring's rows sat off its centre (a strict xfail
+# until then), 0.0043 since (issue 21 item 3; docs/piv.md)
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", [pytest.param("beads_shadows", marks=SHADOWED_LONE_WALL),
-                                     "beads_dark_walls"])
+@pytest.mark.parametrize("variant", ["beads_shadows", "beads_dark_walls"])
 def test_camera_scenes_round_cells_never_tilted_nor_silently_wrong(variant, tmp_path):
     scene = camera_render(variant, 1, tmp_path / "scene", frames=30)
     truth = json.loads((scene / "truth.json").read_text())

@@ -30,7 +30,7 @@ def write(f: h5py.File, res: PivResult) -> None:
     """The result into piv.h5 (open for writing, provenance already there)."""
     omega_drive = res.config.cell.omega
     g = f.create_group("profile")
-    put(g, "r", res.r, "mm", long_name="ring centre radius")
+    put(g, "r", res.r, "mm", long_name="ring radius (the mean of its rows)")
     put(g, "omega", res.omega, "rad/s", long_name="surface angular velocity")
     put(g, "omega_err", res.omega_err, "rad/s",
         long_name="standard error: omega_err_stat, omega_err_radius (and "

@@ -235,16 +235,47 @@ class PeakRules:
         return cls(piv.target_shift, piv.max_shift, piv.min_peak_ratio, piv.min_contrast)
 
 
+# a ring's lag is kept short enough that its rows, sheared apart by the flow's gradient,
+# move apart by at most this share of a bead over it: beyond, the ring's correlation
+# peak is that of whichever beads dominate it rather than their mean (granflow's scenes
+# at 120 frames: rings of a steep zone at lag 27, 0.1-0.2 bead of shear, 0.007-0.012
+# Omega off where lag 9 had them within 0.0044; docs/piv.md)
+SHEAR_MAX_BEADS = 0.1
+
+
 def estimate_all(acc: CorrelationAccumulator, rules: PeakRules) -> RingEstimate:
-    """estimate_rings over everything the accumulator summed, with its subsets' errors."""
-    return estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), rules,
-                          acc.contrast(), subset_cross=acc.cross, subset_pairs=acc.pairs)
+    """estimate_rings over everything the accumulator summed, with its subsets' errors;
+    again with each ring's lags capped (shear_lag_cap) where it chose a longer one."""
+    def estimate(cap=None):
+        return estimate_rings(acc, acc.cross.sum(axis=0), acc.pairs.sum(axis=0), rules,
+                              acc.contrast(), subset_cross=acc.cross,
+                              subset_pairs=acc.pairs, lag_cap=cap)
+
+    est = estimate()
+    cap = shear_lag_cap(acc.sampler, est.shift)
+    return estimate(cap) if np.any(est.lag > cap) else est
+
+
+def shear_lag_cap(sampler: PolarSampler, shift: np.ndarray) -> np.ndarray:
+    """Per ring, the longest lag (frames) over which its rows move apart by at most
+    SHEAR_MAX_BEADS of a bead: the gradient of the shift per frame across the rings times
+    the ring's width, against a bead in samples (inf where it cannot be told)."""
+    cap = np.full(shift.shape, np.inf)
+    ok = np.isfinite(shift)
+    if ok.sum() < 2:
+        return cap
+    width = np.diff(sampler.ring_edges)
+    shear = np.abs(np.gradient(shift[ok], sampler.ring_r[ok])) * width[ok]
+    with np.errstate(divide="ignore"):
+        cap[ok] = SHEAR_MAX_BEADS * sampler.grain_samples[ok] / shear
+    return cap
 
 
 def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.ndarray,
                    rules: PeakRules, contrast: np.ndarray, *,
                    subset_cross: np.ndarray | None = None,
-                   subset_pairs: np.ndarray | None = None) -> RingEstimate:
+                   subset_pairs: np.ndarray | None = None,
+                   lag_cap: np.ndarray | None = None) -> RingEstimate:
     """Each ring's displacement per frame, from cross-spectrum sums cross[lag, ring, mode].
 
     Lags are tried from the shortest: each next lag is tried while the displacement it
@@ -252,6 +283,7 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
     validation; the first lag may search +-max_shift. Of the lags tried, the longest whose
     error from the subsets is within twice the smallest is kept, so that a texture that
     decorrelates (beads renewed at the surface, jitter) keeps the ring on short lags.
+    `lag_cap`: per ring, no lag beyond it after the first.
     """
     target_shift, max_shift = rules.target_shift, rules.max_shift
     min_ratio, min_contrast = rules.min_ratio, rules.min_contrast
@@ -280,6 +312,8 @@ def estimate_rings(acc: CorrelationAccumulator, cross: np.ndarray, pairs: np.nda
             lag = acc.lags[li]
             if not candidates:
                 centre, half = 0.0, max_shift * 1.0
+            elif lag_cap is not None and lag > lag_cap[k]:
+                break
             else:
                 last_lag, last = candidates[-1][1], candidates[-1][2]
                 centre = last.shift * lag / last_lag

@@ -6,7 +6,9 @@ factor pixels; the frame's last rows and columns beyond a whole block are left o
 information. A Gaussian of `prefilter` working pixels then makes the image smooth enough
 for bilinear sampling: without it the interpolation error, fixed to the pixel grid, pulls
 displacements towards zero (0.0008 Omega in rigid rotation; 0.0001 with it).
-Rows are 1 working pixel apart in r; theta is sampled at n_theta points
+Rows are at most 1 working pixel apart in r, the same number in every ring, so that a ring's
+rows lie symmetric about its centre (a ring beside a wall, whose rows nearest the wall are
+left out, stands at the mean radius of those it keeps); theta is sampled at n_theta points
 (counter-clockwise as displayed, at least one sample per working pixel at R_o), so a
 rotation by d theta is a shift of d theta * n_theta / (2 pi) samples along each row.
 
@@ -96,7 +98,13 @@ class PolarSampler:
         n_rings = max(1, round((r_hi - r_lo) / ring_width))
         self.ring_edges = np.linspace(r_lo, r_hi, n_rings + 1)
         self.ring_r = 0.5 * (self.ring_edges[:-1] + self.ring_edges[1:])
-        n_rows = max(n_rings, int(math.ceil((r_hi - r_lo) / mm_w)))
+        # every ring the same whole number of rows, at most 1 working px apart: a ring's rows
+        # then lie symmetric about its centre. With rows spread over the gap regardless of
+        # the rings (2.28 to a 1 mm ring at 0.44 mm/px) each ring's rows sat up to half a
+        # row off its centre: in a steep zone a deterministic error of that offset times
+        # the gradient (the camera scenes' median 0.0037 Omega rms, 0.0018 without; docs/piv.md)
+        per_ring = max(1, int(math.ceil((r_hi - r_lo) / n_rings / mm_w - 1e-9)))
+        n_rows = n_rings * per_ring
         row_r = r_lo + (np.arange(n_rows) + 0.5) * (r_hi - r_lo) / n_rows  # mm
         ring_of_row = np.minimum(np.searchsorted(self.ring_edges, row_r, "right") - 1,
                                  n_rings - 1)
@@ -116,6 +124,11 @@ class PolarSampler:
             raise InputError(f"piv.ring_width = {ring_width:g} mm is narrower than a working "
                              f"pixel ({mm_w:.3g} mm); widen the rings")
         self.ring_start = np.searchsorted(ring_of_row, np.arange(n_rings + 1)).astype(np.int64)
+        # where a ring measures: its centre, or beside a wall, where the rows nearest the wall
+        # are left out, the mean radius of the rows it keeps
+        kept = np.diff(self.ring_start)
+        centroid = np.add.reduceat(self.row_r, self.ring_start[:-1]) / kept
+        self.ring_r = np.where(kept == per_ring, self.ring_r, centroid)
         self.n_theta = sfft.next_fast_len(int(math.ceil(2 * math.pi * r_outer / mm_w)),
                                           real=True)
         if self.n_theta % 2:
