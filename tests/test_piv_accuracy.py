@@ -109,3 +109,112 @@ def test_time_resolved_series(default_scene, tmp_path):
     assert series.shape == (4, profile.size)  # windows of 40 frames, half overlapping
     assert np.all(np.diff(t) > 0)
     assert np.nanmax(np.abs(series - profile) / OMEGA) < 0.02
+
+
+def sheared_texture(size: int, mm: float, frames: int, seed: int):
+    """Frames of a continuous texture (no grains) sheared about an axis off the image's
+    centre: each point turns at omega(rho) = OMEGA (1 - (rho - 57) / 42) between the walls
+    of 57 and 99 mm (rigid inside), so a ring measures omega at the mean radius of its
+    rows exactly; drawn here with OpenCV, apart from both renderers. (frames, axis)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    centre = ((size - 1) / 2 + 3.3, (size - 1) / 2 - 2.1)
+    texture = cv2.GaussianBlur(rng.standard_normal((size, size)).astype(np.float32), (0, 0),
+                               0.5 / mm)
+    texture = 128 + 40 * texture / texture.std()
+    y, x = np.mgrid[:size, :size].astype(np.float32)
+    dx, dy = x - centre[0], centre[1] - y
+    rho = np.hypot(dx, dy) * mm
+    omega = OMEGA * np.clip(1 - (rho - 57) / 42, 0, 1)
+    omega[rho < 57] = OMEGA
+    stack = []
+    for k in range(frames):
+        turn = -omega * k / 60.0  # where the texture now here was at t = 0
+        xs = centre[0] + dx * np.cos(turn) - dy * np.sin(turn)
+        ys = centre[1] - (dx * np.sin(turn) + dy * np.cos(turn))
+        stack.append(np.clip(cv2.remap(texture, xs, ys, cv2.INTER_CUBIC), 0, 255)
+                     .astype(np.uint8))
+    return np.stack(stack), centre
+
+
+@pytest.mark.parametrize("mm", [0.44, 0.25])
+def test_each_ring_measures_at_its_stated_radius(mm):
+    # rows spread over the gap regardless of the rings sat up to half a row off a ring's
+    # centre (2.3 working px a ring at 0.44 mm/px), and a wall ring stood at its centre
+    # though it keeps only the rows away from the wall: errors of that offset times the
+    # gradient. Measured over seeds 1-4, rms error / rms stated random error: 2.1-3.0
+    # before, 1.0-1.15 now; the wall rings 0.004-0.0095 Omega off before, 0.0019 at most now.
+    from granflow.piv import measure as piv_measure
+
+    stack, centre = sheared_texture(round(512 * 0.44 / mm), mm, 30, seed=3)
+    cfg = config.load(None, (f"camera.mm_per_px={mm}", "camera.fps=60",
+                             f"camera.center_px=[{centre[0]}, {centre[1]}]",
+                             "piv.refine_center=false", "piv.drive_check=false"))
+    res = piv_measure(stack, cfg)
+    error = res.omega_norm - np.clip(1 - (res.r - 57) / 42, 0, 1)
+    assert np.all(np.isfinite(error))
+    assert np.sqrt(np.mean(error**2)) <= 1.5 * np.sqrt(np.mean((res.omega_err_stat / OMEGA)**2))
+    assert np.all(np.abs(error[[0, -1]]) <= 0.003)
+
+
+@pytest.mark.slow
+def test_a_steep_zone_on_coarse_pixels_of_both_families(tmp_path):
+    # 2.3-2.5 working px to a 1 mm ring, the zone steep (both given, 30 frames): the rows'
+    # offset from each ring's centre was the largest error. Before / after, Omega rms:
+    # granflow's scene at 0.4 mm/px, a zone of 5 mm at 64 mm: 0.0055 / 0.0007; the camera
+    # scenes' axis off the image centre (0.48 mm/px): 0.0057 / 0.0022
+    import json
+
+    from camerascenes import render as camera_render
+
+    frames = render(tmp_path / "granflow", "camera.mm_per_px=0.4", "synth.frames=30",
+                    "synth.r_w=64", "synth.xi=5", "synth.center_offset_px=[4.3,-3.1]")
+    with h5py.File(frames) as f:
+        centre = f["frames"].attrs["center_px"]
+    m = measure(frames, tmp_path / "piv", "camera.mm_per_px=0.4",
+                f"camera.center_px=[{centre[0]}, {centre[1]}]")
+    assert rms(m) <= 0.003
+
+    scene = camera_render("beads_off_centre", 1, tmp_path / "camera", frames=30)
+    truth = json.loads((scene / "truth.json").read_text())
+    cfg = config.load(None, (
+        f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
+        f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
+        f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}",
+        f"camera.mm_per_px={truth['mm_per_px']:.8g}",
+        f"camera.center_px=[{truth['center_px'][0]:.4f}, {truth['center_px'][1]:.4f}]"))
+    stage.run(cfg, [scene / "frames.h5"], tmp_path / "camera_piv", QUIET)
+    with h5py.File(tmp_path / "camera_piv" / "piv.h5") as f:
+        r, w = f["profile/r"][()], f["profile/omega_norm"][()]
+    prof = truth["profile"]
+    seen = np.interp(r, prof["r_mm"], prof["omega_norm_seen"])
+    assert np.sqrt(np.nanmean((w - seen) ** 2)) <= 0.003
+
+
+@pytest.mark.parametrize("frames, noise, warned", [(30, 0, False), (12, 60, True)])
+def test_a_profile_expected_beyond_0_005_is_not_passed_silently(frames, noise, warned,
+                                                                caplog):
+    # the sheared texture as above: clean over 30 frames (0.0015 rms, expected 0.0015), and
+    # 12 noisy frames (0.017 rms, expected 0.024, nearly all of it random)
+    from granflow.piv import measure as piv_measure
+    from granflow.piv.checks import EXPECTED_RMS_MAX
+    from granflow.piv.measurement import RADIAL_PX, RADIAL_PX_EXPECTED
+
+    stack, centre = sheared_texture(512, 0.44, frames, seed=3)
+    if noise:
+        rng = np.random.default_rng(1)
+        stack = np.clip(stack + rng.normal(0, noise, stack.shape), 0, 255).astype(np.uint8)
+    cfg = config.load(None, ("camera.mm_per_px=0.44", "camera.fps=60",
+                             f"camera.center_px=[{centre[0]}, {centre[1]}]",
+                             "piv.refine_center=false", "piv.drive_check=false"))
+    with caplog.at_level("WARNING", logger="granflow"):
+        res = piv_measure(stack, cfg)
+    actual = np.sqrt(np.nanmean((res.omega_norm - np.clip(1 - (res.r - 57) / 42, 0, 1))**2))
+    said = [r.getMessage() for r in caplog.records if "expected to be off" in r.getMessage()]
+    assert bool(said) == warned
+    expected = res.expected_error(RADIAL_PX_EXPECTED / RADIAL_PX)["total"]
+    assert (expected > EXPECTED_RMS_MAX) == warned
+    assert (actual > EXPECTED_RMS_MAX) == warned  # what it warns of is so
+    if warned:
+        assert "more frames (this recording has 12)" in said[0]

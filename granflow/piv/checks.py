@@ -1,7 +1,7 @@
 """What a recording must pass before and after its frames are measured, and the warnings
 it earns: a frame rate stated, a first frame that shows something, frames one interval
 apart (granflow.piv.timebase's verdict), no static marks over the moving grains
-(granflow.piv.marks)."""
+(granflow.piv.marks), a profile whose expected error is within what a profile may be off."""
 
 from __future__ import annotations
 
@@ -14,11 +14,15 @@ from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo
 from granflow.piv.marks import StaticSector
 from granflow.piv.polar import PolarSampler
+from granflow.piv.result import PivResult
 from granflow.piv.timebase import Verdict, frame_list
 
 log = logging.getLogger(__name__)
 
 DARK = 0.02  # a first frame whose brightest pixel is below this share of full scale is blank
+# a profile expected to be off by more than this (rms over its rings, in units of the drive)
+# is not passed silently: beyond it a profile is wrong for the fit (issue 21)
+EXPECTED_RMS_MAX = 0.005
 
 
 def frame_rate(cfg: Config, info: FrameInfo) -> float:
@@ -98,3 +102,25 @@ def warn_static(sectors: list[StaticSector], sampler: PolarSampler) -> None:
                 "sticker, a screw, a reflection) pull those rings towards zero; hide them with "
                 "piv.mask_sectors = [%s] (counter-clockwise as displayed), or piv.mask",
                 where, keys)
+
+
+def warn_expected_error(res: PivResult, px_per_bead: float, radial_share: float) -> None:
+    """Warn, naming what would lower it, where the profile's expected rms error
+    (PivResult.expected_error, its radial part that share of the stated one) is beyond
+    EXPECTED_RMS_MAX. A warning, not a refusal: the expected error tells the actual only to
+    a factor of about 2 either way, and each ring's error is stated for the fit to weight
+    (docs/piv.md: both scene families measured against their truth)."""
+    parts = res.expected_error(radial_share)
+    if not parts["total"] > EXPECTED_RMS_MAX:
+        return
+    worst = max(("random", "radial", "scale"), key=parts.get)
+    remedy = {
+        "random": f"more frames (this recording has {res.frames})",
+        "radial": f"finer pixels where the gradient is steep (the frames give "
+                  f"{px_per_bead:.1f} px per bead; 8 or more keep this part small)",
+        "scale": "camera.mm_per_px set to within the walls' error",
+    }[worst]
+    log.warning("piv: the profile is expected to be off by %.4f Omega rms over its rings "
+                "(random %.4f, radial %.4f, scale %.4f), more than %g; its rings' errors say "
+                "where. Mostly %s: %s would lower it", parts["total"], parts["random"],
+                parts["radial"], parts["scale"], EXPECTED_RMS_MAX, worst, remedy)

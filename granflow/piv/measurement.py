@@ -21,7 +21,13 @@ from granflow.context import check_memory, resolve_threads
 from granflow.errors import InputError
 from granflow.fitting.profiles import check_drive
 from granflow.frames.readers import open_frames
-from granflow.piv.checks import check_not_blank, check_time_base, frame_rate, warn_static
+from granflow.piv.checks import (
+    check_not_blank,
+    check_time_base,
+    frame_rate,
+    warn_expected_error,
+    warn_static,
+)
 from granflow.piv.correlation import (
     FLAG_NAMES,
     FLAG_STATIC,
@@ -48,6 +54,16 @@ log = logging.getLogger(__name__)
 # the profile's extra error came out 0.8-1.2 times the cost at the scale's actual error
 # (docs/piv.md)
 SCALE_COST_MAX = 0.0025
+# where a ring's grains count radially, rms in working px: the stated per-ring error takes
+# 1/sqrt(12), a bound (granflow's default scene, 0.2 mm/px, has 85-95 % of its rings
+# within 2 of its errors with it, 69 % with 0.12, about the mean measured below); what a
+# profile is expected to be off by over its rings takes the largest measured, once each
+# ring's rows lie symmetric about it, of (errors against the truth less their random part)
+# / gradient: 0.05-0.16 on granflow's scenes (0.25 and 0.4 mm/px, two profiles, plain and
+# shadowed, 30 and 120 frames), 0.08-0.18 on the camera scenes (22 round variants at
+# 0.28-0.48 mm/px, seed 1)
+RADIAL_PX = 1 / math.sqrt(12)
+RADIAL_PX_EXPECTED = 0.18
 # piv.background: frames spread over the recording for the median; a ring whose grains
 # travel fewer beads than this over the recording is flagged (the median keeps some of
 # their texture)
@@ -207,7 +223,7 @@ def measure(frames, cfg: Config, *, progress: bool | None = None) -> PivResult:
                              " % (from a ruler in view, or the cell's known size in the frame);"
                              " no result was written")
     omega_err_stat = est.shift_err * to_omega
-    return PivResult(
+    result = PivResult(
         r=sampler.ring_r, r_lo=sampler.ring_edges[:-1], r_hi=sampler.ring_edges[1:],
         omega=omega, omega_err_stat=omega_err_stat,
         omega_err_radius=radius_error(sampler, omega), omega_err_scale=scale_err,
@@ -223,6 +239,9 @@ def measure(frames, cfg: Config, *, progress: bool | None = None) -> PivResult:
         series_t=None if series is None else series[0],
         series_omega=None if series is None else series[1],
         input=info.description, config=cfg)
+    warn_expected_error(result, c.d_bulk / sampler.mm_per_px_work,
+                        RADIAL_PX_EXPECTED / RADIAL_PX)
+    return result
 
 
 def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
@@ -345,9 +364,10 @@ def _slope(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
 
 
 def radius_error(sampler: PolarSampler, omega: np.ndarray) -> np.ndarray:
-    """The error from where a ring's grains 'count' radially, known to about a pixel
-    (rms 1/sqrt(12) working px): that position error times the local gradient."""
-    return _slope(sampler, omega) * sampler.mm_per_px_work / math.sqrt(12)
+    """The error from where a ring's grains 'count' radially (which beads its rows see,
+    and how the working frame weights them), RADIAL_PX working px rms: that position error
+    times the local gradient."""
+    return _slope(sampler, omega) * sampler.mm_per_px_work * RADIAL_PX
 
 
 def _direction(setting: str, shift: np.ndarray) -> float:

@@ -3,6 +3,7 @@ by granflow.piv.measure, written and read by granflow.io.piv (piv.h5)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -63,6 +64,25 @@ class PivResult:
         err = np.hypot(self.omega_err_stat, self.omega_err_radius)
         return err if self.omega_err_scale is None else np.hypot(err, self.omega_err_scale)
 
+    def expected_error(self, radial_share: float = 1.0) -> dict[str, float]:
+        """The rms error this profile is expected to have over its measured rings, in units
+        of the drive, by part: "random" (omega_err_stat), "radial" (omega_err_radius times
+        `radial_share`: the stated error is a bound, what is expected a measured share),
+        "scale" (omega_err_scale where the scale is the walls': a given scale is the user's
+        calibration, whose error granflow cannot know; its difference from the walls', in
+        omega_err_scale, is warned about where it matters) and "total" (the three in
+        quadrature)."""
+        kept = np.isfinite(self.omega)
+        scale = (self.omega_err_scale if self.omega_err_scale is not None
+                 and self.calibration.scale_method == "walls" else np.zeros(self.omega.shape))
+        parts = {"random": self.omega_err_stat, "radial": self.omega_err_radius * radial_share,
+                 "scale": scale}
+        drive = abs(self.config.cell.omega)
+        out = {name: float(np.sqrt(np.mean(np.nan_to_num(err[kept]) ** 2))) / drive
+               if kept.any() else math.nan for name, err in parts.items()}
+        out["total"] = math.sqrt(sum(v**2 for v in out.values()))
+        return out
+
     @property
     def ring_edges(self) -> np.ndarray:
         """The rings' edges, r_lo and the last r_hi (mm)."""
@@ -107,7 +127,8 @@ class PivResult:
                 data[name] = ring(values, "rad/s")
         if self.omega_subsets is not None:
             data["omega_subsets"] = (("subset", "r"), self.omega_subsets, {"units": "rad/s"})
-        coords = {"r": ("r", self.r, {"units": "mm", "long_name": "ring centre radius"})}
+        coords = {"r": ("r", self.r, {"units": "mm",
+                                      "long_name": "ring radius (the mean of its rows)"})}
         if self.series_t is not None:
             data["series_omega"] = (("t", "r"), self.series_omega,
                                     {"units": "rad/s", "long_name": "omega per window"})
