@@ -8,7 +8,7 @@ from scenes import QUIET
 
 import granflow
 from granflow import config
-from granflow.frames.readers import FrameSource
+from granflow.frames.readers import FrameSource, _frame_chunks
 from granflow.io import frames as frames_io
 from granflow.io.hdf5 import write_provenance
 from granflow.stages._outputs import provenance
@@ -50,8 +50,11 @@ def test_truth_written_then_read_is_the_same(tmp_path, realisation):
     assert isinstance(source, FrameSource)
     assert source.info.fps == 30.0 and source.info.mm_per_px == 0.5
     assert source.info.center_px == (7.5, 8.0) and source.info.count == 3
-    np.testing.assert_array_equal(next(iter(source)), np.arange(256).reshape(16, 16) % 251)
+    # stored one unfiltered chunk per frame: read as the chunks' bytes, every frame as written
+    np.testing.assert_array_equal(np.stack(list(source)),
+                                  np.arange(3 * 16 * 16).reshape(3, 16, 16) % 251)
     with h5py.File(path) as f:
+        assert _frame_chunks(f["frames"])
         assert f["truth/omega"].attrs["units"] == "rad/s" and f.attrs["r_outer_mm"] == 99.0
         from nexusformat.nexus import nxload
         from silx.io import nxdata

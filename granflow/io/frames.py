@@ -21,9 +21,11 @@ TRUTH_DEFINITION = ("omega averaged over the grains covering r, weighted by each
 def create(f: h5py.File, n_frames: int, size: int, *, fps: float, mm_per_px: float,
            center_px: tuple[float, float], r_inner: float, r_outer: float) -> h5py.Dataset:
     """The empty /frames dataset (one chunk per frame, filled as they are rendered) and
-    the recording's metadata."""
+    the recording's metadata. Not compressed: gzip kept 85 % of a rendered recording's bytes
+    (its beads and sensor noise) for 17 CPU ms a frame of 840^2 px written and 4 read, and
+    an unfiltered frame chunk is read as its bytes (granflow.frames.readers)."""
     frames = f.create_dataset("frames", shape=(n_frames, size, size), dtype=np.uint8,
-                              chunks=(1, size, size), compression="gzip", compression_opts=1)
+                              chunks=(1, size, size))
     frames.attrs["units"] = "counts"
     for key, value in (("fps", fps), ("mm_per_px", mm_per_px),
                        ("center_px", np.array(center_px))):
