@@ -26,10 +26,6 @@ pytestmark = pytest.mark.slow  # every test here starts a real Dask cluster
 NO_CACHE = ["--set", "run.cache=off"]
 
 SMALL = SMALL_PHASE  # with run.cache=off
-# points of about a second each on this lattice: long enough to kill a worker mid-sweep
-SLOWER = ["--set", "model.cell_size=4", "--set", "sweep.mu_rel=[0.5, 0.8, 1.1]",
-          "--set", "sweep.fill_height=[40, 60, 80]", "--set", "phase.precision=0.008",
-          "--set", "phase.block=100", *NO_CACHE]
 # a fit table of 5 mu_rel x 2 replicas of small runs
 TABLE = ["--set", "model.cell_size=4", "--set", "fit.mu_rel_points=5", "--set",
          "fit.replicas=2", "--set", "fit.slips=400", "--set", "model.transient=50", "-q", *NO_CACHE]
@@ -47,10 +43,24 @@ def same_phase(a, b):
 
 
 @pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    c = Cluster(tmp_path_factory.mktemp("cluster"), workers=2)
-    yield c
-    c.stop()
+def _module_cluster(tmp_path_factory):
+    made = []
+    yield made
+    for c in made:
+        c.stop()
+
+
+@pytest.fixture
+def cluster(_module_cluster, tmp_path_factory):
+    """The module's scheduler and two workers, started by the first test that asks: a
+    worker a test killed is replaced, a cluster whose scheduler a test killed started anew
+    (a cluster idles at ~0.08 of a core, so it lives for this module only)."""
+    if _module_cluster and _module_cluster[-1].scheduler.poll() is not None:
+        _module_cluster.pop().stop()
+    if not _module_cluster:
+        _module_cluster.append(Cluster(tmp_path_factory.mktemp("cluster"), workers=2))
+    _module_cluster[-1].mend()
+    return _module_cluster[-1]
 
 
 @pytest.fixture(scope="module")
@@ -111,56 +121,60 @@ def test_simulate_on_a_local_cluster_is_the_threads_result(tmp_path):
 
 
 def _phase_process(out, scheduler):
-    cmd = [sys.executable, "-m", "granflow.cli", "phase-diagram", "-o", str(out), *SLOWER,
+    cmd = [sys.executable, "-m", "granflow.cli", "phase-diagram", "-o", str(out), *SMALL,
            "--set", f'run.scheduler="{scheduler}"']
     return interruptible(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_points(proc, points, n):
-    deadline = time.monotonic() + 180
-    while len(list(points.glob("mu*.npz"))) < n:
+def _points(out) -> int:
+    return len(list((out / "phase_points").glob("mu*.npz")))
+
+
+def _wait_for_points(proc, out, n):
+    deadline = time.monotonic() + 120
+    while _points(out) < n:
         assert proc.poll() is None, proc.stderr.read()
         assert time.monotonic() < deadline
         time.sleep(0.05)
 
 
-def test_a_worker_killed_mid_sweep_has_its_points_rerun_elsewhere(tmp_path):
-    reference = tmp_path / "threads"
-    result = invoke("phase-diagram", "-o", reference, *SLOWER, "-q")
-    assert result.exit_code == 0, result.output
-    cluster = Cluster(tmp_path / "c", workers=2)
-    try:
+def test_a_worker_killed_mid_sweep_has_its_points_rerun_elsewhere(cluster, on_threads,
+                                                                  tmp_path):
+    with cluster.gate(tmp_path / "gate") as gate:
         proc = _phase_process(tmp_path / "dask", cluster.address)
-        _wait_for_points(proc, tmp_path / "dask" / "phase_points", 1)
-        with cluster.client() as client:
-            busy = {w for w, tasks in client.processing().items() if tasks}
-            names = {w: info["name"] for w, info in client.scheduler_info()["workers"].items()}
-        assert busy, "no worker had a point in flight"
-        victim = int(names[sorted(busy)[0]][1:])
-        cluster.kill_worker(victim)
+        # a point in flight on each worker (one thread each), none finished
+        held = gate.wait_held(2, proc)
+        assert _points(tmp_path / "dask") == 0
+        cluster.kill_worker(held[0][1])
+        gate.open()
         _, err = proc.communicate(timeout=300)
-        assert proc.returncode == 0, err
-    finally:
-        cluster.stop()
-    assert len(list((tmp_path / "dask" / "phase_points").glob("mu*.npz"))) == 9
-    same_phase(reference, tmp_path / "dask")
+    assert proc.returncode == 0, err
+    assert _points(tmp_path / "dask") == 9
+    same_phase(on_threads, tmp_path / "dask")
 
 
 def test_ctrl_c_stops_the_cluster_tasks_and_keeps_the_finished_points(cluster, tmp_path):
     out = tmp_path / "dask"
-    proc = _phase_process(out, cluster.address)
-    _wait_for_points(proc, out / "phase_points", 1)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err and "continues" in err
+    with cluster.gate(tmp_path / "gate", let_through=1) as gate:
+        proc = _phase_process(out, cluster.address)
+        _wait_for_points(proc, out, 1)
+        held = gate.wait_held(2, proc)  # the next point on each worker, in flight
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err and "continues" in err
+        gate.open()
+        # the stop flag reaches the running tasks at their next progress report
+        deadline = time.monotonic() + 30
+        while gate.cancelled() != {number for number, _ in held}:
+            assert time.monotonic() < deadline, (gate.cancelled(), held)
+            time.sleep(0.05)
     with cluster.client() as client:
         deadline = time.monotonic() + 30
-        while any(client.processing().values()):  # the stop flag reaches running tasks
+        while any(client.processing().values()):  # and the scheduler drops the rest
             assert time.monotonic() < deadline, client.processing()
             time.sleep(0.1)
-    kept = len(list((out / "phase_points").glob("mu*.npz")))
-    assert 1 <= kept < 9
+    assert _points(out) == 1
 
 
 @pytest.mark.parametrize(("scheduler", "message"), [
@@ -190,19 +204,18 @@ def test_a_scheduler_without_workers_is_refused(tmp_path):
     assert not (tmp_path / "out" / "simulate.h5").exists()
 
 
-def test_a_scheduler_lost_mid_sweep_is_one_line_exit_1_and_the_points_are_kept(tmp_path):
-    cluster = Cluster(tmp_path / "c", workers=2)
-    try:
+def test_a_scheduler_lost_mid_sweep_is_one_line_exit_1_and_the_points_are_kept(cluster,
+                                                                               tmp_path):
+    with cluster.gate(tmp_path / "gate", let_through=1) as gate:
         proc = _phase_process(tmp_path / "dask", cluster.address)
-        _wait_for_points(proc, tmp_path / "dask" / "phase_points", 1)
+        _wait_for_points(proc, tmp_path / "dask", 1)
+        gate.wait_held(2, proc)  # the run still going when its scheduler goes
         cluster.scheduler.send_signal(signal.SIGKILL)
         cluster.scheduler.wait(timeout=30)
         _, err = proc.communicate(timeout=120)
-    finally:
-        cluster.stop()
     assert proc.returncode == 1, err
     assert "Traceback" not in err and " - ERROR - " not in err
     assert err.strip().splitlines()[-1].startswith(
         f"granflow: error: lost the Dask scheduler at {cluster.address} mid-run "
         "(run.scheduler); the finished points are kept in")
-    assert len(list((tmp_path / "dask" / "phase_points").glob("mu*.npz"))) >= 1
+    assert _points(tmp_path / "dask") == 1

@@ -67,8 +67,14 @@ def write_h5(path, frames, **attrs):
 
 
 @pytest.fixture(scope="module")
-def clean(scene, built_once):
-    return rms(built_once("recordings-clean", lambda out: piv(scene, out)), scene)
+def clean_piv(scene, built_once):
+    """The folder of `granflow piv` of the scene with nothing set (the tests only read it)."""
+    return built_once("recordings-clean", lambda out: piv(scene, out))
+
+
+@pytest.fixture(scope="module")
+def clean(scene, clean_piv):
+    return rms(clean_piv, scene)
 
 
 # ----------------------------------------------------------------------- containers
@@ -137,10 +143,9 @@ def test_a_frame_rate_is_never_assumed(tmp_path, frames):
     assert "fps attribute is not a number" in piv(text, tmp_path / "b", code=2)
 
 
-def test_a_given_frame_rate_overrides_the_recordings_exactly(tmp_path, scene):
-    piv(scene, tmp_path / "a")
+def test_a_given_frame_rate_overrides_the_recordings_exactly(tmp_path, scene, clean_piv):
     piv(scene, tmp_path / "b", "camera.fps=30", "cell.omega=0.075")
-    with h5py.File(tmp_path / "a" / "piv.h5") as a, h5py.File(tmp_path / "b" / "piv.h5") as b:
+    with h5py.File(clean_piv / "piv.h5") as a, h5py.File(tmp_path / "b" / "piv.h5") as b:
         np.testing.assert_allclose(b["profile/omega"][()], a["profile/omega"][()] / 2,
                                    rtol=1e-9)
 
@@ -158,9 +163,9 @@ def test_omega_beyond_the_drive_is_refused(tmp_path, scene):
     assert result.exit_code == 2 and "in rad/s" in result.output, result.output
 
 
-def test_the_inner_cylinders_rotation_checks_the_frame_rate_both_ways(tmp_path, scene):
-    piv(scene, tmp_path / "ok")
-    with h5py.File(tmp_path / "ok" / "piv.h5") as f:
+def test_the_inner_cylinders_rotation_checks_the_frame_rate_both_ways(tmp_path, scene,
+                                                                      clean_piv):
+    with h5py.File(clean_piv / "piv.h5") as f:
         cal = f["calibration"].attrs
         assert abs(cal["drive_omega_norm"] - 1) < max(3 * cal["drive_omega_norm_err"], 1e-3)
     for fps in (58.2, 61.8):  # 3 % off either way; ω <= Ω alone catches neither
