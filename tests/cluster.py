@@ -16,6 +16,12 @@ from pathlib import Path
 
 DASK = str(Path(sys.executable).with_name("dask"))
 HERE = str(Path(__file__).resolve().parent)
+# distributed's own test settings for two of its diagnostics (utils_test.gen_test's config):
+# the event loop's latency probe every 0.5 s, not 20 ms, and no sampling profiler in the
+# workers. An idle scheduler and two workers used 0.08 of a core with the defaults, 0.02
+# with these (20 s idle each, this machine); scheduling, heartbeats and task failure are unchanged
+QUIET_DIAGNOSTICS = {"DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": "500ms",
+                     "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
 
 
 class Cluster:
@@ -25,7 +31,8 @@ class Cluster:
         self.file = folder / "scheduler.json"
         # the workers import this module for the gate (Gate.install runs on them)
         path = os.pathsep.join(filter(None, [HERE, os.environ.get("PYTHONPATH")]))
-        env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False", "PYTHONPATH": path}
+        env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False", "PYTHONPATH": path,
+               **QUIET_DIAGNOSTICS}
         self.log = open(folder / "cluster.log", "w")  # noqa: SIM115 - closed in stop()
         self.scheduler = subprocess.Popen(
             [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",

@@ -54,7 +54,7 @@ def _module_cluster(tmp_path_factory):
 def cluster(_module_cluster, tmp_path_factory):
     """The module's scheduler and two workers, started by the first test that asks: a
     worker a test killed is replaced, a cluster whose scheduler a test killed started anew
-    (a cluster idles at ~0.08 of a core, so it lives for this module only)."""
+    (idle, a cluster still costs ~0.02 of a core: it lives for this module only)."""
     if _module_cluster and _module_cluster[-1].scheduler.poll() is not None:
         _module_cluster.pop().stop()
     if not _module_cluster:
