@@ -41,9 +41,9 @@ ELLIPSE_MIN = 0.001
 MAX_TILT_DEG = 10.0
 # the flow's 2 phi harmonic (granflow.piv.tilt) beyond this many of its errors is a tilt.
 # Over both families (benchmarks/tilt_flow.py: 30 camera variants x seeds 1-2 and granflow's
-# 7 looks, 30 frames, about the true axis) round cells reached 4.1 (a brick photograph's
-# oriented texture; 3.6 the next), the 5.5 degree tilts 5.8 and 7.5, granflow's 4 / 6
-# degree views 5.5 / 14; 3 degrees (eps 0.0014-0.0017) is within the noise (2.0-4.7)
+# 7 looks, 30 frames, about the true axis) round cells reached 3.0 (mixed greys; brick
+# 2.0-2.3), the 5.5 degree tilts 5.8 and 8.5, granflow's 4 / 6 degree views 6.3 / 16.3;
+# 3 degrees (eps 0.0014-0.0017) is within the noise (2.5-3.9; docs/piv.md)
 FLOW_TILT_Z = 5.0
 # a given scale is refused only where the walls put it further off than this: walls read
 # from correct scales stayed within 0.3 % on granflow's scenes and their variants, but
