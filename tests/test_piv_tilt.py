@@ -127,3 +127,25 @@ def test_sector_correlations_read_the_tilt_of_a_rigidly_turning_texture(eps, phi
         assert flow.phase_deg == pytest.approx(phi0_deg, abs=5.0)
     else:
         assert flow.significance < 4
+
+
+def test_the_witness_refuses_before_reading_frames_it_has_no_memory_for():
+    """The witness keeps its frames unwrapped: with too little memory it is one clear
+    refusal (InputError, the keys that lower it), before a frame is read."""
+    from types import SimpleNamespace
+
+    from granflow import config
+    from granflow.errors import InputError
+    from granflow.piv.tilt import flow_tilt
+
+    class Unread:
+        info = SimpleNamespace(shape=(400, 400))
+
+        def __iter__(self):
+            raise AssertionError("a frame was read before the memory was checked")
+
+    cfg = config.load(None, ("run.memory_fraction=1e-9", "cell.r_inner=30",
+                             "cell.r_outer=45", "camera.mm_per_px=0.25"))
+    cal = Calibration((200.0, 200.0), 0.25, "config")
+    with pytest.raises(InputError, match="piv.samples_per_grain"):
+        flow_tilt(Unread(), cal, cfg, 31.0)

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import fft as sfft
 
+from granflow.context import check_memory
 from granflow.piv.correlation import CorrelationAccumulator, PeakRules, estimate_all
 from granflow.piv.polar import Calibration, PolarSampler
 
@@ -294,6 +295,10 @@ def flow_tilt(source, cal: Calibration, cfg, r_first: float,
                            samples_per_grain=p.samples_per_grain, prefilter=p.prefilter,
                            hidden=hidden, hidden_sectors=p.mask_sectors,
                            min_visible=p.min_visible)
+    # the witness's frames are kept unwrapped (float32), with a median of them and the
+    # sectors' spectra beside them
+    check_memory(3 * WITNESS_FRAMES * 4 * sampler.n_rows * sampler.n_theta,
+                 cfg.run.memory_fraction, "use wider rings or fewer piv.samples_per_grain")
     rows = [sampler.unwrap(f) for f in itertools.islice(iter(source), WITNESS_FRAMES)]
     n = len(rows)
     lags = [lag for lag in p.lags if lag <= max(1, n // 3)]
