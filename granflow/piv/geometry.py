@@ -27,7 +27,7 @@ from granflow.piv.calibration import (
     texture_edge_px,
     witnessed_scale,
 )
-from granflow.piv.polar import Calibration, check_axis
+from granflow.piv.polar import Calibration, check_axis, read_mask
 from granflow.piv.tilt import flow_tilt
 
 log = logging.getLogger(__name__)
@@ -304,8 +304,6 @@ def _flow_witnessed(cal: Calibration, cfg: Config, source, info: FrameInfo) -> C
     beyond, the recording is rectified by the walls' map and the flow's together where
     that is a tilt beyond FLOW_TILT_Z, and not at all where it is not (the walls' ellipse,
     not in the flow, was their appearance)."""
-    from granflow.piv.measurement import read_mask  # it builds on this module
-
     flow = flow_tilt(source, cal, cfg, first_ring_radius(cfg.cell),
                      read_mask(cfg.piv.mask, info.shape))
     if flow is None:

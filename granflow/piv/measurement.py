@@ -40,7 +40,7 @@ from granflow.piv.drive import DriveCheck
 from granflow.piv.drive import check as check_drive_rotation
 from granflow.piv.geometry import calibrate, first_ring_radius
 from granflow.piv.marks import StaticMarks
-from granflow.piv.polar import Calibration, PolarSampler
+from granflow.piv.polar import Calibration, PolarSampler, read_mask
 from granflow.piv.result import PivResult
 from granflow.piv.timebase import TimeBase
 from granflow.progress import Progress
@@ -95,11 +95,7 @@ def measure(frames, cfg: Config, *, progress: bool | None = None) -> PivResult:
     cal = calibrate(cfg, source, info)
     mm = cal.mm_per_px
     hidden = read_mask(p.mask, info.shape)
-    sampler = PolarSampler(info.shape, cal, r_inner=first_ring_radius(c), r_outer=c.r_outer,
-                           ring_width=p.ring_width, margin=p.margin, d_bulk=c.d_bulk,
-                           samples_per_grain=p.samples_per_grain, prefilter=p.prefilter,
-                           hidden=hidden, hidden_sectors=p.mask_sectors,
-                           min_visible=p.min_visible)
+    sampler = PolarSampler.for_profile(info.shape, cal, c, p, first_ring_radius(c), hidden)
     partial = int(np.count_nonzero(sampler.visible < 1))
     if partial:
         log.info("piv: %d of %d rings are measured over their visible arc (%.0f-%.0f %% of "
@@ -242,25 +238,6 @@ def measure(frames, cfg: Config, *, progress: bool | None = None) -> PivResult:
     warn_expected_error(result, c.d_bulk / sampler.mm_per_px_work,
                         RADIAL_PX_EXPECTED / RADIAL_PX)
     return result
-
-
-def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
-    """piv.mask: True where the view is blocked, or None without one."""
-    import cv2
-
-    if not path:
-        return None
-    if not Path(path).is_file():
-        raise InputError(f"piv.mask: no such file: {path}")
-    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError(f"piv.mask: {path} is not an image OpenCV can read")
-    if img.ndim == 3:
-        img = img.max(axis=2)
-    if img.shape != shape:
-        raise InputError(f"piv.mask: {path} is {img.shape[1]} x {img.shape[0]} px, the frames "
-                         f"{shape[1]} x {shape[0]} px")
-    return img > 0
 
 
 def _spread(source, n_frames: int | None, count: int) -> list[np.ndarray]:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import fft as sfft
@@ -71,7 +72,36 @@ def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float]) -> Non
                          "frame")
 
 
+def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
+    """piv.mask: True where the view is blocked, or None without one."""
+    import cv2
+
+    if not path:
+        return None
+    if not Path(path).is_file():
+        raise InputError(f"piv.mask: no such file: {path}")
+    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"piv.mask: {path} is not an image OpenCV can read")
+    if img.ndim == 3:
+        img = img.max(axis=2)
+    if img.shape != shape:
+        raise InputError(f"piv.mask: {path} is {img.shape[1]} x {img.shape[0]} px, the frames "
+                         f"{shape[1]} x {shape[0]} px")
+    return img > 0
+
+
 class PolarSampler:
+    @classmethod
+    def for_profile(cls, frame_shape: tuple[int, int], cal: Calibration, cell, piv,
+                    r_first: float, hidden: np.ndarray | None) -> PolarSampler:
+        """The profile's rings as [piv] sets them, from `r_first` to the outer wall."""
+        return cls(frame_shape, cal, r_inner=r_first, r_outer=cell.r_outer,
+                   ring_width=piv.ring_width, margin=piv.margin, d_bulk=cell.d_bulk,
+                   samples_per_grain=piv.samples_per_grain, prefilter=piv.prefilter,
+                   hidden=hidden, hidden_sectors=piv.mask_sectors,
+                   min_visible=piv.min_visible)
+
     def __init__(self, frame_shape: tuple[int, int], cal: Calibration, *, r_inner: float,
                  r_outer: float, ring_width: float, margin: float, d_bulk: float,
                  samples_per_grain: float, prefilter: float = 1.0,

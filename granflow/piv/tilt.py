@@ -289,12 +289,8 @@ def flow_tilt(source, cal: Calibration, cfg, r_first: float,
     """The flow's ellipticity over the first WITNESS_FRAMES frames of `source`, unwrapped
     about `cal` (its stretch, if any, applied: then what is left of a tilt after it); None
     where too few rings move for it."""
-    p, c = cfg.piv, cfg.cell
-    sampler = PolarSampler(source.info.shape, cal, r_inner=r_first, r_outer=c.r_outer,
-                           ring_width=p.ring_width, margin=p.margin, d_bulk=c.d_bulk,
-                           samples_per_grain=p.samples_per_grain, prefilter=p.prefilter,
-                           hidden=hidden, hidden_sectors=p.mask_sectors,
-                           min_visible=p.min_visible)
+    p = cfg.piv
+    sampler = PolarSampler.for_profile(source.info.shape, cal, cfg.cell, p, r_first, hidden)
     # the witness's frames are kept unwrapped (float32), with a median of them and the
     # sectors' spectra beside them
     check_memory(3 * WITNESS_FRAMES * 4 * sampler.n_rows * sampler.n_theta,
