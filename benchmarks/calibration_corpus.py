@@ -39,6 +39,7 @@ from bench_common import options  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 from camerascenes import VARIANTS, render  # noqa: E402
+from scenes import camera_truth_settings  # noqa: E402
 
 GRANFLOW = REPO / ".venv" / "bin" / "granflow"
 LIMITS = (0.002, 0.005)  # omega/Omega rms: good, and the line beyond which a result is wrong
@@ -52,15 +53,10 @@ def tilt_said(text: str) -> bool:
 
 def mode_settings(mode: str, truth: dict) -> list[str]:
     """The --set options of one mode: the cell from the truth, the camera as the mode says."""
-    cell = [f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
-            f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
-            f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}"]
-    scale = f"{truth['mm_per_px']:.8g}"
-    axis = f"[{truth['center_px'][0]:.4f}, {truth['center_px'][1]:.4f}]"
-    camera = {"auto": ['camera.center_px="auto"', 'camera.mm_per_px="auto"'],
-              "scale given": ['camera.center_px="auto"', f"camera.mm_per_px={scale}"],
-              "both given": [f"camera.center_px={axis}", f"camera.mm_per_px={scale}"]}[mode]
-    return [arg for item in cell + camera for arg in ("--set", item)]
+    auto = {"auto": ['camera.center_px="auto"', 'camera.mm_per_px="auto"'],
+            "scale given": ['camera.center_px="auto"'], "both given": []}[mode]
+    sets = camera_truth_settings(truth, scale=mode != "auto", axis=mode == "both given")
+    return [arg for item in sets + auto for arg in ("--set", item)]
 
 
 def _attr(attrs, key):

@@ -59,6 +59,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 from camerascenes import VARIANTS  # noqa: E402
 from camerascenes import render as camera_render  # noqa: E402
+from scenes import camera_truth_settings  # noqa: E402
 
 import granflow  # noqa: E402
 from granflow import config  # noqa: E402
@@ -129,13 +130,7 @@ def record(case: dict, work: Path) -> Path:
             "profile": {"kind": "table", "file": str(table)}}
     camera_render(spec, case["seed"], d / "camera")
     truth = json.loads((d / "camera" / "truth.json").read_text())
-    axis = f"[{truth['center_px'][0]:.4f}, {truth['center_px'][1]:.4f}]"
-    cfg = config.load(None, (f"cell.r_inner={truth['r_inner']}",
-                             f"cell.r_outer={truth['r_outer']}",
-                             f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
-                             f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}",
-                             f"camera.center_px={axis}",
-                             f"camera.mm_per_px={truth['mm_per_px']:.8g}"))
+    cfg = config.load(None, camera_truth_settings(truth, scale=True, axis=True))
     granflow.measure(d / "camera" / "frames.h5", d, cfg, progress=False)
     (d / "camera" / "frames.h5").unlink()  # 10 MB a recording; the truth stays
     return d

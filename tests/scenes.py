@@ -110,3 +110,18 @@ def shadowed(stack: np.ndarray, centre, mm_per_px: float, width_mm: float = 2.0,
     shade = np.maximum(dark(r - (r_outer - w_out)) * (r < r_outer),
                        dark(r_inner + w_in - r) * (r > r_inner))
     return relit(stack, 1 - 0.6 * shade)
+
+
+def camera_truth_settings(truth: dict, *, scale: bool = False, axis: bool = False
+                          ) -> list[str]:
+    """granflow's settings for a scene of the camera family (tests/camerascenes) from its
+    truth.json: its cell and frame rate, and its true scale and axis where asked for."""
+    sets = [f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
+            f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
+            f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}"]
+    if scale:
+        sets.append(f"camera.mm_per_px={truth['mm_per_px']:.8g}")
+    if axis:
+        sets.append(f"camera.center_px=[{truth['center_px'][0]:.4f}, "
+                    f"{truth['center_px'][1]:.4f}]")
+    return sets

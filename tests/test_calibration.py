@@ -16,6 +16,7 @@ from camerascenes import render as camera_render
 from click.testing import CliRunner
 from scenes import (
     bright_rim,
+    camera_truth_settings,
     homography_ellipse,
     render_once,
     shadowed,
@@ -72,12 +73,6 @@ def calibration(path, *settings):
     return calibrate(cfg, source, source.info)
 
 
-def camera_settings(truth):
-    return [f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
-            f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
-            f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}"]
-
-
 @pytest.mark.parametrize("look", ["vignetted", "bright_rim", "shadowed"])
 def test_no_tilt_on_round_cells_and_the_correct_scale_kept(scene, looks, look):
     # shadows put the walls' grain edges out of round (0.98 minor/major before this check:
@@ -131,7 +126,7 @@ def test_a_camera_tilt_the_walls_miss_is_found_by_the_flow_and_rectified(tmp_pat
     map leaves the tilt's perspective, 0.0046 with the true tilt as well)."""
     scene = camera_render("beads_tilt5", 1, tmp_path / "scene", frames=30)
     truth = json.loads((scene / "truth.json").read_text())
-    sets = camera_settings(truth) + [f"camera.mm_per_px={truth['mm_per_px']:.8g}"]
+    sets = camera_truth_settings(truth, scale=True)
     out = tmp_path / "piv"
     result = CliRunner().invoke(main, ["piv", str(scene / "frames.h5"), "-o", str(out),
                                        *[a for s in sets for a in ("--set", s)]])
@@ -201,7 +196,7 @@ def test_camera_scenes_auto_axis_holds_the_truth_within_its_stated_error(variant
     (the walls' axis was 0.66 px off dark walls at a stated 0.6, refused)."""
     scene = camera_render(variant, seed, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
-    cal = calibration(scene / "frames.h5", *camera_settings(truth),
+    cal = calibration(scene / "frames.h5", *camera_truth_settings(truth),
                       f"camera.mm_per_px={truth['mm_per_px']:.8g}", 'camera.center_px="auto"')
     off = np.subtract(cal.center_px, truth["center_px"])
     assert np.all(np.abs(off) <= 3 * cal.center_px_err), (off, cal.center_px_err)
@@ -217,7 +212,7 @@ def test_walls_tops_seen_in_perspective_refuse_the_auto_axis_naming_the_key(tmp_
     scene = camera_render("beads_close_camera", 1, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
     with pytest.raises(InputError, match="set camera.center_px"):
-        calibration(scene / "frames.h5", *camera_settings(truth),
+        calibration(scene / "frames.h5", *camera_truth_settings(truth),
                     f"camera.mm_per_px={truth['mm_per_px']:.8g}", 'camera.center_px="auto"')
 
 
@@ -246,7 +241,7 @@ def test_a_correct_given_axis_kept_and_a_grossly_wrong_one_refused_naming_the_ke
 def test_camera_scenes_round_cells_never_tilted_nor_silently_wrong(variant, tmp_path):
     scene = camera_render(variant, 1, tmp_path / "scene", frames=30)
     truth = json.loads((scene / "truth.json").read_text())
-    sets = camera_settings(truth)
+    sets = camera_truth_settings(truth)
     for mode, camera in (("auto", ['camera.mm_per_px="auto"']),
                          ("scale", [f"camera.mm_per_px={truth['mm_per_px']:.8g}"])):
         out = tmp_path / mode
@@ -356,7 +351,7 @@ def test_camera_scene_bright_walls_scale_taken_where_the_grains_texture_ends(tmp
     # kept
     scene = camera_render("beads_bright_walls", 2, tmp_path / "scene", frames=12)
     truth = json.loads((scene / "truth.json").read_text())
-    sets = camera_settings(truth) + ['camera.center_px="auto"']
+    sets = camera_truth_settings(truth) + ['camera.center_px="auto"']
     auto = calibration(scene / "frames.h5", *sets, 'camera.mm_per_px="auto"')
     assert abs(auto.mm_per_px_walls / truth["mm_per_px"] - 1) < 0.01
     assert abs(auto.mm_per_px_walls - truth["mm_per_px"]) < 1.5 * auto.mm_per_px_walls_err

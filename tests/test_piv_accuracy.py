@@ -3,7 +3,7 @@
 import h5py
 import numpy as np
 import pytest
-from scenes import QUIET, render, render_once
+from scenes import QUIET, camera_truth_settings, render, render_once
 
 from granflow import config
 from granflow.errors import InputError
@@ -114,6 +114,12 @@ def test_time_resolved_series(default_scene, tmp_path):
     assert np.nanmax(np.abs(series - profile) / OMEGA) < 0.02
 
 
+def sheared_omega_norm(r):
+    """omega / OMEGA of sheared_texture at radius r (mm): rigid inside 57 mm, falling
+    linearly to rest at 99."""
+    return np.clip(1 - (r - 57) / 42, 0, 1)
+
+
 def sheared_texture(size: int, mm: float, frames: int, seed: int):
     """Frames of a continuous texture (no grains) sheared about an axis off the image's
     centre: each point turns at omega(rho) = OMEGA (1 - (rho - 57) / 42) between the walls
@@ -129,8 +135,7 @@ def sheared_texture(size: int, mm: float, frames: int, seed: int):
     y, x = np.mgrid[:size, :size].astype(np.float32)
     dx, dy = x - centre[0], centre[1] - y
     rho = np.hypot(dx, dy) * mm
-    omega = OMEGA * np.clip(1 - (rho - 57) / 42, 0, 1)
-    omega[rho < 57] = OMEGA
+    omega = OMEGA * sheared_omega_norm(rho)
     stack = []
     for k in range(frames):
         turn = -omega * k / 60.0  # where the texture now here was at t = 0
@@ -155,7 +160,7 @@ def test_each_ring_measures_at_its_stated_radius(mm):
                              f"camera.center_px=[{centre[0]}, {centre[1]}]",
                              "piv.refine_center=false", "piv.drive_check=false"))
     res = piv_measure(stack, cfg)
-    error = res.omega_norm - np.clip(1 - (res.r - 57) / 42, 0, 1)
+    error = res.omega_norm - sheared_omega_norm(res.r)
     assert np.all(np.isfinite(error))
     assert np.sqrt(np.mean(error**2)) <= 1.5 * np.sqrt(np.mean((res.omega_err_stat / OMEGA)**2))
     assert np.all(np.abs(error[[0, -1]]) <= 0.003)
@@ -181,12 +186,7 @@ def test_a_steep_zone_on_coarse_pixels_of_both_families(tmp_path):
 
     scene = camera_render("beads_off_centre", 1, tmp_path / "camera", frames=30)
     truth = json.loads((scene / "truth.json").read_text())
-    cfg = config.load(None, (
-        f"cell.r_inner={truth['r_inner']}", f"cell.r_outer={truth['r_outer']}",
-        f"cell.d_bulk={truth['d_bulk']}", f"cell.d_wall={truth['d_wall']}",
-        f"cell.omega={truth['omega']}", f"camera.fps={truth['fps']}",
-        f"camera.mm_per_px={truth['mm_per_px']:.8g}",
-        f"camera.center_px=[{truth['center_px'][0]:.4f}, {truth['center_px'][1]:.4f}]"))
+    cfg = config.load(None, camera_truth_settings(truth, scale=True, axis=True))
     stage.run(cfg, [scene / "frames.h5"], tmp_path / "camera_piv", QUIET)
     with h5py.File(tmp_path / "camera_piv" / "piv.h5") as f:
         r, w = f["profile/r"][()], f["profile/omega_norm"][()]
@@ -213,7 +213,7 @@ def test_a_profile_expected_beyond_0_005_is_not_passed_silently(frames, noise, w
                              "piv.refine_center=false", "piv.drive_check=false"))
     with caplog.at_level("WARNING", logger="granflow"):
         res = piv_measure(stack, cfg)
-    actual = np.sqrt(np.nanmean((res.omega_norm - np.clip(1 - (res.r - 57) / 42, 0, 1))**2))
+    actual = np.sqrt(np.nanmean((res.omega_norm - sheared_omega_norm(res.r))**2))
     said = [r.getMessage() for r in caplog.records if "expected to be off" in r.getMessage()]
     assert bool(said) == warned
     expected = res.expected_error(RADIAL_PX_EXPECTED / RADIAL_PX)["total"]
