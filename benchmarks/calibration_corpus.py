@@ -39,7 +39,7 @@ from bench_common import options  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 from camerascenes import VARIANTS, render  # noqa: E402
-from scenes import camera_truth_settings  # noqa: E402
+from scenes import LOOKS_CELL, LOOKS_MM, camera_truth_settings, granflow_looks  # noqa: E402
 
 GRANFLOW = REPO / ".venv" / "bin" / "granflow"
 LIMITS = (0.002, 0.005)  # omega/Omega rms: good, and the line beyond which a result is wrong
@@ -284,24 +284,13 @@ def calibrate_only(path: Path, cell: dict, mm_per_px, truth_centre, truth_mm: fl
 
 
 def granflow_scenes(work: Path, frames: int):
-    """granflow's own scene (0.25 mm/px, the axis off the image centre) and its departures
-    of tests/scenes.py: (name, frames.h5, axis, round)."""
-    from scenes import bright_rim, shadowed, tilted_view, vignetted
-    from scenes import render as granflow_render
-
-    mm = 0.25
-    base = granflow_render(work / "granflow", f"camera.mm_per_px={mm}",
-                           f"synth.frames={frames}", "synth.center_offset_px=[4.3,-3.1]")
-    with h5py.File(base) as f:
-        stack, centre = f["frames"][()], tuple(f["frames"].attrs["center_px"])
-    looks = {"plain": stack, "vignetted": vignetted(stack),
-             "bright_rim": bright_rim(stack, centre, mm), "shadowed": shadowed(stack, centre, mm),
-             **{f"tilted{deg}": tilted_view(stack, centre, deg, mm) for deg in (3, 4, 6)}}
-    for name, frames_of in looks.items():
+    """granflow's own scene and its departures (tests/scenes.py granflow_looks), each
+    written to an HDF5 file: (name, frames.h5, axis, round)."""
+    for name, frames_of, centre, deg in granflow_looks(work, frames):
         path = work / f"granflow_{name}.h5"
         with h5py.File(path, "w") as f:
             f.create_dataset("frames", data=frames_of).attrs["fps"] = 60.0
-        yield name, path, centre, not name.startswith("tilted")
+        yield name, path, centre, deg == 0
 
 
 def calibration_corpus(seeds, frames: int, work: Path, log, checkpoint) -> list[dict]:
@@ -310,8 +299,7 @@ def calibration_corpus(seeds, frames: int, work: Path, log, checkpoint) -> list[
     runs = []
     scenes = []
     for name, path, centre, round_ in granflow_scenes(work, frames):
-        cell = {"r_inner": 57.0, "r_outer": 99.0, "d_bulk": 2.0, "d_wall": 2.0}
-        scenes.append(("granflow", name, 0, path, cell, centre, 0.25, round_))
+        scenes.append(("granflow", name, 0, path, LOOKS_CELL, centre, LOOKS_MM, round_))
     for name in VARIANTS:
         for seed in seeds:
             scene = render(name, seed, work / f"{name}-{seed}", frames=frames)

@@ -27,6 +27,13 @@ from bench_common import options
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 from camerascenes import VARIANTS, render  # noqa: E402
+from scenes import (  # noqa: E402
+    LOOKS_CELL,
+    LOOKS_MM,
+    granflow_looks,
+    homography_ellipse,
+    tilt_homography,
+)
 
 from granflow import config  # noqa: E402
 from granflow.errors import InputError  # noqa: E402
@@ -71,32 +78,12 @@ def truth_vector(eps: float, phase_deg: float) -> np.ndarray:
 
 
 def granflow_scenes(work: Path, frames: int):
-    """granflow's own scene (0.25 mm/px, the axis off the image centre) and its looks:
-    (name, stack, axis, scale, eps_true, phase_true)."""
-    from scenes import (
-        bright_rim,
-        homography_ellipse,
-        shadowed,
-        tilt_homography,
-        tilted_view,
-        vignetted,
-    )
-    from scenes import render as granflow_render
-
-    mm = 0.25
-    base = granflow_render(work / "granflow", f"camera.mm_per_px={mm}",
-                           f"synth.frames={frames}", "synth.center_offset_px=[4.3,-3.1]")
-    with h5py.File(base) as f:
-        stack, centre = f["frames"][()], tuple(f["frames"].attrs["center_px"])
-    looks = {"plain": (stack, 0.0), "vignetted": (vignetted(stack), 0.0),
-             "bright_rim": (bright_rim(stack, centre, mm), 0.0),
-             "shadowed": (shadowed(stack, centre, mm), 0.0),
-             **{f"tilted{deg}": (tilted_view(stack, centre, deg, mm), deg)
-                for deg in (3, 4, 6)}}
-    for name, (frames_of, deg) in looks.items():
-        eps, phase = (homography_ellipse(tilt_homography(centre, deg, mm), centre) if deg
-                      else (0.0, 0.0))
-        yield name, frames_of, centre, mm, eps, phase
+    """granflow's own scene and its looks (tests/scenes.py granflow_looks) with the tilted
+    views' true ellipticity and phase: (name, stack, axis, scale, eps_true, phase_true)."""
+    for name, stack, centre, deg in granflow_looks(work, frames):
+        eps, phase = (homography_ellipse(tilt_homography(centre, deg, LOOKS_MM), centre)
+                      if deg else (0.0, 0.0))
+        yield name, stack, centre, LOOKS_MM, eps, phase
 
 
 def main():
@@ -129,9 +116,8 @@ def main():
     with tempfile.TemporaryDirectory(prefix="tilt_flow_") as work:
         work = Path(work)
         if not only or "granflow" in only:
-            cell = {"r_inner": 57.0, "r_outer": 99.0, "d_bulk": 2.0, "d_wall": 2.0}
             for name, stack, centre, mm, eps, phase in granflow_scenes(work, frames):
-                run = witness(stack, cell, 60.0, centre, mm)
+                run = witness(stack, LOOKS_CELL, 60.0, centre, mm)
                 record(run | {"family": "granflow", "variant": name, "seed": 0,
                               "round": bool(eps == 0), "eps_true": float(eps),
                               "phase_true": float(phase)})

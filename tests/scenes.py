@@ -125,3 +125,25 @@ def camera_truth_settings(truth: dict, *, scale: bool = False, axis: bool = Fals
         sets.append(f"camera.center_px=[{truth['center_px'][0]:.4f}, "
                     f"{truth['center_px'][1]:.4f}]")
     return sets
+
+
+LOOKS_MM = 0.25  # granflow_looks' scale
+LOOKS_CELL = {"r_inner": 57.0, "r_outer": 99.0, "d_bulk": 2.0, "d_wall": 2.0}  # its cell
+
+
+def granflow_looks(work: Path, frames: int):
+    """granflow's own scene at LOOKS_MM mm/px, the axis off the image centre, and its
+    departures above as the benchmarks measure them (plain, vignetted, bright rim,
+    shadowed, tilted by 3, 4 and 6 degrees): (name, frames, axis, tilt in degrees)."""
+    import h5py
+
+    base = render(work / "granflow", f"camera.mm_per_px={LOOKS_MM}", f"synth.frames={frames}",
+                  "synth.center_offset_px=[4.3,-3.1]")
+    with h5py.File(base) as f:
+        stack, centre = f["frames"][()], tuple(f["frames"].attrs["center_px"])
+    yield "plain", stack, centre, 0
+    yield "vignetted", vignetted(stack), centre, 0
+    yield "bright_rim", bright_rim(stack, centre, LOOKS_MM), centre, 0
+    yield "shadowed", shadowed(stack, centre, LOOKS_MM), centre, 0
+    for deg in (3, 4, 6):
+        yield f"tilted{deg}", tilted_view(stack, centre, deg, LOOKS_MM), centre, deg
