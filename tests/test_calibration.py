@@ -196,8 +196,8 @@ def test_camera_scenes_auto_axis_holds_the_truth_within_its_stated_error(variant
     (the walls' axis was 0.66 px off dark walls at a stated 0.6, refused)."""
     scene = camera_render(variant, seed, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
-    cal = calibration(scene / "frames.h5", *camera_truth_settings(truth),
-                      f"camera.mm_per_px={truth['mm_per_px']:.8g}", 'camera.center_px="auto"')
+    cal = calibration(scene / "frames.h5", *camera_truth_settings(truth, scale=True),
+                      'camera.center_px="auto"')
     off = np.subtract(cal.center_px, truth["center_px"])
     assert np.all(np.abs(off) <= 3 * cal.center_px_err), (off, cal.center_px_err)
     assert cal.center_px_err * cal.mm_per_px <= AXIS_ERR_MAX_MM
@@ -212,8 +212,8 @@ def test_walls_tops_seen_in_perspective_refuse_the_auto_axis_naming_the_key(tmp_
     scene = camera_render("beads_close_camera", 1, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
     with pytest.raises(InputError, match="set camera.center_px"):
-        calibration(scene / "frames.h5", *camera_truth_settings(truth),
-                    f"camera.mm_per_px={truth['mm_per_px']:.8g}", 'camera.center_px="auto"')
+        calibration(scene / "frames.h5", *camera_truth_settings(truth, scale=True),
+                    'camera.center_px="auto"')
 
 
 def test_a_correct_given_axis_kept_and_a_grossly_wrong_one_refused_naming_the_key(scene,
