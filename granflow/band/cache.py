@@ -4,15 +4,12 @@ Every band-model point a stage runs goes through ResultCache.run, which looks th
 by its key before running it and keeps what it ran. The key is the canonical JSON text of
 everything the result depends on: the model function, every field of the Lattice, every
 argument of the function that changes its result (all but on_progress and chunk), the seed,
-MODEL_VERSION and the entry format; the file is named by its SHA-256. An entry holds that
-text and a checksum of its arrays beside them, both checked on reading: a corrupt, truncated
-or foreign entry is computed again, never trusted.
-
-Entries are written to a temporary file in their own folder, fsynced and renamed into place
-(os.replace), so concurrent runs and Dask workers on one file system can share a cache: two
-writers of one entry leave one of their (identical) files whole. The cache never makes a
-run fail: a folder that cannot be written (read-only, full) gives one warning per process,
-and the points are computed as without a cache.
+MODEL_VERSION and the entry format; the file is named by its SHA-256. The entries are those
+of granflow.cache_entries: the key text and a checksum beside the arrays, both checked on
+reading (a corrupt, truncated or foreign entry is computed again, never trusted), written
+atomically, so that concurrent runs and Dask workers on one file system can share a cache.
+The cache never makes a run fail: a folder that cannot be written (read-only, full) gives
+one warning per process, and the points are computed as without a cache.
 
 Where it lives (run.cache): "" the user's cache folder, $XDG_CACHE_HOME/granflow (by
 default ~/.cache/granflow); a folder path; "off" for none. The entries are
@@ -21,16 +18,11 @@ default ~/.cache/granflow); a folder path; "off" for none. The entries are
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import hashlib
 import inspect
 import json
 import logging
-import os
-import re
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -39,8 +31,8 @@ import numpy as np
 from granflow.band import MODEL_VERSION
 from granflow.band.lattice import Lattice
 from granflow.band.model import PointResult, simulate_point, simulate_to_precision
-from granflow.cachedir import OFF, folder_of, warn_once
-from granflow.store import fsync
+from granflow.cache_entries import Entries
+from granflow.cachedir import OFF, folder_of
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +47,7 @@ STORED = tuple(f.name for f in dataclasses.fields(PointResult)
                if f.name not in ("lattice", "from_cache"))
 _DEFAULTS = {f.name: None if f.default is dataclasses.MISSING else f.default
              for f in dataclasses.fields(PointResult)}
-_ENTRY = re.compile(r"^[0-9a-f]{64}\.npz$")
-_TEMPORARY = re.compile(r"^\.[0-9a-f]{64}\..+\.tmp$")
+
 
 def _plain(value):
     """A JSON-exact form of an argument: numpy scalars as Python numbers, floats kept to
@@ -66,15 +57,6 @@ def _plain(value):
     if isinstance(value, float) and not np.isfinite(value):
         raise ValueError(f"cannot key a non-finite argument {value!r}")
     return value
-
-
-def _checksum(key: str, arrays: dict[str, np.ndarray]) -> str:
-    h = hashlib.sha256(key.encode())
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,9 +108,12 @@ class ResultCache:
         """The task form an executor maps over (lattice, seed) pairs (picklable)."""
         return functools.partial(_seeded, cache=self, compute=compute, **settings)
 
+    @property
+    def _entries(self) -> Entries:
+        return Entries(self.folder, "band", log, "band-model results")
+
     def path(self, key: str) -> Path:
-        digest = hashlib.sha256(key.encode()).hexdigest()
-        return self.folder / "band" / digest[:2] / f"{digest}.npz"
+        return self._entries.path(key)
 
     def holds(self, compute: Callable[..., PointResult], lattice: Lattice, *, seed: int,
               **settings) -> bool:
@@ -138,82 +123,34 @@ class ResultCache:
         return self.path(point_key(compute, lattice, seed=seed, **settings)).is_file()
 
     def _read(self, path: Path, key: str, lattice: Lattice) -> PointResult | None:
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {name: z[name] for name in z.files}
-        except FileNotFoundError:
-            return None
-        except Exception as exc:  # noqa: BLE001 - a damaged entry is computed again
-            log.debug("cache: entry %s is unreadable (%s); computing it again", path.name,
-                      str(exc) or type(exc).__name__)
+        data = self._entries.read(path, key)
+        if data is None:
             return None
         try:
-            return _result(data, key, lattice)
+            return _result(data, lattice)
         except (KeyError, ValueError) as exc:
             log.debug("cache: entry %s is not sound (%s); computing it again", path.name, exc)
             return None
 
     def _write(self, path: Path, key: str, result: PointResult) -> None:
-        arrays = {name: np.asarray(getattr(result, name)) for name in STORED
-                  if getattr(result, name) is not None}
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".tmp", dir=path.parent)
-            try:
-                with os.fdopen(fd, "wb") as fh:
-                    np.savez(fh, key=np.array(key), checksum=np.array(_checksum(key, arrays)),
-                             **arrays)
-                    fh.flush()
-                    os.fsync(fh.fileno())
-                os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide it from a shared cache's users
-                os.replace(tmp, path)
-            finally:
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(tmp)
-            fsync(path.parent, directory=True)
-        except OSError as exc:
-            warn_once(log, str(self.folder), f"cache: cannot write into {self.folder} "
-                       f"({exc.strerror or exc}); band-model results are computed without "
-                       "keeping them (run.cache)")
+        self._entries.write(path, key, {name: np.asarray(getattr(result, name))
+                                        for name in STORED if getattr(result, name) is not None})
 
     def entries(self) -> list[Path]:
         """The entry files in the cache (none when it is off or absent)."""
-        if self.folder is None or not (self.folder / "band").is_dir():
-            return []
-        return sorted(p for sub in (self.folder / "band").iterdir() if sub.is_dir()
-                      for p in sub.iterdir() if _ENTRY.match(p.name) and p.is_file())
+        return [] if self.folder is None else self._entries.entries()
 
     def key_of(self, path: Path) -> str:
         """The key text an entry file holds ("unreadable" if it cannot be read)."""
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                return str(z["key"])
-        except Exception:  # noqa: BLE001 - a listing shows a damaged entry, never fails
-            return "unreadable"
+        return self._entries.key_of(path)
 
     def temporaries(self) -> list[Path]:
         """Entries being written, or left by a writer that was killed."""
-        if self.folder is None or not (self.folder / "band").is_dir():
-            return []
-        return sorted(p for sub in (self.folder / "band").iterdir() if sub.is_dir()
-                      for p in sub.iterdir() if _TEMPORARY.match(p.name))
+        return [] if self.folder is None else self._entries.temporaries()
 
     def clear(self) -> tuple[int, int]:
         """Remove every entry (and temporary) of the cache, nothing else: (entries, bytes)."""
-        removed, size = 0, 0
-        for path in self.entries() + self.temporaries():
-            with contextlib.suppress(FileNotFoundError):
-                bytes_ = path.stat().st_size
-                path.unlink()
-                removed += _ENTRY.match(path.name) is not None
-                size += bytes_
-        if self.folder is not None and (self.folder / "band").is_dir():
-            for sub in (self.folder / "band").iterdir():
-                with contextlib.suppress(OSError):
-                    sub.rmdir()  # only the empty ones go
-            with contextlib.suppress(OSError):
-                (self.folder / "band").rmdir()
-        return removed, size
+        return (0, 0) if self.folder is None else self._entries.clear()
 
 
 @functools.cache
@@ -246,13 +183,8 @@ def point_key(compute: Callable[..., PointResult], lattice: Lattice, *, seed: in
                       sort_keys=True, separators=(",", ":"))
 
 
-def _result(data: dict[str, np.ndarray], key: str, lattice: Lattice) -> PointResult:
-    """The PointResult an entry holds, once its key and checksum are checked."""
-    stored_key, checksum = str(data.pop("key")), str(data.pop("checksum"))
-    if stored_key != key:
-        raise ValueError("it holds another point's key")
-    if checksum != _checksum(key, data):
-        raise ValueError("its checksum does not match its arrays")
+def _result(data: dict[str, np.ndarray], lattice: Lattice) -> PointResult:
+    """The PointResult an entry's arrays (their key and checksum checked) hold."""
     n_r = lattice.n_r
     for name in ("omega_norm", "omega_norm_err", "end_distribution"):
         if data[name].shape != (n_r,):
