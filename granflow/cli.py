@@ -289,13 +289,15 @@ def cache(config_path, overrides, clear, verbose):
 
     Every band-model point that simulate, fit (its mu_rel tables) and phase-diagram run is
     kept there under a hash of everything its result depends on, and read back instead of
-    run again; with run.stage_cache, whole stage results too (stage entries). --clear
+    run again; with run.stage_cache, whole stage results too (stage entries); synth keeps
+    its truth's grain weights there, one entry per bead layout (weight entries). --clear
     removes the entries (granflow's files only, nothing else in the folder).
     """
     _setup_logging(False, verbose)
     from granflow import config
     from granflow.band.cache import ResultCache
     from granflow.stage_cache import StageCache
+    from granflow.synthetic.weights import entries_in
 
     try:
         cfg = config.load(config_path, overrides)
@@ -311,20 +313,28 @@ def cache(config_path, overrides, clear, verbose):
     size = sum(p.stat().st_size for p in entries)
     stage_entries = stages.entries()
     stage_size = sum(stages.size(p) for p in stage_entries)
+    weights = entries_in(store.folder)
+    weight_entries = weights.entries()
+    weight_size = sum(p.stat().st_size for p in weight_entries)
     if clear:
         removed, freed = store.clear()
         stage_removed, stage_freed = stages.clear()
-        click.echo(f"cache: {store.folder}: removed {removed} entries ({_size(freed)}) and "
-                   f"{stage_removed} stage entries ({_size(stage_freed)})")
+        weight_removed, weight_freed = weights.clear()
+        click.echo(f"cache: {store.folder}: removed {removed} entries ({_size(freed)}), "
+                   f"{stage_removed} stage entries ({_size(stage_freed)}) and "
+                   f"{weight_removed} weight entries ({_size(weight_freed)})")
         return
     click.echo(f"cache: {store.folder}")
     click.echo(f"entries: {len(entries)} ({_size(size)})")
     click.echo(f"stage entries: {len(stage_entries)} ({_size(stage_size)})")
+    click.echo(f"weight entries: {len(weight_entries)} ({_size(weight_size)})")
     if verbose:
         for path in entries:
             click.echo(f"{path.name}  {store.key_of(path)}")
         for path in stage_entries:
             click.echo(f"{path.name}  {stages.key_of(path)}")
+        for path in weight_entries:
+            click.echo(f"{path.name}  {weights.key_of(path)}")
 
 
 def _size(n: int) -> str:

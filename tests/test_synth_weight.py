@@ -9,7 +9,7 @@ from scipy.ndimage import gaussian_filter
 from scipy.ndimage._filters import _gaussian_kernel1d
 
 from granflow import config
-from granflow.synthetic import _weight, scene
+from granflow.synthetic import _weight, scene, weights
 
 TAPS = np.ascontiguousarray(_gaussian_kernel1d(4.0, 0, 16)[::-1])
 
@@ -86,3 +86,86 @@ def test_pairwise_sum_is_numpys():
         assert _weight._pairwise_sum(a, n) == np.stack([a, a]).sum(axis=1)[0]
     with pytest.raises(ValueError):
         _weight._pairwise_sum(np.ones(300), 300)
+
+
+SMALL = ("camera.mm_per_px=0.5", "cell.r_outer=70.0")
+
+
+def small_truth(folder, *overrides):
+    """The truth arrays of a small scene, with the weight cache in `folder` ("off": none)."""
+    cfg = config.load(None, (*SMALL, f'run.cache="{folder}"', *overrides))
+    built = scene.build_scene(cfg)
+    return built.truth_r, built.truth_omega, built.truth_weight
+
+
+def entries_of(folder):
+    return weights.entries_in(folder).entries()
+
+
+def assert_same_truth(a, b):
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y, equal_nan=True)
+
+
+def no_kernel(*args):
+    raise AssertionError("the weights were computed, not read from the cache")
+
+
+def test_a_truth_from_the_weight_cache_is_the_computed_one_bit_for_bit(tmp_path, monkeypatch):
+    computed = small_truth("off")
+    assert weights.entries_in(tmp_path).entries() == []
+    kept = small_truth(tmp_path)
+    assert len(weights.entries_in(tmp_path).entries()) == 1
+    monkeypatch.setattr(_weight, "weights", no_kernel)
+    read = small_truth(tmp_path)
+    assert_same_truth(computed, kept)
+    assert_same_truth(computed, read)
+    assert np.nanmax(computed[1]) > 0
+
+
+def test_another_flow_reads_the_layouts_weights_another_layout_does_not(tmp_path,
+                                                                          monkeypatch):
+    small_truth(tmp_path)
+    other_flow = small_truth("off", "synth.r_w=60.0")
+    entries = weights.entries_in(tmp_path)
+    with monkeypatch.context() as m:  # the flow is not in the key: read, not computed
+        m.setattr(_weight, "weights", no_kernel)
+        assert_same_truth(other_flow, small_truth(tmp_path, "synth.r_w=60.0"))
+    assert len(entries.entries()) == 1
+    assert not np.array_equal(other_flow[1], small_truth(tmp_path)[1], equal_nan=True)
+    for layout in ("synth.seed=9", "synth.contrast=0.5", "camera.mm_per_px=0.4"):
+        assert_same_truth(small_truth("off", layout), small_truth(tmp_path, layout))
+    assert len(entries.entries()) == 4
+
+
+@pytest.mark.parametrize("damage", ["truncated", "other key", "wrong length"])
+def test_a_damaged_weight_entry_is_computed_again(tmp_path, damage):
+    computed = small_truth(tmp_path)
+    entries = weights.entries_in(tmp_path)
+    path = entries_of(tmp_path)[0]
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[:1000])
+    elif damage == "other key":
+        small_truth(tmp_path / "other", "synth.seed=9")
+        path.write_bytes(entries_of(tmp_path / "other")[0].read_bytes())
+    else:  # a sound entry under its own key whose array does not fit the layout
+        entries.write(path, entries.key_of(path), {"weights": np.zeros(3)})
+    assert_same_truth(computed, small_truth(tmp_path))
+    with np.load(path) as z:  # written again, whole
+        assert z["weights"].size > 1000 and entries.read(path, str(z["key"])) is not None
+
+
+def test_granflow_cache_counts_and_clears_the_weight_entries(tmp_path):
+    from click.testing import CliRunner
+
+    from granflow.cli import main
+
+    small_truth(tmp_path)
+    runner = CliRunner()
+    shown = runner.invoke(main, ["cache", "--set", f"run.cache={tmp_path}"])
+    assert shown.exit_code == 0 and "weight entries: 1 (" in shown.output
+    listed = runner.invoke(main, ["cache", "-v", "--set", f"run.cache={tmp_path}"])
+    assert '"kind":"synth truth weights"' in listed.output
+    cleared = runner.invoke(main, ["cache", "--clear", "--set", f"run.cache={tmp_path}"])
+    assert cleared.exit_code == 0 and "1 weight entries" in cleared.output
+    assert entries_of(tmp_path) == []

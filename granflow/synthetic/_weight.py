@@ -218,15 +218,10 @@ def _interp_zero(x, xp, fp, out):
 
 
 @njit(cache=True, nogil=True)
-def weighted_sums(grid, lo, hi, r, radius, squared_radius, value, omega, sigma, gap, depth,
-                  taps, num, den):
-    """Add every grain's weight (times its omega) over grid[lo[g]:hi[g]] into num (and den),
-    grain after grain."""
+def weights(grid, lo, hi, r, radius, squared_radius, value, sigma, gap, depth, taps, start,
+            out):
+    """Every grain's weight over grid[lo[g]:hi[g]], into out[start[g]:start[g] + hi[g] - lo[g]]."""
     for g in range(r.shape[0]):
         xp, fp = _energy(radius[g], squared_radius[g], value[g], sigma, gap, depth, taps)
         x = grid[lo[g]:hi[g]] - r[g]
-        w = np.empty(x.shape[0])
-        _interp_zero(x, xp, fp, w)
-        for k in range(x.shape[0]):
-            num[lo[g] + k] += w[k] * omega[g]
-            den[lo[g] + k] += w[k]
+        _interp_zero(x, xp, fp, out[start[g]:start[g] + x.shape[0]])

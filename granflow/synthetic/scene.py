@@ -29,10 +29,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.special import erfc
 
+from granflow.cachedir import folder_of
 from granflow.context import check_memory
 from granflow.errors import InputError
 from granflow.fitting.profiles import read_profile
-from granflow.synthetic import _render, _weight
+from granflow.synthetic import _render, weights
 from granflow.synthetic.truth import Truth
 
 if TYPE_CHECKING:
@@ -215,15 +216,14 @@ def _truth(cfg, r, radius, value, omega, omega_norm):
     prescribed omega there. A grain's weight at radial offset x from its centre is the
     gradient energy along the circle of its image (shaded bead on the gaps' level, seen at
     the resolution sigma of an ideal measurement): what it adds to a correlation peak's
-    curvature there (granflow.synthetic._weight computes it)."""
+    curvature there (granflow.synthetic._weight computes it, once per bead layout:
+    granflow.synthetic.weights)."""
     from scipy.ndimage._filters import _gaussian_kernel1d
 
     c = cfg.cell
     d = c.d_bulk
     step = d / 40
     grid = np.arange(c.r_inner, c.r_outer + step / 2, step)
-    num = np.zeros_like(grid)
-    den = np.zeros_like(grid)
     # the resolution of an ideal measurement: wavelengths down to a third of a bead, the
     # PIV's shortest (a Gaussian of sigma d/18 halves the amplitude at d/3.4), and the pixels
     sigma = math.hypot(d / 18, 0.5 * cfg.camera.mm_per_px)
@@ -237,8 +237,9 @@ def _truth(cfg, r, radius, value, omega, omega_norm):
     # libm's pow, as these weights were first computed with (x * x differs from it in the
     # last bit for about one radius in a thousand)
     squared = np.array([a ** 2 for a in radius.tolist()])
-    _weight.weighted_sums(grid, lo, hi, r, radius, squared, value, omega, sigma, gap, depth,
-                          taps, num, den)
+    w = weights.grain_weights(grid, lo, hi, r, radius, squared, value, sigma, gap, depth, taps,
+                              folder_of(cfg.run.cache))
+    num, den = weights.weighted_sums(grid.size, lo, hi, w, omega)
     with np.errstate(invalid="ignore", divide="ignore"):
         truth = np.where(den > 0, num / den, np.nan)
     return grid, truth, den, omega_norm(grid) * c.omega
