@@ -3,7 +3,7 @@ workers start: `python tests/warm_kernels.py band|images`.
 
 In a fresh clone the cache is empty, and every process that meets a kernel first compiles
 it on its own: both workers, and the CLI, example and Dask worker processes the slow tests
-start first (the synth kernels about 12 CPU-s a process, the band model's 5, PIV's 1.5).
+start first (the synth kernels about 7 CPU-s a process, the band model's 5, PIV's 1.5).
 Tiny runs of every kind the suite makes compile each kernel once; every later process only
 loads it. What they compute is thrown away."""
 

@@ -1,9 +1,13 @@
-"""Numba kernel of the truth's grain weights. Private: used by granflow.synthetic.scene.
+"""Numba kernel of the truth's grain weights. Private: used by granflow.synthetic.weights.
 
 Each step is the operation numpy and scipy did (np.arange's fill, scipy.ndimage's symmetric
 correlate1d with mode "nearest", np.gradient, numpy's pairwise sum, np.interp) in their order
 of floating-point operations, so that the weights come out the same to the bit, without a
-few dozen array calls per grain.
+few dozen array calls per grain. Arrays are filled and copied element by element, never
+by slice assignment or array arithmetic: numba compiles those through its generic
+broadcasting code, and the kernel's compilation (a fresh clone's first synth pays it) took
+10.0-12.0 CPU-s with them, 5.7-6.3 without (a small scene's first build, numba's cache
+empty, interleaved runs on one loaded machine).
 """
 
 import math
@@ -36,7 +40,8 @@ def _correlate_nearest(line, out, lo, hi, taps, buffer):
     for k in range(half):
         buffer[k] = line[0]
         buffer[half + n + k] = line[n - 1]
-    buffer[half:half + n] = line
+    for k in range(n):
+        buffer[half + k] = line[k]
     for i in range(lo, hi):
         c = half + i
         acc = buffer[c] * taps[half]
@@ -115,8 +120,11 @@ def _energy(radius, squared_radius, value, sigma, gap, depth, taps):
     y = _arange(-radius - 4 * sigma, radius + 4 * sigma + sigma / 4, sigma / 4)
     n = y.shape[0]
     img = np.empty((n, n))
-    first = np.full(n, n)  # the rows of column j with bead in them: first[j]:last[j]
-    last = np.zeros(n, np.int64)
+    first = np.empty(n, np.int64)  # the rows of column j with bead in them: first[j]:last[j]
+    last = np.empty(n, np.int64)
+    for j in range(n):
+        first[j] = n
+        last[j] = 0
     for i in range(n):
         for j in range(n):
             rho2 = (y[i] * y[i] + y[j] * y[j]) / squared_radius
@@ -135,11 +143,15 @@ def _energy(radius, squared_radius, value, sigma, gap, depth, taps):
     buffer = np.empty(n + taps.shape[0])
     line = np.empty(n)
     out = np.empty(n)
-    reach_lo = np.full(n, n)
-    reach_hi = np.zeros(n, np.int64)
+    reach_lo = np.empty(n, np.int64)
+    reach_hi = np.empty(n, np.int64)
+    for j in range(n):
+        reach_lo[j] = n
+        reach_hi[j] = 0
     for j in range(n):
         if first[j] == n:
-            img[:, j] = flat0
+            for i in range(n):
+                img[i, j] = flat0
             continue
         lo, hi = max(first[j] - half, 0), min(last[j] + half, n)
         reach_lo[j], reach_hi[j] = lo, hi
@@ -155,13 +167,15 @@ def _energy(radius, squared_radius, value, sigma, gap, depth, taps):
                 j_lo = min(j_lo, j)
                 j_hi = j + 1
         if j_lo == n:
-            img[i, :] = flat1
+            for j in range(n):
+                img[i, j] = flat1
             continue
         lo, hi = max(j_lo - half, 0), min(j_hi + half, n)
-        line[:] = img[i]
-        _correlate_nearest(line, img[i], lo, hi, taps, buffer)
-        img[i, :lo] = flat1
-        img[i, hi:] = flat1
+        for j in range(n):
+            line[j] = img[i, j]
+        _correlate_nearest(line, out, lo, hi, taps, buffer)
+        for j in range(n):
+            img[i, j] = out[j] if lo <= j < hi else flat1
     # np.gradient along axis 1 with coordinates y: one spacing if all are equal
     dx = np.empty(n - 1)
     for j in range(n - 1):
@@ -193,13 +207,13 @@ def _energy(radius, squared_radius, value, sigma, gap, depth, taps):
 
 
 @njit(cache=True, nogil=True)
-def _interp_zero(x, xp, fp, out):
-    """np.interp(x, xp, fp, left=0.0, right=0.0) for increasing xp, into out."""
+def _interp_zero(x, xp, fp, out, at):
+    """np.interp(x, xp, fp, left=0.0, right=0.0) for increasing xp, into out[at:]."""
     m = xp.shape[0]
     for k in range(x.shape[0]):
         v = x[k]
         if v < xp[0] or v > xp[m - 1]:
-            out[k] = 0.0
+            out[at + k] = 0.0
             continue
         lo, hi = 0, m - 1  # xp[lo] <= v, the last index with that
         while hi - lo > 1:
@@ -211,10 +225,10 @@ def _interp_zero(x, xp, fp, out):
         if xp[hi] <= v:
             lo = hi
         if lo == m - 1 or xp[lo] == v:
-            out[k] = fp[lo]
+            out[at + k] = fp[lo]
         else:
             slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
-            out[k] = slope * (v - xp[lo]) + fp[lo]
+            out[at + k] = slope * (v - xp[lo]) + fp[lo]
 
 
 @njit(cache=True, nogil=True)
@@ -223,5 +237,7 @@ def weights(grid, lo, hi, r, radius, squared_radius, value, sigma, gap, depth, t
     """Every grain's weight over grid[lo[g]:hi[g]], into out[start[g]:start[g] + hi[g] - lo[g]]."""
     for g in range(r.shape[0]):
         xp, fp = _energy(radius[g], squared_radius[g], value[g], sigma, gap, depth, taps)
-        x = grid[lo[g]:hi[g]] - r[g]
-        _interp_zero(x, xp, fp, out[start[g]:start[g] + x.shape[0]])
+        x = np.empty(hi[g] - lo[g])
+        for k in range(x.shape[0]):
+            x[k] = grid[lo[g] + k] - r[g]
+        _interp_zero(x, xp, fp, out, start[g])
