@@ -48,6 +48,15 @@ def base_scene(frames: int):
     return build_scene(config.load(None, ("camera.mm_per_px=0.2", f"synth.frames={frames}")))
 
 
+@functools.cache
+def base_frames(frames: int) -> tuple:
+    """The base scene's frames with no effect changed: every axis-error point measures
+    these same frames (told another axis), rendered once."""
+    cfg = config.load(None, ("camera.mm_per_px=0.2", f"synth.frames={frames}"))
+    renderer = Renderer(base_scene(frames), cfg)
+    return tuple(renderer.frame(k) for k in range(frames))
+
+
 def run_point(key: str, value: float, frames: int = 60) -> tuple[float, int, str]:
     overrides = ["camera.mm_per_px=0.2", f"synth.frames={frames}"]
     offset = 0.0
@@ -60,8 +69,11 @@ def run_point(key: str, value: float, frames: int = 60) -> tuple[float, int, str
     scene = build_scene(cfg) if key in SCENE_KEYS else base_scene(frames)
     if key == "camera.fps":
         scene = dataclasses.replace(scene, fps=float(value))
-    renderer = Renderer(scene, cfg)
-    images = [renderer.frame(k) for k in range(frames)]
+    if key.startswith("axis"):
+        images = list(base_frames(frames))
+    else:
+        renderer = Renderer(scene, cfg)
+        images = [renderer.frame(k) for k in range(frames)]
     told = (scene.centre[0] + offset, scene.centre[1])  # the axis the PIV is told
     try:
         res, omega, _, _ = granflow_piv(cfg, scene, images, centre=told)
