@@ -34,6 +34,7 @@ _RESERVED = ("key", "checksum")
 
 
 def checksum(key: str, arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 of `key` and the arrays (each one's name, dtype, shape and bytes)."""
     h = hashlib.sha256(key.encode())
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granflow.cache_entries import Entries
+from granflow.cache_entries import Entries, checksum
 
 log = logging.getLogger(__name__)
 
@@ -35,17 +35,14 @@ def entries_in(folder: Path) -> Entries:
 
 
 def _key(arrays: dict[str, np.ndarray], scalars: dict[str, float]) -> str:
-    import numba
+    """The entry's key: the kernel's inputs by their digest (the arrays are megabytes), its
+    source and its compiler's version."""
+    import numba  # here: `granflow cache` lists the entries without loading numba
 
-    inputs = hashlib.sha256()
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        inputs.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
-        inputs.update(a.tobytes())
     return json.dumps({"kind": "synth truth weights", "entry_format": ENTRY_FORMAT,
                        "kernel": hashlib.sha256(KERNEL.read_bytes()).hexdigest(),
                        "numba": numba.__version__, "grains": int(arrays["r"].size),
-                       **scalars, "inputs": inputs.hexdigest()},
+                       **scalars, "inputs": checksum("", arrays)},
                       sort_keys=True, separators=(",", ":"))
 
 
