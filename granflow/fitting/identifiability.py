@@ -20,7 +20,7 @@ def mu_rel_identifiability(mu_rel, fill_height, r, omega_norm, omega_norm_err, s
     shape (mu_rel, H, r) at `slips` per point, scaled to the table's `table_slips`). The
     errors are taken as independent along r (true for PIV rings, optimistic for the model's
     cumulative profile). Needs at least MIN_MU_REL values of mu_rel."""
-    from scipy.interpolate import make_smoothing_spline
+    from granflow.fitting.smoothing import smoothing_spline
 
     mu, h, omega, err = mu_rel, fill_height, omega_norm, omega_norm_err
     if mu.size < MIN_MU_REL:
@@ -33,7 +33,7 @@ def mu_rel_identifiability(mu_rel, fill_height, r, omega_norm, omega_norm_err, s
         slope = np.empty((mu.size, r.size))
         for j in range(r.size):
             w = 1.0 / np.maximum(err[:, b, j], 1e-3) ** 2
-            slope[:, j] = make_smoothing_spline(mu, omega[:, b, j], w=w).derivative()(mu)
+            slope[:, j] = smoothing_spline(mu, omega[:, b, j], w).derivative()(mu)
         sigma = 1.0 / np.sqrt(np.sum(slope**2 / (meas_var + model_var[:, b]), axis=1))
         rel[:, b] = sigma / mu
     return rel

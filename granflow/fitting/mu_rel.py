@@ -32,13 +32,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import brentq, minimize_scalar
 
 from granflow.band import ERROR_PER_SLIP, Lattice, PointResult, recorded_slips, simulate_point
 from granflow.band.cache import ResultCache
 from granflow.config import SCHEMA
 from granflow.fitting.response import RadialResponse
+from granflow.fitting.smoothing import smoothing_spline
 
 log = logging.getLogger(__name__)
 
@@ -376,7 +376,7 @@ class Surrogate:
         self.lo, self.hi = float(mu_rel[0]), float(mu_rel[-1])
         # the floor only bounds the weights: a column pinned at 0 or 1 has no error at all
         weight = 1.0 / np.hypot(omega_norm_err, error_floor) ** 2
-        self.splines = [make_smoothing_spline(mu_rel, omega_norm[:, j], w=weight[:, j])
+        self.splines = [smoothing_spline(mu_rel, omega_norm[:, j], weight[:, j])
                         for j in range(r.size)]
         self.err = np.asarray(omega_norm_err, float)
 
