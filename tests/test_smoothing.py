@@ -56,3 +56,11 @@ def test_penalty_is_the_one_scipy_chooses(monkeypatch):
                                                 - reference(fine)))))
     assert same_lam >= 0.9 * len(columns)
     assert worst < 1e-6
+
+
+def test_what_scipy_refuses_is_refused_with_its_message():
+    mu = np.linspace(0.3, 1.2, 8)
+    with pytest.raises(ValueError, match="at least 5"):
+        smoothing_spline(mu[:4], mu[:4], np.ones(4))
+    with pytest.raises(ValueError, match="weights"):
+        smoothing_spline(mu, mu, np.r_[np.ones(7), 0.0])

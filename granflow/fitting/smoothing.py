@@ -3,8 +3,8 @@
 
 scipy evaluates GCV(lam) = |y - f_lam|^2 / n / (1 - tr A(lam) / n)^2 by a banded solve and
 the three central bands of a banded inverse (Hutchinson & de Hoog), element by element in
-Python: ~1 ms an evaluation and ~20 evaluations a spline, 9 CPU-s of make all's fit (525
-splines). Here the natural cubic spline's penalty is written as Reinsch's matrix K (Green &
+Python: ~1 ms an evaluation, ~20 evaluations a spline, ~10 ms a spline (make all's fit
+builds 525). Here the natural cubic spline's penalty is written as Reinsch's matrix K (Green &
 Silverman 1994, 2.1): the smoothed values are A y with A = (W + lam K)^-1 W, and with the
 eigendecomposition W^-1/2 K W^-1/2 = U diag(s) U^T, once per spline,
 tr A = sum 1 / (1 + lam s) and A y = W^-1/2 U [U^T W^1/2 y / (1 + lam s)]: a few
@@ -67,4 +67,6 @@ def gcv_lambda(x, y, w) -> float:
 
 def smoothing_spline(x, y, w) -> BSpline:
     """make_smoothing_spline(x, y, w=w), its penalty found by gcv_lambda."""
+    if np.size(x) < 5 or np.any(np.diff(x) <= 0) or np.any(np.asarray(w) <= 0):
+        return make_smoothing_spline(x, y, w=w)  # what scipy refuses, with scipy's message
     return make_smoothing_spline(x, y, w=w, lam=gcv_lambda(x, y, w))
