@@ -1,7 +1,11 @@
-"""Band-model runs that tests in more than one file read, run once per session."""
+"""Band-model runs that tests in more than one file read, run once per session; and the
+phase diagram's pure functions of a sweep's inputs computed once per test process."""
 
+import contextlib
 from pathlib import Path
 
+import numpy as np
+import pytest
 from click.testing import CliRunner
 
 from granflow.cli import main
@@ -22,3 +26,41 @@ def small_phase(built_once) -> Path:
         assert result.exit_code == 0, result.output
 
     return built_once("phase-small", make)
+
+
+# what solved_once has computed in this process: {(function, its inputs): result}
+_SOLVED: dict = {}
+
+
+@contextlib.contextmanager
+def solved_once():
+    """Within the block, the continuum minimum at each H (Variational.at) and a point's
+    two zone readings (classify_point), both pure functions of their inputs, are computed
+    once per test process for each input and handed back after: the tests of a sweep's
+    resuming and refusals run the same small grid again and again, and these two were
+    2.7 of the ~3.2 CPU-s a small diagram of stored points takes undrawn. Each result is
+    the first call's, unchanged; test_variational and test_zones test the functions,
+    test_writes_the_contract the small sweep's results."""
+    from granflow.band import phase
+    from granflow.band.variational import Variational
+
+    at, classify = Variational.at.__func__, phase.classify_point
+
+    def minimum(cls, cell, fill_height, *args, **kwargs):
+        key = ("at", cell, float(fill_height), args, tuple(sorted(kwargs.items())))
+        if key not in _SOLVED:
+            _SOLVED[key] = at(cls, cell, fill_height, *args, **kwargs)
+        return _SOLVED[key]
+
+    def zones(point, cell, rules):
+        arrays = [np.asarray(point[k]) for k in ("r", "omega_norm", "omega_norm_err",
+                                                  "zone_fraction")]
+        key = ("classify", cell, rules, *((a.dtype.str, a.shape, a.tobytes()) for a in arrays))
+        if key not in _SOLVED:
+            _SOLVED[key] = classify(point, cell, rules)
+        return _SOLVED[key]
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(Variational, "at", classmethod(minimum))
+        patch.setattr(phase, "classify_point", zones)
+        yield

@@ -15,14 +15,25 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from figures import undrawn
 from processes import interruptible
-from sweeps import SMALL_PHASE, small_phase
+from sweeps import SMALL_PHASE, small_phase, solved_once
 
 from granflow import store
 from granflow.cli import main
 from granflow.store import locked
 
 SMALL = SMALL_PHASE
+
+
+@pytest.fixture(autouse=True)
+def _reruns_of_the_small_grid():
+    """The runs here are tested for what they compute, resume and refuse, mostly the small
+    grid again: drawn once (the small sweep's figures, which test_writes_the_contract
+    checks: the module's sweeps are built before a test's own fixtures), its continuum
+    minima and zone readings computed once (sweeps.solved_once)."""
+    with undrawn(), solved_once():
+        yield
 
 
 def phase(*args):
@@ -219,7 +230,8 @@ def classic_sweep(built_once):
     """The folder of a finished classic-cell sweep (the tests resume copies of it)."""
 
     def make(out):
-        result = phase("-o", out, *SMALL, *CLASSIC)
+        with undrawn():
+            result = phase("-o", out, *SMALL, *CLASSIC)
         assert result.exit_code == 0, result.output
 
     return built_once("phase-small-classic", make)
