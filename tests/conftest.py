@@ -100,3 +100,17 @@ def cfg():
 @pytest.fixture
 def rng():
     return np.random.default_rng(20131001)
+
+
+@pytest.fixture
+def lean_stages():
+    """The stages this test runs in-process draw no figures (figures.undrawn) and compute
+    the continuum minimum and a point's zone readings once per process for each input
+    (sweeps.solved_once): for the tests of what runs compute, resume, cache and refuse,
+    whose figures and zones other tests check. A module's or the session's fixtures (the
+    small sweep) are set up before it, with their figures."""
+    from figures import undrawn
+    from sweeps import solved_once
+
+    with undrawn(), solved_once():
+        yield

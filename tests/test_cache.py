@@ -26,6 +26,9 @@ POINT = {"slips": 2000, "transient": 100, "batches": 10, "seed": 3}
 PRECISE = {"precision": 0.03, "block": 50, "min_blocks": 4, "max_slips": 5000,
            "transient": 100, "seed": 3}
 SMALL = ["--set", "model.cell_size=4", "-q"]
+# the stages' runs here are tested for what the cache holds and gives back, not for their
+# figures or zone readings (conftest.lean_stages)
+pytestmark = pytest.mark.usefixtures("lean_stages")
 
 
 def assert_same(a: PointResult, b: PointResult) -> None:

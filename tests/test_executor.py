@@ -14,13 +14,14 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 from cluster import Cluster
-from figures import undrawn
 from processes import interruptible
-from sweeps import SMALL_PHASE, small_phase, solved_once
+from sweeps import SMALL_PHASE, small_phase
 
 from granflow.cli import main
 
-pytestmark = pytest.mark.slow  # every test here starts a real Dask cluster
+# every test here starts a real Dask cluster; the runs are tested for what they compute (the
+# threads' result bit for bit) and how they fail, not for their figures (conftest.lean_stages)
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("lean_stages")]
 
 # every run here computes its points: a result read from the cache would not test the
 # executor (tests/test_cache.py tests the cache on a cluster)
@@ -31,16 +32,6 @@ SMALL = SMALL_PHASE  # with run.cache=off
 TABLE = ["--set", "model.cell_size=4", "--set", "fit.mu_rel_points=5", "--set",
          "fit.replicas=2", "--set", "fit.slips=400", "--set", "model.transient=50", "-q", *NO_CACHE]
 POINT_KEYS = ("omega_norm", "omega_norm_err", "slips", "zones", "zone_weight", "zone_fraction")
-
-
-@pytest.fixture(autouse=True)
-def _undrawn_and_solved_once():
-    """The runs here are tested for what they compute (the threads' result bit for bit)
-    and how they fail, not for their figures (on_threads, test_phase_cli's small sweep, is
-    built with its figures before a test's own fixtures): drawn by no test here, the
-    continuum minima and zone readings of the small grid computed once (sweeps.solved_once)."""
-    with undrawn(), solved_once():
-        yield
 
 
 def invoke(*args):

@@ -140,6 +140,7 @@ def test_granflow_fit_of_a_classic_series_writes_and_reads_back(tmp_path):
     assert "src='classic_series.png'" in page
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the classic series test above
 @pytest.mark.slow
 def test_mu_rel_of_classic_band_model_profiles_is_recovered(tmp_path):
     """Band-model profiles of the classic cell at known mu_rel (40 000 slips on a stream the

@@ -87,6 +87,7 @@ def band_profiles(built_once):
     return built_once("fit-band-profiles", make) / "simulate.h5"
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the contract tests above
 @pytest.mark.slow
 def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
     # the default table (most of this test's CPU): its own noise in mu_rel (table_err) is
@@ -121,6 +122,7 @@ def test_mu_rel_is_recovered_within_three_percent(band_profiles, tmp_path):
         assert abs(v - mu) < 3 * 0.5 * (hi - lo), (mu, v, lo, hi)
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the contract tests above
 def test_a_profile_that_does_not_constrain_mu_rel_says_so(tmp_path):
     # all of the surface at rest (the inner route) while the table's mu_rel all give a flow
     r = np.arange(58.0, 99.0, 2.0)
@@ -136,6 +138,7 @@ def test_a_profile_that_does_not_constrain_mu_rel_says_so(tmp_path):
         assert not f["mu_rel"].attrs["identifiable"]
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the contract tests above
 def test_a_fit_that_does_not_converge_says_so(tmp_path, monkeypatch):
     import granflow.fitting.zones as zones
 
@@ -220,6 +223,7 @@ def test_no_profile_is_bad_usage(tmp_path):
     assert result.exit_code == 2
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the contract tests above
 @pytest.mark.parametrize(("profile_slips", "table_noise", "sized"),
                          [(300, 0.5, True), (300, 0.0, False), (200_000, 0.5, False)])
 def test_the_table_is_sized_by_the_profile_noise(tmp_path, profile_slips, table_noise, sized):
@@ -240,6 +244,7 @@ def test_the_table_is_sized_by_the_profile_noise(tmp_path, profile_slips, table_
     assert (slips < 8000) == sized and slips in (2000, 4000, 8000)
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the contract tests above
 def test_a_focused_table_runs_part_of_the_range_and_says_which(tmp_path):
     from granflow.band import Lattice, simulate_point
 

@@ -17,7 +17,7 @@ import pytest
 from click.testing import CliRunner
 from figures import undrawn
 from processes import interruptible
-from sweeps import SMALL_PHASE, small_phase, solved_once
+from sweeps import SMALL_PHASE, small_phase
 
 from granflow import store
 from granflow.cli import main
@@ -26,14 +26,9 @@ from granflow.store import locked
 SMALL = SMALL_PHASE
 
 
-@pytest.fixture(autouse=True)
-def _reruns_of_the_small_grid():
-    """The runs here are tested for what they compute, resume and refuse, mostly the small
-    grid again: drawn once (the small sweep's figures, which test_writes_the_contract
-    checks: the module's sweeps are built before a test's own fixtures), its continuum
-    minima and zone readings computed once (sweeps.solved_once)."""
-    with undrawn(), solved_once():
-        yield
+# the runs here are tested for what they compute, resume and refuse, mostly the small grid
+# again: its figures and zones are test_writes_the_contract's (conftest.lean_stages)
+pytestmark = pytest.mark.usefixtures("lean_stages")
 
 
 def phase(*args):
