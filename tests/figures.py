@@ -1,7 +1,7 @@
 """Stage runs with their figures built but not drawn: for the tests of what a run computes,
-resumes or refuses, whose PNGs another test of the same result checks. Drawing is most of
-what a stage spends beyond its computation: 2-3 of the ~6 CPU-s a small phase diagram
-takes when its points are stored (three PNGs)."""
+resumes or refuses, whose PNGs another test of the same result checks. Drawing was 1.1-1.8
+of the 4.1-4.9 CPU-s a small phase diagram of stored points took (three PNGs), and 0.4-0.6
+of the 0.6-0.8 of a one-profile fit without mu_rel (three rounds each, one process)."""
 
 import contextlib
 

@@ -37,10 +37,11 @@ def solved_once():
     """Within the block, the continuum minimum at each H (Variational.at) and a point's
     two zone readings (classify_point), both pure functions of their inputs, are computed
     once per test process for each input and handed back after: the tests of a sweep's
-    resuming and refusals run the same small grid again and again, and these two were
-    2.7 of the ~3.2 CPU-s a small diagram of stored points takes undrawn. Each result is
-    the first call's, unchanged; test_variational and test_zones test the functions,
-    test_writes_the_contract the small sweep's results."""
+    resuming and refusals run the same small grid again and again, and these two were 2.8
+    (1.8 and 0.9) of the 3.0-3.4 CPU-s a small diagram of stored points took undrawn
+    (SMALL_PHASE: nine points, three heights). Each result is the first call's, unchanged
+    (test_phase_cli checks a rerun's whole phase.h5); test_variational and test_zones test
+    the functions themselves."""
     from granflow.band import phase
     from granflow.band.variational import Variational
 

@@ -243,6 +243,7 @@ def default_piv(tmp_path_factory):
     return d / "p" / "piv.h5"
 
 
+@pytest.mark.usefixtures("lean_stages")  # its figures: the CLI contract tests above
 @pytest.mark.slow
 def test_a_switching_recording_is_recovered(tmp_path):
     """The model's series at 0.01 rad/s rendered as a time lapse (0.2 fps, 40 frames per

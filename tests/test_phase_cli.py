@@ -69,6 +69,31 @@ def test_writes_the_contract(small):
         assert (small / png).stat().st_size > 0
 
 
+def test_a_lean_rerun_writes_the_small_sweeps_phase_h5(small, tmp_path):
+    """The rerun of the stored small grid, with the continuum minima and zone readings
+    this process computed before (lean_stages), writes the diagram the small sweep's own
+    run wrote: every dataset and attribute but the provenance and the run's timings."""
+    out = tmp_path / "copy"
+    shutil.copytree(small / "phase_points", out / "phase_points")
+    assert phase("-o", out, *SMALL).exit_code == 0
+    assert phase("-o", out, *SMALL).exit_code == 0  # once more, every reading from memory
+
+    def contents(path):
+        found = {}
+        with h5py.File(path) as f:
+            f.visititems(lambda name, obj: found.update(
+                {name: obj[()] if isinstance(obj, h5py.Dataset) else None} | {
+                    f"{name}@{k}": v for k, v in obj.attrs.items() if k != "seconds"})
+                if not name.startswith("provenance") else None)
+        return found
+
+    a, b = contents(small / "phase.h5"), contents(out / "phase.h5")
+    assert a.keys() == b.keys() and "variational/R_c" in a and "zones_eq3" in a
+    for name in a:
+        x, y = np.asarray(a[name]), np.asarray(b[name])
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
+
+
 def test_eq3_zones_of_points_are_what_granflow_fit_finds_in_the_same_profile(small, tmp_path):
     with h5py.File(small / "phase.h5") as f:
         r = f["r"][()]
