@@ -72,7 +72,7 @@ def test_writes_the_contract(small):
 def test_a_lean_rerun_writes_the_small_sweeps_phase_h5(small, tmp_path):
     """The rerun of the stored small grid, with the continuum minima and zone readings
     this process computed before (lean_stages), writes the diagram the small sweep's own
-    run wrote: every dataset and attribute but the provenance and the run's timings."""
+    run wrote: every dataset and attribute but the provenance and the run's time."""
     out = tmp_path / "copy"
     shutil.copytree(small / "phase_points", out / "phase_points")
     assert phase("-o", out, *SMALL).exit_code == 0
@@ -80,15 +80,21 @@ def test_a_lean_rerun_writes_the_small_sweeps_phase_h5(small, tmp_path):
 
     def contents(path):
         found = {}
+
+        def visit(name, obj):
+            if not name.startswith("provenance"):
+                if isinstance(obj, h5py.Dataset):
+                    found[name] = obj[()]
+                found.update({f"{name}@{k}": v for k, v in obj.attrs.items()})
+
         with h5py.File(path) as f:
-            f.visititems(lambda name, obj: found.update(
-                {name: obj[()] if isinstance(obj, h5py.Dataset) else None} | {
-                    f"{name}@{k}": v for k, v in obj.attrs.items() if k != "seconds"})
-                if not name.startswith("provenance") else None)
+            f.visititems(visit)
+            found.update({f"@{k}": v for k, v in f.attrs.items() if k != "seconds"})
         return found
 
     a, b = contents(small / "phase.h5"), contents(out / "phase.h5")
-    assert a.keys() == b.keys() and "variational/R_c" in a and "zones_eq3" in a
+    assert a.keys() == b.keys()
+    assert {"variational/R_c", "zones_eq3", "@disagreement_share"} <= a.keys()
     for name in a:
         x, y = np.asarray(a[name]), np.asarray(b[name])
         assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
