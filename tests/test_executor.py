@@ -19,7 +19,9 @@ from sweeps import SMALL_PHASE, small_phase
 
 from granflow.cli import main
 
-pytestmark = pytest.mark.slow  # every test here starts a real Dask cluster
+# every test here starts a real Dask cluster; the runs are tested for what they compute (the
+# threads' result bit for bit) and how they fail, not for their figures (conftest.lean_stages)
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("lean_stages")]
 
 # every run here computes its points: a result read from the cache would not test the
 # executor (tests/test_cache.py tests the cache on a cluster)

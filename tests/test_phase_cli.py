@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from figures import undrawn
 from processes import interruptible
 from sweeps import SMALL_PHASE, small_phase
 
@@ -23,6 +24,11 @@ from granflow.cli import main
 from granflow.store import locked
 
 SMALL = SMALL_PHASE
+
+
+# the runs here are tested for what they compute, resume and refuse, mostly the small grid
+# again: its figures and zones are test_writes_the_contract's (conftest.lean_stages)
+pytestmark = pytest.mark.usefixtures("lean_stages")
 
 
 def phase(*args):
@@ -61,6 +67,37 @@ def test_writes_the_contract(small):
         assert missing == []
     for png in ("phase.png", "dissipation.png", "zones_eq3_vs_routes.png"):
         assert (small / png).stat().st_size > 0
+
+
+def test_a_lean_rerun_writes_the_small_sweeps_phase_h5(small, tmp_path):
+    """The rerun of the stored small grid, with the continuum minima and zone readings
+    this process computed before (lean_stages), writes the diagram the small sweep's own
+    run wrote: every dataset and attribute but the provenance and the run's time."""
+    out = tmp_path / "copy"
+    shutil.copytree(small / "phase_points", out / "phase_points")
+    assert phase("-o", out, *SMALL).exit_code == 0
+    assert phase("-o", out, *SMALL).exit_code == 0  # once more, every reading from memory
+
+    def contents(path):
+        found = {}
+
+        def visit(name, obj):
+            if not name.startswith("provenance"):
+                if isinstance(obj, h5py.Dataset):
+                    found[name] = obj[()]
+                found.update({f"{name}@{k}": v for k, v in obj.attrs.items()})
+
+        with h5py.File(path) as f:
+            f.visititems(visit)
+            found.update({f"@{k}": v for k, v in f.attrs.items() if k != "seconds"})
+        return found
+
+    a, b = contents(small / "phase.h5"), contents(out / "phase.h5")
+    assert a.keys() == b.keys()
+    assert {"variational/R_c", "zones_eq3", "@disagreement_share"} <= a.keys()
+    for name in a:
+        x, y = np.asarray(a[name]), np.asarray(b[name])
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
 
 
 def test_eq3_zones_of_points_are_what_granflow_fit_finds_in_the_same_profile(small, tmp_path):
@@ -219,7 +256,8 @@ def classic_sweep(built_once):
     """The folder of a finished classic-cell sweep (the tests resume copies of it)."""
 
     def make(out):
-        result = phase("-o", out, *SMALL, *CLASSIC)
+        with undrawn():
+            result = phase("-o", out, *SMALL, *CLASSIC)
         assert result.exit_code == 0, result.output
 
     return built_once("phase-small-classic", make)
