@@ -198,7 +198,7 @@ def test_a_steep_zone_on_coarse_pixels_of_both_families(tmp_path):
 @pytest.mark.parametrize("frames, noise, warned", [(30, 0, False), (12, 60, True)])
 def test_a_profile_expected_beyond_0_005_is_not_passed_silently(frames, noise, warned,
                                                                 caplog):
-    # the sheared texture as above: clean over 30 frames (0.0015 rms, expected 0.0015), and
+    # the sheared texture as above: clean over 30 frames (0.0015 rms, expected 0.0023), and
     # 12 noisy frames (0.017 rms, expected 0.024, nearly all of it random)
     from granflow.piv import measure as piv_measure
     from granflow.piv.checks import EXPECTED_RMS_MAX
@@ -221,3 +221,65 @@ def test_a_profile_expected_beyond_0_005_is_not_passed_silently(frames, noise, w
     assert (actual > EXPECTED_RMS_MAX) == warned  # what it warns of is so
     if warned:
         assert "more frames (this recording has 12)" in said[0]
+
+
+def _expected_error_said(caplog, stack, sets):
+    """measure() of `stack` with `sets` and the log records that give its expected error."""
+    from granflow.piv import measure as piv_measure
+
+    with caplog.at_level("INFO", logger="granflow"):
+        res = piv_measure(stack, config.load(None, sets))
+    return res, [r for r in caplog.records if "expected to be off" in r.getMessage()]
+
+
+@pytest.mark.parametrize("mm, said_at", [(0.25, None), (0.44, "INFO")])
+def test_a_profile_expected_beyond_0_002_says_so_below_a_warning(mm, said_at, caplog):
+    # the sheared texture over 30 frames: at 0.25 mm/px expected 0.0013 Omega rms (actual
+    # 0.0006): nothing said; at 0.44 mm/px (4.5 px per bead) expected 0.0023, radial 0.0019
+    # of it (actual 0.0015): an info line naming finer pixels, not a warning
+    from granflow.piv.checks import EXPECTED_RMS_AIM, EXPECTED_RMS_MAX
+    from granflow.piv.measurement import RADIAL_PX, RADIAL_PX_EXPECTED
+
+    stack, centre = sheared_texture(round(512 * 0.44 / mm), mm, 30, seed=3)
+    res, said = _expected_error_said(caplog, stack, (
+        f"camera.mm_per_px={mm}", "camera.fps=60",
+        f"camera.center_px=[{centre[0]}, {centre[1]}]", "piv.refine_center=false",
+        "piv.drive_check=false"))
+    parts = res.expected_error(RADIAL_PX_EXPECTED / RADIAL_PX)
+    assert (parts["total"] > EXPECTED_RMS_AIM) == bool(said_at)
+    assert [r.levelname for r in said] == ([said_at] if said_at else [])
+    if said_at:
+        text = said[0].getMessage()
+        assert f"more than {EXPECTED_RMS_AIM:g}" in text and f"{EXPECTED_RMS_MAX:g}" not in text
+        assert "Mostly radial: finer pixels" in text and "4.5 px per bead" in text
+        actual = np.sqrt(np.nanmean((res.omega_norm - sheared_omega_norm(res.r))**2))
+        assert actual <= parts["total"]
+
+
+@pytest.mark.slow
+def test_the_camera_scenes_steep_zone_on_coarse_pixels_is_said_to_need_finer(caplog,
+                                                                            tmp_path):
+    # the camera family's grains at rest (a steep zone against the inner wall, 4.6 px per
+    # bead), true axis and scale: 0.0026 Omega rms, the random part 0.0003; expected 0.0031,
+    # the radial part (at 9 px per bead, 1024 px: 0.0017, expected 0.0016; docs/piv.md)
+    import json
+
+    from camerascenes import render as camera_render
+
+    from granflow.frames.readers import open_frames
+    from granflow.piv.checks import EXPECTED_RMS_AIM
+    from granflow.piv.measurement import RADIAL_PX, RADIAL_PX_EXPECTED
+
+    scene = camera_render("beads_rest", 1, tmp_path / "camera", frames=30)
+    truth = json.loads((scene / "truth.json").read_text())
+    res, said = _expected_error_said(
+        caplog, open_frames(str(scene / "frames.h5")),
+        (*camera_truth_settings(truth, scale=True, axis=True), "piv.refine_center=false"))
+    prof = truth["profile"]
+    actual = np.sqrt(np.nanmean((res.omega_norm
+                                 - np.interp(res.r, prof["r_mm"], prof["omega_norm_seen"]))**2))
+    parts = res.expected_error(RADIAL_PX_EXPECTED / RADIAL_PX)
+    assert [r.levelname for r in said] == ["INFO"]
+    assert "Mostly radial: finer pixels" in said[0].getMessage()
+    assert parts["radial"] > 3 * parts["random"]
+    assert EXPECTED_RMS_AIM < actual <= parts["total"]  # what it says is so

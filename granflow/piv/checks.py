@@ -23,6 +23,12 @@ DARK = 0.02  # a first frame whose brightest pixel is below this share of full s
 # a profile expected to be off by more than this (rms over its rings, in units of the drive)
 # is not passed silently: beyond it a profile is wrong for the fit (issue 21)
 EXPECTED_RMS_MAX = 0.005
+# the accuracy a profile is aimed at (issue 21): beyond it, and within EXPECTED_RMS_MAX, an
+# info line (not printed under -q) says by how much and what would lower it. The camera
+# scenes at 4.1-4.6 px per bead (30 frames, axis and scale given) expected 0.0030-0.0035
+# with 0.0018-0.0031 actual (radial nearly all of it); at 9 px per bead 0.0016-0.0017 with
+# 0.0010-0.0017 (benchmarks/piv_floor.py, docs/piv.md)
+EXPECTED_RMS_AIM = 0.002
 
 
 def frame_rate(cfg: Config, info: FrameInfo) -> float:
@@ -107,12 +113,14 @@ def warn_static(sectors: list[StaticSector], sampler: PolarSampler) -> None:
 def warn_expected_error(res: PivResult, px_per_bead: float, radial_share: float) -> None:
     """Warn, naming what would lower it, where the profile's expected rms error
     (PivResult.expected_error, its radial part that share of the stated one) is beyond
-    EXPECTED_RMS_MAX. A warning, not a refusal: the expected error tells the actual only to
-    a factor of about 2 either way, and each ring's error is stated for the fit to weight
-    (docs/piv.md: both scene families measured against their truth)."""
+    EXPECTED_RMS_MAX; say so at info level beyond EXPECTED_RMS_AIM. A warning, not a
+    refusal: the expected error tells the actual only to a factor of about 2 either way, and
+    each ring's error is stated for the fit to weight (docs/piv.md: both scene families
+    measured against their truth)."""
     parts = res.expected_error(radial_share)
-    if not parts["total"] > EXPECTED_RMS_MAX:
+    if not parts["total"] > EXPECTED_RMS_AIM:
         return
+    beyond = EXPECTED_RMS_MAX if parts["total"] > EXPECTED_RMS_MAX else EXPECTED_RMS_AIM
     worst = max(("random", "radial", "scale"), key=parts.get)
     remedy = {
         "random": f"more frames (this recording has {res.frames})",
@@ -120,7 +128,8 @@ def warn_expected_error(res: PivResult, px_per_bead: float, radial_share: float)
                   f"{px_per_bead:.1f} px per bead; 8 or more keep this part small)",
         "scale": "camera.mm_per_px set to within the walls' error",
     }[worst]
-    log.warning("piv: the profile is expected to be off by %.4f Omega rms over its rings "
-                "(random %.4f, radial %.4f, scale %.4f), more than %g; its rings' errors say "
-                "where. Mostly %s: %s would lower it", parts["total"], parts["random"],
-                parts["radial"], parts["scale"], EXPECTED_RMS_MAX, worst, remedy)
+    log.log(logging.WARNING if beyond == EXPECTED_RMS_MAX else logging.INFO,
+            "piv: the profile is expected to be off by %.4f Omega rms over its rings "
+            "(random %.4f, radial %.4f, scale %.4f), more than %g; its rings' errors say "
+            "where. Mostly %s: %s would lower it", parts["total"], parts["random"],
+            parts["radial"], parts["scale"], beyond, worst, remedy)
