@@ -27,7 +27,8 @@ EXPECTED_RMS_MAX = 0.005
 # info line (not printed under -q) says by how much and what would lower it. The camera
 # scenes at 4.1-4.6 px per bead (30 frames, axis and scale given) expected 0.0030-0.0035
 # with 0.0018-0.0031 actual (radial nearly all of it); at 9 px per bead 0.0016-0.0017 with
-# 0.0010-0.0017 (benchmarks/piv_floor.py, docs/piv.md)
+# 0.0010-0.0017; conservative on granflow's steep zone at 0.4 mm/px, 0.0031 expected with
+# 0.0007 actual (benchmarks/piv_floor.py, docs/piv.md)
 EXPECTED_RMS_AIM = 0.002
 
 
