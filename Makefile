@@ -171,6 +171,7 @@ bench: $(DEV_STAMP)
 	$(BIN)/python benchmarks/calibration_corpus.py
 	CORPUS_CALIBRATION=1 $(BIN)/python benchmarks/calibration_corpus.py
 	$(BIN)/python benchmarks/tilt_flow.py
+	$(BIN)/python benchmarks/piv_floor.py
 	$(BIN)/python benchmarks/one_wall_calibration.py
 
 clean:
