@@ -20,6 +20,7 @@ whole corpus takes ten; CORPUS_FROM=calibration_only.json charts such a record a
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -67,6 +68,14 @@ def _attr(attrs, key):
     return value.tolist() if value.dtype.kind in "fiu" else str(value)
 
 
+def axis_error(cal: dict, i: int) -> float:
+    """The stated error of the axis used, coordinate i: the flow's where it is the flow's
+    (piv.h5 written before the flow's axis have none), else the walls'."""
+    if cal.get("center_px_from") == "flow":
+        return cal["center_px_flow_err"][i]
+    return cal["center_px_err"] if cal["center_px_err"] is not None else math.nan
+
+
 def read_run(piv_h5: Path, truth: dict) -> dict:
     """The errors of a measured profile against the truth, and the calibration's pulls."""
     prof = truth["profile"]
@@ -77,7 +86,8 @@ def read_run(piv_h5: Path, truth: dict) -> dict:
         err = f["profile/omega_err"][:] / truth["omega"]
         cal = {k: _attr(f["calibration"].attrs, k) for k in
                ("center_px", "center_px_err", "mm_per_px", "mm_per_px_walls",
-                "mm_per_px_walls_err", "stretch", "scale_method", "method")}
+                "mm_per_px_walls_err", "stretch", "scale_method", "method", "center_px_from",
+                "center_px_flow", "center_px_flow_err")}
     kept = np.isfinite(w)
     dev = w[kept] - np.interp(r[kept], prof["r_mm"], seen)
     out = {"rings": int(kept.sum()), "rings_total": int(len(r)),
@@ -90,10 +100,9 @@ def read_run(piv_h5: Path, truth: dict) -> dict:
     pulls = {}
     if cal["mm_per_px_walls"] is not None and np.isfinite(cal["mm_per_px_walls_err"] or np.nan):
         pulls["scale"] = (cal["mm_per_px_walls"] - truth["mm_per_px"]) / cal["mm_per_px_walls_err"]
-    if cal["center_px_err"] is not None and np.isfinite(cal["center_px_err"]):
-        for i, axis in enumerate("xy"):
-            pulls[f"axis_{axis}"] = (cal["center_px"][i] - truth["center_px"][i]) \
-                / cal["center_px_err"]
+    for i, axis in enumerate("xy"):
+        pulls[f"axis_{axis}"] = (cal["center_px"][i] - truth["center_px"][i]) \
+            / axis_error(cal, i)
     out["pulls"] = {k: float(v) for k, v in pulls.items() if np.isfinite(v)}
     out["errors"] = {"scale_rel": (cal["mm_per_px"] / truth["mm_per_px"] - 1),
                      "axis_px": float(np.hypot(*(np.array(cal["center_px"])
@@ -276,11 +285,14 @@ def calibrate_only(path: Path, cell: dict, mm_per_px, truth_centre, truth_mm: fl
     finally:
         logging.getLogger("granflow").removeHandler(handler)
     axis = [cal.center_px[i] - truth_centre[i] for i in (0, 1)]
+    axis_err = (cal.center_px_flow_err if cal.center_px_from == "flow"
+                else (cal.center_px_err, cal.center_px_err))
     rel, rel_err = cal.mm_per_px_walls / truth_mm - 1, cal.mm_per_px_walls_err / truth_mm
     return {"refused": None, "tilt": cal.stretch is not None, "scale_rel": rel,
-            "scale_err_rel": rel_err, "axis_px": axis, "axis_err_px": cal.center_px_err,
-            "pulls": {"scale": rel / rel_err, "axis_x": axis[0] / cal.center_px_err,
-                      "axis_y": axis[1] / cal.center_px_err}, "said": said.getvalue()[-1500:]}
+            "scale_err_rel": rel_err, "axis_px": axis, "axis_err_px": max(axis_err),
+            "axis_from": cal.center_px_from,
+            "pulls": {"scale": rel / rel_err, "axis_x": axis[0] / axis_err[0],
+                      "axis_y": axis[1] / axis_err[1]}, "said": said.getvalue()[-1500:]}
 
 
 def granflow_scenes(work: Path, frames: int):

@@ -1,5 +1,5 @@
 """The flow as a witness of a tilted camera (issue 21): the 2 phi harmonic of the grains'
-apparent angular displacement, sector by sector (granflow.piv.tilt.flow_tilt), on both
+apparent angular displacement, sector by sector (granflow.piv.tilt.flow_witness), on both
 scene families: every variant of tests/camerascenes (round and tilted) over seeds 1-2, and
 granflow's own scene with tests/scenes.py's round and tilted looks. Each recording is read
 about its true axis and scale, unrectified. Per recording: eps_flow +- its error and phase
@@ -41,13 +41,13 @@ from granflow.frames.readers import open_frames  # noqa: E402
 from granflow.piv.geometry import first_ring_radius  # noqa: E402
 from granflow.piv.measurement import measure  # noqa: E402
 from granflow.piv.polar import Calibration  # noqa: E402
-from granflow.piv.tilt import WITNESS_SECTORS, flow_tilt  # noqa: E402
+from granflow.piv.tilt import WITNESS_SECTORS, flow_witness  # noqa: E402
 
 THRESHOLDS = (3.0, 4.0, 5.0)  # significance |eps| / err at which a tilt would be called
 
 
 def witness(stack: np.ndarray, cell: dict, fps: float, centre, mm: float) -> dict:
-    """eps_flow of one recording about the given axis and scale (granflow.piv.tilt.flow_tilt,
+    """eps_flow of one recording about the given axis and scale (granflow.piv.tilt.flow_witness,
     unrectified), with its CPU seconds and those of the whole PIV measurement (which runs
     the witness too) with that axis and scale given."""
     sets = [f"cell.{k}={v}" for k, v in cell.items()] + [
@@ -56,7 +56,8 @@ def witness(stack: np.ndarray, cell: dict, fps: float, centre, mm: float) -> dic
     cfg = config.load(None, sets)
     cal = Calibration((float(centre[0]), float(centre[1])), mm, "config")
     t0 = time.process_time()
-    flow = flow_tilt(open_frames(stack), cal, cfg, first_ring_radius(cfg.cell))
+    seen = flow_witness(open_frames(stack), cal, cfg, first_ring_radius(cfg.cell))
+    flow = None if seen is None else seen.tilt
     t1 = time.process_time()
     try:
         measure(stack, cfg)

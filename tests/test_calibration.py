@@ -203,17 +203,21 @@ def test_camera_scenes_auto_axis_holds_the_truth_within_its_stated_error(variant
     assert cal.center_px_err * cal.mm_per_px <= AXIS_ERR_MAX_MM
 
 
-def test_walls_tops_seen_in_perspective_refuse_the_auto_axis_naming_the_key(tmp_path):
+def test_walls_tops_seen_in_perspective_leave_the_auto_axis_to_the_flow(tmp_path):
     """A camera 0.5 m above walls 30 mm high, 7.8 mm off the axis: the walls' tops put the
     axis 1.2 px (0.5 mm) off the surface's, their edges agreeing; the outer wall's crossing
-    lies 3.7 d beyond the grains' texture end, so the axis's error carries the perspective
-    and the recording is refused naming camera.center_px (it went through at 0.0085 Omega
-    without that)."""
+    lies 3.7 d beyond the grains' texture end, so the walls' axis's error carries the
+    perspective, beyond AXIS_ERR_MAX_MM (refused naming camera.center_px before the flow's
+    axis; it went through at 0.0085 Omega without that error). The flow's axis, the
+    surface's, is taken, within its errors of the truth."""
     scene = camera_render("beads_close_camera", 1, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
-    with pytest.raises(InputError, match="set camera.center_px"):
-        calibration(scene / "frames.h5", *camera_truth_settings(truth, scale=True),
-                    'camera.center_px="auto"')
+    cal = calibration(scene / "frames.h5", *camera_truth_settings(truth, scale=True),
+                      'camera.center_px="auto"')
+    assert cal.center_px_err * cal.mm_per_px > AXIS_ERR_MAX_MM  # the walls' alone
+    assert cal.center_px_from == "flow"
+    off = np.subtract(cal.center_px, truth["center_px"])
+    assert np.all(np.abs(off) <= 3 * np.array(cal.center_px_flow_err)), off
 
 
 def test_a_correct_given_axis_kept_and_a_grossly_wrong_one_refused_naming_the_key(scene,

@@ -136,7 +136,7 @@ def test_the_witness_refuses_before_reading_frames_it_has_no_memory_for():
 
     from granflow import config
     from granflow.errors import InputError
-    from granflow.piv.tilt import flow_tilt
+    from granflow.piv.tilt import flow_witness
 
     class Unread:
         info = SimpleNamespace(shape=(400, 400))
@@ -148,4 +148,4 @@ def test_the_witness_refuses_before_reading_frames_it_has_no_memory_for():
                              "cell.r_outer=45", "camera.mm_per_px=0.25"))
     cal = Calibration((200.0, 200.0), 0.25, "config")
     with pytest.raises(InputError, match="piv.samples_per_grain"):
-        flow_tilt(Unread(), cal, cfg, 31.0)
+        flow_witness(Unread(), cal, cfg, 31.0)

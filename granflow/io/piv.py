@@ -89,6 +89,9 @@ def write(f: h5py.File, res: PivResult) -> None:
     cg.attrs["flow_eps"] = cal.flow_eps
     cg.attrs["flow_eps_err"] = cal.flow_eps_err
     cg.attrs["flow_phase_deg"] = cal.flow_phase_deg
+    cg.attrs["center_px_from"] = cal.center_px_from
+    for key in ("center_px_walls", "center_px_flow", "center_px_flow_err"):
+        cg.attrs[key] = np.array(getattr(cal, key))
     cg.attrs["fps"] = res.fps
     cg.attrs["working_scale"] = res.working_scale
     cg.attrs["n_theta"] = res.n_theta
@@ -145,7 +148,11 @@ def read(path: str | Path) -> PivResult:
                                                        for row in stretch),
             # piv.h5 written before the flow's tilt witness have none
             **{k: float(a.get(k, math.nan)) for k in ("flow_eps", "flow_eps_err",
-                                                       "flow_phase_deg")})
+                                                       "flow_phase_deg")},
+            # nor the flow's axis: their axis was the walls' or the given one
+            center_px_from=str(a.get("center_px_from", "walls")),
+            **{k: tuple(float(x) for x in a.get(k, (math.nan, math.nan)))
+               for k in ("center_px_walls", "center_px_flow", "center_px_flow_err")})
         drive = (DriveReading(float(a["drive_omega_norm"]), float(a["drive_omega_norm_err"]))
                  if "drive_omega_norm" in a else None)
         sg = f.get("series")

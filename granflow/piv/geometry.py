@@ -2,7 +2,8 @@
 the walls measure them and as the config or the recording claim them, and the rules that
 take one, warn about the difference, or refuse the recording. Walls that are ellipses (a
 tilted camera, frames stretched by their writer) are rectified. The walls themselves are
-found by granflow.piv.calibration."""
+found by granflow.piv.calibration; the flow witnesses the tilt and the axis of the surface
+the grains turn on (granflow.piv.tilt)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from granflow.config import Config
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo
 from granflow.piv.calibration import (
+    LIT_SHIFT_REL,
     TEXTURE_EDGE_D,
     find_walls,
     lit_shift_px,
@@ -28,7 +30,7 @@ from granflow.piv.calibration import (
     witnessed_scale,
 )
 from granflow.piv.polar import Calibration, check_axis, read_mask
-from granflow.piv.tilt import flow_tilt
+from granflow.piv.tilt import FlowAxis, FlowWitness, flow_witness
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +55,16 @@ GIVEN_SCALE_GROSS = 0.10
 # the axis found from the walls is refused where it is known worse than this (mm; an axis
 # 0.4 / 1 mm off costs 0.0031 / 0.0093 Omega rms on the default scene)
 AXIS_ERR_MAX_MM = 0.25
+# the flow's axis (granflow.piv.tilt) is taken over the walls' where they disagree beyond
+# this many of their errors together (chi with 2 degrees of freedom: 3.4 is 0.3 %)
+AXIS_DISAGREE_Z = 3.4
+# the flow's axis moved by more than this (px) from where the rings were drawn is witnessed
+# again about the new axis, in at most AXIS_PASSES passes: a ring's response to an offset
+# is its grains' (granflow's beads, laid in rings, recovered 0.2-2.4 of a 1 px offset from
+# ring to ring, 0.63 of it together, where the camera scenes' packed beads gave 0.9-1.0),
+# and a 2 px offset's second-order terms doubled the flow's tilt significance (2.1 -> 4.4)
+AXIS_ITERATE_PX = 0.3
+AXIS_PASSES = 3
 # a given axis is refused only where the walls put theirs further off than all of these (px,
 # share of R_o, and the walls' stated errors; measured over both families, docs/piv.md)
 GIVEN_AXIS_GROSS_PX = 5.0
@@ -221,7 +233,7 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
             raise
         log.warning("piv: the walls could not be fitted; using the given axis (%.2f, %.2f) px "
                     "as it is, and the scale %g mm/px unchecked", *given, claimed)
-        return Calibration(given, float(claimed), "config")
+        return Calibration(given, float(claimed), "config", center_px_from="given")
     walls, stretch = _rectified(walls, mean, c)
     if stretch is not None:
         first = [rectify(f, walls.center_px, stretch) for f in first]
@@ -269,11 +281,12 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
                 log.warning("piv: %s = (%.2f, %.2f) px is %.2f px from the walls' axis (%.2f, "
                             "%.2f) +- %.2f px; the walls' is used (piv.refine_center = false "
                             "keeps the given one)", who, *given, moved, *axis, surface_err)
+    refusal = None
     if given is None and surface_err * mm > AXIS_ERR_MAX_MM:
-        raise InputError(f"the walls put the axis at ({axis[0]:.2f}, {axis[1]:.2f}) px only "
-                         f"to +- {surface_err:.2f} px ({surface_err * mm:.2f} mm, more than "
-                         f"{AXIS_ERR_MAX_MM:g}); set camera.center_px")
-    if axis is surface:
+        refusal = (f"the walls put the axis at ({axis[0]:.2f}, {axis[1]:.2f}) px only to +- "
+                   f"{surface_err:.2f} px ({surface_err * mm:.2f} mm, more than "
+                   f"{AXIS_ERR_MAX_MM:g})")
+    elif axis is surface:
         log.info("piv: axis (%.2f, %.2f) +- %.2f px from the walls%s", *axis, surface_err,
                  "" if given is None else
                  f", {math.hypot(axis[0] - given[0], axis[1] - given[1]):.2f} px from the "
@@ -281,8 +294,94 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     cal = Calibration(axis, mm, axis_method, scale_method=how, mm_per_px_walls=measured,
                       mm_per_px_walls_err=err,
                       center_px_err=surface_err,
-                      stretch=None if stretch is None else tuple(map(tuple, stretch)))
-    return _flow_witnessed(cal, cfg, source, info)
+                      stretch=None if stretch is None else tuple(map(tuple, stretch)),
+                      center_px_from="walls" if axis is surface else "given",
+                      center_px_walls=surface)
+    return _flow_witnessed(cal, cfg, source, info, refusal, lit)
+
+
+def _flow_axis(cal: Calibration, seen: FlowWitness | None, witness, refusal: str | None,
+               refine: bool, lit: tuple[float, float], shape: tuple[int, int]
+               ) -> tuple[Calibration, FlowWitness | None]:
+    """The axis as the flow witnesses it (FlowAxis), against the walls' (`cal`: found by
+    them, or given and refined by them, or given and kept where the walls are too imprecise
+    to refine it; `refusal` where the walls' alone would be refused on camera.center_px).
+    The flow's axis is taken where the walls' would be refused or kept a given one, where it
+    is the more precise, or where the two disagree beyond their errors (with a warning
+    giving both); never where the axis is not to be refined (`refine`: piv.refine_center
+    for a given one). Where the flow moves the axis by more than AXIS_ITERATE_PX it is
+    witnessed again about the new one (`witness(cal)`, up to AXIS_PASSES passes in all),
+    whose tilt is then the one read. The grains' lit shift `lit` (lit_shift_px) is taken
+    back from the flow's axis.
+    Where too few rings move, the walls' decision stands."""
+    if seen is None or seen.axis is None:
+        if refusal:
+            raise InputError(f"{refusal}, and too few rings move for the flow to witness it; "
+                             "set camera.center_px")
+        log.info("piv: too few rings move for the flow to witness the axis; the walls' "
+                 "decision stands")
+        return cal, seen
+    base = np.array(cal.center_px)
+    flow: FlowAxis = seen.axis
+    for _ in range(AXIS_PASSES - 1):
+        if not (refine and math.hypot(*flow.offset) > AXIS_ITERATE_PX):
+            break
+        # a ring's response to an offset is its grains' (beads in layers answer unevenly
+        # from ring to ring), and second-order terms reach the 2 phi harmonic (a tilt):
+        # read again about the axis found, where the offset left is small
+        trial = dataclasses.replace(cal, center_px=tuple(map(float, base + flow.offset)))
+        check_axis(shape, trial.center_px)
+        again = witness(trial)
+        if again is None or again.axis is None:
+            break
+        log.info("piv: the flow moves the axis by (%+.2f, %+.2f) px; witnessed again about "
+                 "it", *flow.offset)
+        seen, base, flow = again, np.array(trial.center_px), again.axis
+    # the grains' look, lit from one side, turns with them: the flow's axis is the surface's
+    # moved by the lit shift (measured on the camera scenes: 0.3-0.5 px), taken back as the
+    # walls' is, known to LIT_SHIFT_REL of it
+    shift = np.array(lit if all(map(math.isfinite, lit)) else (0.0, 0.0))
+    found = base + flow.offset - shift
+    cov = flow.cov + (LIT_SHIFT_REL * float(np.hypot(*shift))) ** 2 * np.eye(2)
+    found_err = np.sqrt(np.diag(cov))
+    cal = dataclasses.replace(cal, center_px_flow=tuple(map(float, found)),
+                              center_px_flow_err=tuple(map(float, found_err)))
+    if not refine:
+        return cal, seen
+    now = np.array(cal.center_px)
+    kept_given = cal.center_px_from == "given"  # the walls too imprecise to refine it
+    d = found - now
+    # the walls' error is per coordinate and independent of the flow's; a given axis kept
+    # has none, and is compared with the flow's alone
+    walls_var = 0.0 if kept_given else cal.center_px_err**2
+    apart = float(math.sqrt(d @ np.linalg.solve(cov + walls_var * np.eye(2), d)))
+    sigma = float(np.max(found_err))
+    precise = sigma * cal.mm_per_px <= AXIS_ERR_MAX_MM
+    if kept_given:
+        if not precise:
+            log.info("piv: the flow puts the axis only to +- %.2f px: the given axis is used "
+                     "as it is", sigma)
+            return cal, seen
+    elif not (refusal is not None or sigma < cal.center_px_err or apart > AXIS_DISAGREE_Z):
+        log.info("piv: the flow puts the axis at (%.2f, %.2f) +- (%.2f, %.2f) px, within the "
+                 "walls' errors; the walls' is used", *found, *found_err)
+        return cal, seen
+    elif not precise:
+        raise InputError(f"{refusal or 'the walls and the flow disagree on the axis'}; the "
+                         f"flow puts it at ({found[0]:.2f}, {found[1]:.2f}) px only to +- "
+                         f"{sigma:.2f} px ({sigma * cal.mm_per_px:.2f} mm, more than "
+                         f"{AXIS_ERR_MAX_MM:g}); set camera.center_px")
+    what = "given" if kept_given else f"walls' +- {cal.center_px_err:.2f} px"
+    if apart > AXIS_DISAGREE_Z:
+        log.warning("piv: the %s axis (%.2f, %.2f) and the flow's (%.2f, %.2f) +- (%.2f, "
+                    "%.2f) px are %.1f of their errors apart; the flow's is used: the axis "
+                    "the grains turn about", what, *now, *found, *found_err, apart)
+    else:
+        log.info("piv: axis (%.2f, %.2f) +- (%.2f, %.2f) px from the flow (the %s axis "
+                 "(%.2f, %.2f)%s)", *found, *found_err, what, *now,
+                 "" if refusal is None else ", which alone would be refused")
+    return dataclasses.replace(cal, center_px=tuple(map(float, found)),
+                               center_px_from="flow"), seen
 
 
 def _stretch_vector(stretch) -> np.ndarray:
@@ -297,15 +396,23 @@ def _stretch_vector(stretch) -> np.ndarray:
     return (1 - stretch_ratio(m)) * np.array([math.cos(2 * phi), math.sin(2 * phi)])
 
 
-def _flow_witnessed(cal: Calibration, cfg: Config, source, info: FrameInfo) -> Calibration:
-    """The calibration as the flow witnesses its tilt (granflow.piv.tilt): read in the
-    frames as the walls left them, the flow's 2 phi harmonic is what is left of a tilt.
-    Within FLOW_TILT_Z of its errors the walls' decision stands (a tilt both saw, or none);
-    beyond, the recording is rectified by the walls' map and the flow's together where
-    that is a tilt beyond FLOW_TILT_Z, and not at all where it is not (the walls' ellipse,
-    not in the flow, was their appearance)."""
-    flow = flow_tilt(source, cal, cfg, first_ring_radius(cfg.cell),
-                     read_mask(cfg.piv.mask, info.shape))
+def _flow_witnessed(cal: Calibration, cfg: Config, source, info: FrameInfo,
+                    refusal: str | None = None, lit: tuple[float, float] = (0.0, 0.0)
+                    ) -> Calibration:
+    """The calibration as the flow witnesses it (granflow.piv.tilt): the axis (_flow_axis),
+    then the tilt. Read in the frames as the walls left them, the flow's 2 phi harmonic is
+    what is left of a tilt. Within FLOW_TILT_Z of its errors the walls' decision stands (a
+    tilt both saw, or none); beyond, the recording is rectified by the walls' map and the
+    flow's together where that is a tilt beyond FLOW_TILT_Z, and not at all where it is not
+    (the walls' ellipse, not in the flow, was their appearance)."""
+    hidden = read_mask(cfg.piv.mask, info.shape)
+
+    def witness(at: Calibration) -> FlowWitness | None:
+        return flow_witness(source, at, cfg, first_ring_radius(cfg.cell), hidden)
+
+    refine = cal.method == "auto" or cfg.piv.refine_center
+    cal, seen = _flow_axis(cal, witness(cal), witness, refusal, refine, lit, info.shape)
+    flow = None if seen is None else seen.tilt
     if flow is None:
         log.info("piv: too few rings move for the flow to witness a tilt; the walls' "
                  "decision stands")

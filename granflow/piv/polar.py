@@ -61,6 +61,13 @@ class Calibration:
     flow_eps: float = float("nan")
     flow_eps_err: float = float("nan")
     flow_phase_deg: float = float("nan")
+    # which witness the axis is: "walls", "flow" (granflow.piv.tilt: the surface the grains
+    # turn on) or "given" (kept as given); the walls' axis (its error is center_px_err) and
+    # the flow's with its error per coordinate, NaN where not measured
+    center_px_from: str = "walls"
+    center_px_walls: tuple[float, float] = (float("nan"), float("nan"))
+    center_px_flow: tuple[float, float] = (float("nan"), float("nan"))
+    center_px_flow_err: tuple[float, float] = (float("nan"), float("nan"))
 
 
 def check_axis(frame_shape: tuple[int, int], centre: tuple[float, float]) -> None:

@@ -1,5 +1,5 @@
-"""A tilted camera witnessed by the flow: the 2 phi harmonic of the grains' apparent angular
-displacement around the axis.
+"""A tilted camera and the cell's axis witnessed by the flow: the 2 phi and 1 phi harmonics
+of the grains' apparent angular displacement around the axis the rings are drawn about.
 
 A camera tilted by theta about an axis at phi0 compresses the cell's plane across that axis
 by cos theta (affine to first order): a point turning at omega about the axis appears to turn
@@ -7,10 +7,16 @@ at omega (1 - eps cos 2(phi' - phi0)), eps = 1 - cos theta, and the ring of appa
 r' samples true radii r' (1 + (eps / 2)(1 - cos 2(phi' - phi0))), which adds
 -(eps / 2) r domega/dr cos 2(phi' - phi0). So each ring's displacement per frame s(phi), read
 sector by sector, has a 2 phi harmonic -eps g cos 2(phi - phi0) with g = s + (r / 2) ds/dr,
-the ring's mean displacement and its slope, both measured. Perspective (a camera off the
-axis) and an axis found slightly off give mainly a 1 phi harmonic, radial lens distortion
-none: both are fitted alongside and left out. Unlike a wall's ellipticity, this does not
-depend on how the walls look.
+the ring's mean displacement and its slope, both measured. Radial lens distortion adds none.
+Unlike a wall's ellipticity, this does not depend on how the walls look.
+
+Rings drawn about a point delta off the surface's axis (delta in the plane, x right and y up
+as displayed, so that phi runs counter-clockwise) see, at apparent radius r and angle phi,
+grains of true radius r + delta . e_r(phi) whose apparent angular rate is omega (1 +
+delta . e_r / r) (exactly, for a rigid turn): to first order s(phi) = s + (delta . e_r(phi))
+h with h = s / r + ds/dr = (1 / r) d(r s)/dr. The 1 phi harmonic (c1 cos phi + s1 sin phi)
+of each ring over h is delta: the axis of the surface the grains turn on, whatever the walls
+look like. Second-order terms (delta^2 / r) go into the 0 and 2 phi harmonics, not the 1 phi.
 
 Sector displacements are the peaks of ensemble correlations of each sector's samples
 (a tapered window over the sector) of frame t - L against frame t, summed over the ring's
@@ -141,43 +147,47 @@ def tilt_gain(ring_r: np.ndarray, shift: np.ndarray) -> np.ndarray:
     return g
 
 
+def rings_mean(vectors: list[np.ndarray], covs: list[np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray, float]:
+    """(mean, covariance, Birge ratio) of the rings' 2-vectors averaged by their covariances,
+    the covariance widened by the rings' scatter (Birge ratio) where that is larger than
+    their errors say."""
+    infos = [np.linalg.inv(c) for c in covs]
+    cov = np.linalg.inv(sum(infos))
+    vec = cov @ sum(w @ v for w, v in zip(infos, vectors, strict=True))
+    chi2 = sum(float((v - vec) @ w @ (v - vec)) for v, w in zip(vectors, infos, strict=True))
+    birge = math.sqrt(chi2 / (2 * len(vectors) - 2))
+    return vec, cov * max(1.0, birge) ** 2, birge
+
+
+def _ring_cov(fit: HarmonicFit, terms: slice, scale: float) -> np.ndarray:
+    """A ring's covariance of two of its harmonic's coefficients times `scale`: the
+    sectors' scatter about the harmonics is mostly the beads each sector holds for the
+    whole recording, which the time subsets do not see, so it widens the ring's errors by
+    its own Birge ratio."""
+    return scale**2 * fit.cov[terms, terms] * max(1.0, fit.chi2 / max(fit.dof, 1))
+
+
 def combine_rings(ring_r: np.ndarray, fits: list[HarmonicFit | None], mean_shift: np.ndarray,
                   attenuation: float) -> FlowTilt | None:
     """Each ring's 2 phi harmonic, -eps g (cos 2 phi0, sin 2 phi0) over the window's
     `attenuation` of it, g = s + (r / 2) ds/dr from the rings' mean displacements
     `mean_shift` (per frame, the same units as the fits), taken to eps's components and
-    averaged over the rings by their covariances; the error widened by the rings' scatter
-    (Birge ratio) where that is larger than their errors say."""
+    averaged over the rings (rings_mean)."""
     ok = np.isfinite(mean_shift) & np.array([f is not None for f in fits])
     if ok.sum() < 2:
         return None
     g = tilt_gain(ring_r, np.where(ok, mean_shift, np.nan))
-    info = np.zeros((2, 2))
-    rhs = np.zeros(2)
     vectors, covs = [], []
     for k in np.flatnonzero(ok):
         if not abs(g[k]) > 0:
             continue
-        f = fits[k]
         scale = -1.0 / (attenuation * g[k])
-        vec = scale * f.coef[3:5]
-        # the sectors' scatter about the harmonics is mostly the beads each sector holds
-        # for the whole recording, which the time subsets do not see: it widens the ring's
-        # errors by its own Birge ratio
-        cov = scale**2 * f.cov[3:5, 3:5] * max(1.0, f.chi2 / max(f.dof, 1))
-        w = np.linalg.inv(cov)
-        info += w
-        rhs += w @ vec
-        vectors.append(vec)
-        covs.append(cov)
+        vectors.append(scale * fits[k].coef[3:5])
+        covs.append(_ring_cov(fits[k], slice(3, 5), scale))
     if len(vectors) < 2:
         return None
-    cov = np.linalg.inv(info)
-    vec = cov @ rhs
-    chi2 = sum(float((v - vec) @ np.linalg.solve(c, v - vec)) for v, c in zip(vectors, covs,
-                                                                              strict=True))
-    birge = math.sqrt(chi2 / (2 * len(vectors) - 2))
-    cov = cov * max(1.0, birge) ** 2
+    vec, cov, birge = rings_mean(vectors, covs)
     eps = float(np.hypot(*vec))
     # the amplitude's error: along the vector's direction (at 0, the mean of both axes)
     err = (float(math.sqrt(vec @ cov @ vec)) / eps if eps > 0
@@ -185,6 +195,62 @@ def combine_rings(ring_r: np.ndarray, fits: list[HarmonicFit | None], mean_shift
     sig = float(math.sqrt(vec @ np.linalg.solve(cov, vec)))
     phase = math.degrees(0.5 * math.atan2(vec[1], vec[0])) % 180.0
     return FlowTilt(eps, err, phase, vec, cov, sig, len(vectors), birge)
+
+
+@dataclass
+class FlowAxis:
+    """Where the flow puts the surface's axis: `offset` (px of the recording, x right, y
+    down) from the point the rings were drawn about, its covariance (2, 2), the rings that
+    carried it and their Birge ratio."""
+
+    offset: np.ndarray
+    cov: np.ndarray
+    rings: int
+    birge: float
+
+    @property
+    def err(self) -> np.ndarray:
+        """The standard error of each coordinate (px)."""
+        return np.sqrt(np.diag(self.cov))
+
+
+def axis_gain(ring_r_px: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """h = s / r + ds/dr of the rings' displacements `shift` at radii `ring_r_px` (NaN where
+    not measured): how much 1 phi displacement a ring shows per px of axis offset."""
+    h = np.full(shift.shape, np.nan)
+    ok = np.isfinite(shift)
+    if ok.sum() >= 2:
+        slope = np.gradient(shift[ok], ring_r_px[ok], edge_order=2 if ok.sum() > 2 else 1)
+        h[ok] = shift[ok] / ring_r_px[ok] + slope
+    return h
+
+
+def combine_axis(ring_r_px: np.ndarray, fits: list[HarmonicFit | None], mean_shift: np.ndarray,
+                 attenuation: float, stretch=None) -> FlowAxis | None:
+    """Each ring's 1 phi harmonic (c1, s1) over the window's `attenuation` of it and the
+    ring's h (axis_gain, radii in px of the plane the rings are drawn in) is the offset
+    delta of the rings' centre from the surface's axis (x right, y up); averaged over the
+    rings (rings_mean) and taken to the recording's px (y down, through `stretch`, the map
+    from that plane to the image, where there is one) as the correction to the centre."""
+    ok = np.isfinite(mean_shift) & np.array([f is not None for f in fits])
+    if ok.sum() < 2:
+        return None
+    h = axis_gain(ring_r_px, np.where(ok, mean_shift, np.nan))
+    vectors, covs = [], []
+    for k in np.flatnonzero(ok):
+        if not abs(h[k]) > 0:
+            continue
+        scale = 1.0 / (attenuation * h[k])
+        vectors.append(scale * fits[k].coef[1:3])
+        covs.append(_ring_cov(fits[k], slice(1, 3), scale))
+    if len(vectors) < 2:
+        return None
+    delta, cov, birge = rings_mean(vectors, covs)
+    # the centre less delta, in the image: y flipped, then the plane's map
+    to_image = np.diag([-1.0, 1.0])
+    if stretch is not None:
+        to_image = np.asarray(stretch, float) @ to_image
+    return FlowAxis(to_image @ delta, to_image @ cov @ to_image.T, len(vectors), birge)
 
 
 class SectorCorrelation:
@@ -206,6 +272,7 @@ class SectorCorrelation:
         self.n_frames = n_frames
         windows, self.centres = sector_windows(n, n_sectors)
         self.attenuation = window_harmonic(windows[0], self.centres[0], 2)
+        self.attenuation_1 = window_harmonic(windows[0], self.centres[0], 1)
         support = int(math.ceil(n / n_sectors * (1 + SECTOR_TAPER))) + 2
         reach = int(math.ceil(np.max(np.abs(self.ring_shift * self.ring_lag), initial=0))) + 4
         self.seg = sfft.next_fast_len(support + 2 * reach, real=True)
@@ -284,11 +351,20 @@ class SectorCorrelation:
         return [harmonic_fit(self.centres, shift[k], err[k]) for k in range(shift.shape[0])]
 
 
-def flow_tilt(source, cal: Calibration, cfg, r_first: float,
-              hidden: np.ndarray | None = None) -> FlowTilt | None:
-    """The flow's ellipticity over the first WITNESS_FRAMES frames of `source`, unwrapped
-    about `cal` (its stretch, if any, applied: then what is left of a tilt after it); None
-    where too few rings move for it."""
+@dataclass
+class FlowWitness:
+    """What the flow witnesses of the geometry it was read in: what is left of a tilt, and
+    the surface's axis (either None where too few rings carry it)."""
+
+    tilt: FlowTilt | None
+    axis: FlowAxis | None
+
+
+def flow_witness(source, cal: Calibration, cfg, r_first: float,
+                 hidden: np.ndarray | None = None) -> FlowWitness | None:
+    """The flow's ellipticity and axis over the first WITNESS_FRAMES frames of `source`,
+    unwrapped about `cal` (its stretch, if any, applied: then what is left of a tilt after
+    it, and the axis's offset from `cal`'s); None where too few rings move for either."""
     p = cfg.piv
     sampler = PolarSampler.for_profile(source.info.shape, cal, cfg.cell, p, r_first, hidden)
     # the witness's frames are kept unwrapped (float32), with a median of them and the
@@ -314,6 +390,8 @@ def flow_tilt(source, cal: Calibration, cfg, r_first: float,
                             p.subsets, n)
     for r in rows:
         sec.add(r)
-    shift, err = sec.shifts()
-    return combine_rings(sampler.ring_r, sec.ring_fits(shift, err), est.shift,
-                         sec.attenuation)
+    fits = sec.ring_fits(*sec.shifts())
+    tilt = combine_rings(sampler.ring_r, fits, est.shift, sec.attenuation)
+    axis = combine_axis(sampler.ring_r / cal.mm_per_px, fits, est.shift, sec.attenuation_1,
+                        cal.stretch)
+    return None if tilt is None and axis is None else FlowWitness(tilt, axis)
