@@ -211,7 +211,9 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     walls and refused when they disagree beyond their error; with none given, the walls'
     scale replaces the default, loudly. Walls that are ellipses are rectified. The axis:
     given (config or recording) and refined from the walls unless piv.refine_center is
-    false (refused if they put it far from the given one), or found from them ("auto")."""
+    false (refused if they put it far from the given one), or found from them ("auto");
+    then witnessed by the flow (_flow_axis), whose axis is taken where it is the better
+    witness, and the tilt (_flow_witnessed)."""
     c = cfg.cell
     claimed, claimant = _scale_source(cfg, info)
     centre = _setting(cfg, "camera.center_px", info.center_px)
