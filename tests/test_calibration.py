@@ -208,12 +208,14 @@ def test_walls_tops_seen_in_perspective_leave_the_auto_axis_to_the_flow(tmp_path
     axis 1.2 px (0.5 mm) off the surface's, their edges agreeing; the outer wall's crossing
     lies 3.7 d beyond the grains' texture end, so the walls' axis's error carries the
     perspective, beyond AXIS_ERR_MAX_MM (refused naming camera.center_px before the flow's
-    axis; it went through at 0.0085 Omega without that error). The flow's axis, the
-    surface's, is taken, within its errors of the truth."""
+    axis). The inner cylinder's top, as tall, hides the grains beside it: refused naming
+    piv.margin; with it, the flow's axis, the surface's, within its errors of the truth."""
     scene = camera_render("beads_close_camera", 1, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
-    cal = calibration(scene / "frames.h5", *camera_truth_settings(truth, scale=True),
-                      'camera.center_px="auto"')
+    sets = (*camera_truth_settings(truth, scale=True), 'camera.center_px="auto"')
+    with pytest.raises(InputError, match="set piv.margin"):
+        calibration(scene / "frames.h5", *sets)
+    cal = calibration(scene / "frames.h5", *sets, "piv.margin=4")
     assert cal.center_px_err * cal.mm_per_px > AXIS_ERR_MAX_MM  # the walls' alone
     assert cal.center_px_from == "flow"
     off = np.subtract(cal.center_px, truth["center_px"])

@@ -119,8 +119,10 @@ def test_the_flow_finds_a_known_axis_off_the_rings_centre_within_its_errors(flow
 def test_a_camera_scene_the_walls_refused_on_the_axis_passes_with_the_flows(tmp_path):
     """A camera 0.5 m above walls 30 mm high, 7.8 mm off the axis: the walls' tops in
     perspective put the axis only to +- 1.1 px (refused, naming camera.center_px, before
-    the flow's axis). The flow's axis, the grains' lit shift taken back, holds the truth
-    within its stated errors; the profile is written."""
+    the flow's axis). The inner cylinder's top, as tall, hides the grains within 3.6 mm of
+    it: refused with the piv.margin that clears it (its rings read the top: 0.0073 Omega
+    rms, exit 0, once the axis was the flow's). With that margin, the flow's axis holds the
+    truth within its stated errors, and the profile is within the issue's line."""
     import json
 
     import h5py
@@ -133,9 +135,17 @@ def test_a_camera_scene_the_walls_refused_on_the_axis_passes_with_the_flows(tmp_
     scene = render("beads_close_camera", 1, tmp_path / "scene", frames=16)
     truth = json.loads((scene / "truth.json").read_text())
     sets = camera_truth_settings(truth, scale=True) + ['camera.center_px="auto"']
-    result = CliRunner().invoke(main, ["piv", str(scene / "frames.h5"), "-o",
-                                       str(tmp_path / "out"), "-q",
-                                       *[a for s in sets for a in ("--set", s)]])
+
+    def run(*more):
+        args = [a for s in sets + list(more) for a in ("--set", s)]
+        return CliRunner().invoke(main, ["piv", str(scene / "frames.h5"), "-o",
+                                         str(tmp_path / "out"), "-q", *args])
+
+    refused = run()
+    lines = refused.output.strip().splitlines()
+    assert refused.exit_code == 2 and len(lines) == 1, refused.output
+    assert "set piv.margin = 4" in lines[0] and not (tmp_path / "out" / "piv.h5").exists()
+    result = run("piv.margin=4")
     assert result.exit_code == 0, result.output
     with h5py.File(tmp_path / "out" / "piv.h5") as f:
         a = f["calibration"].attrs
@@ -145,4 +155,8 @@ def test_a_camera_scene_the_walls_refused_on_the_axis_passes_with_the_flows(tmp_
         assert np.all(np.abs(off) <= 3 * a["center_px_flow_err"]), (off,
                                                                     a["center_px_flow_err"])
         assert np.all(a["center_px_flow_err"] < 0.3)
-        assert np.isfinite(f["profile/omega"][()]).sum() > 20
+        r, w = f["profile/r"][()], f["profile/omega_norm"][()]
+    prof = truth["profile"]
+    seen = np.interp(r, prof["r_mm"], prof.get("omega_norm_seen", prof["omega_norm"]))
+    kept = np.isfinite(w)
+    assert kept.sum() > 20 and np.sqrt(np.mean((w - seen)[kept] ** 2)) <= 0.005

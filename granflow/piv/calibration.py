@@ -340,18 +340,25 @@ def texture_edge_px(frames: list[np.ndarray], centre: tuple[float, float], r_wal
     return math.nan
 
 
-def perspective_px(r_walls_px: float, r_texture_px: float, mm_per_px: float,
-                   layer_mm: float) -> float:
-    """How far (px) the walls' axis may lie off the surface's where the outer wall's
-    crossing is its top seen in perspective: a top h above the surface, seen from D away
-    by a camera off the axis, appears at r (1 + h/D), beyond where the grains' texture ends
-    (texture_edge_px) by more than the wall's glued layer and face (`layer_mm`), with its
-    circle's centre moved by h/D of the camera's offset from the axis (CAMERA_OFFSET_MM at
-    most). 0 where the crossing is not that far out or either is unknown."""
+def tops_height_ratio(r_walls_px: float, r_texture_px: float, mm_per_px: float,
+                      layer_mm: float) -> float:
+    """h/D of the walls' tops seen in perspective, where the outer wall's crossing is its
+    top: a top h above the surface, seen from D away, appears at r (1 + h/D), beyond where
+    the grains' texture ends (texture_edge_px) by more than the wall's glued layer and face
+    (`layer_mm`). 0 where the crossing is not that far out or either is unknown."""
     if not (math.isfinite(r_walls_px) and math.isfinite(r_texture_px)):
         return 0.0
     beyond = r_walls_px - r_texture_px - layer_mm / mm_per_px
-    return max(beyond / r_texture_px, 0.0) * CAMERA_OFFSET_MM / mm_per_px
+    return max(beyond / r_texture_px, 0.0)
+
+
+def perspective_px(r_walls_px: float, r_texture_px: float, mm_per_px: float,
+                   layer_mm: float) -> float:
+    """How far (px) the walls' axis may lie off the surface's where the outer wall's
+    crossing is its top seen in perspective (tops_height_ratio h/D), with its circle's
+    centre moved by h/D of the camera's offset from the axis (CAMERA_OFFSET_MM at most)."""
+    return (tops_height_ratio(r_walls_px, r_texture_px, mm_per_px, layer_mm)
+            * CAMERA_OFFSET_MM / mm_per_px)
 
 
 def _smooth_finite(values: np.ndarray, sigma: float) -> np.ndarray:

@@ -17,7 +17,6 @@ from granflow.config import Config
 from granflow.errors import InputError
 from granflow.frames.readers import FrameInfo
 from granflow.piv.calibration import (
-    LIT_SHIFT_REL,
     TEXTURE_EDGE_D,
     find_walls,
     lit_shift_px,
@@ -27,6 +26,7 @@ from granflow.piv.calibration import (
     stretch_matrix,
     stretch_ratio,
     texture_edge_px,
+    tops_height_ratio,
     witnessed_scale,
 )
 from granflow.piv.polar import Calibration, check_axis, read_mask
@@ -254,6 +254,7 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     layer = c.d_wall + TEXTURE_EDGE_D * c.d_bulk
     surface_err = math.hypot(surface_err,
                              perspective_px(walls.r_outer_px, r_texture, mm, layer))
+    _check_inner_top(cfg, tops_height_ratio(walls.r_outer_px, r_texture, mm, layer), mm)
     if all(map(math.isfinite, lit)) and math.hypot(*lit) > surface_err:
         log.info("piv: the grains look lit from one side: the edges they and the glued beads "
                  "make are taken back by (%+.2f, %+.2f) px", *lit)
@@ -302,6 +303,28 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
     return _flow_witnessed(cal, cfg, source, info, refusal, lit)
 
 
+def _check_inner_top(cfg: Config, height_ratio: float, mm: float) -> None:
+    """Walls' tops seen in perspective (h/D = `height_ratio`, from the outer wall's): an
+    inner cylinder as tall hides the grains within r_inner h/D of it beneath its top,
+    which turns with the drive. Beyond piv.margin, the rows the sampler drops beside a wall
+    and half a bead, the first rings would read the top (a camera 0.5 m above walls 30 mm
+    high, the camera scenes' beads_close_camera: 3.6 mm hidden, its first rings 0.012-0.04
+    Omega high, 0.0073 Omega rms, exit 0 once the flow put its axis): refused, naming
+    piv.margin. Measured only on the camera scenes, whose inner and outer walls are alike
+    tall (h/D 0.005-0.015 elsewhere: at most 0.9 mm hidden)."""
+    c, p = cfg.cell, cfg.piv
+    hidden = c.r_inner * height_ratio
+    mm_w = mm * max(1, int(c.d_bulk / (p.samples_per_grain * mm)))  # as PolarSampler's
+    allowed = p.margin + (2 * p.prefilter + 0.5) * mm_w + 0.5 * c.d_bulk
+    if c.r_inner > 0 and hidden > allowed:
+        raise InputError(f"the walls' tops are seen in perspective (h/D {height_ratio:.3f}: "
+                         f"the outer wall's top {height_ratio * c.r_outer:.1f} mm beyond where "
+                         f"the grains end): an inner cylinder as tall hides the grains within "
+                         f"{hidden:.1f} mm of it under its top, which turns with the drive; "
+                         f"set piv.margin = {math.ceil(hidden):g} (mm), or record from "
+                         "further away")
+
+
 def _flow_axis(cal: Calibration, seen: FlowWitness | None, witness, refusal: str | None,
                refine: bool, lit: tuple[float, float], shape: tuple[int, int]
                ) -> tuple[Calibration, FlowWitness | None]:
@@ -340,11 +363,12 @@ def _flow_axis(cal: Calibration, seen: FlowWitness | None, witness, refusal: str
                  "it", *flow.offset)
         seen, base, flow = again, np.array(trial.center_px), again.axis
     # the grains' look, lit from one side, turns with them: the flow's axis is the surface's
-    # moved by the lit shift (measured on the camera scenes: 0.3-0.5 px), taken back as the
-    # walls' is, known to LIT_SHIFT_REL of it
+    # moved by their lit shift, which lies between none and what lit_shift_px reads (the
+    # camera scenes' beads 0.55-0.78 of it; granflow's beads and the photographs none of its
+    # 0.06-0.26 px): half of it is taken back, known to the other half
     shift = np.array(lit if all(map(math.isfinite, lit)) else (0.0, 0.0))
-    found = base + flow.offset - shift
-    cov = flow.cov + (LIT_SHIFT_REL * float(np.hypot(*shift))) ** 2 * np.eye(2)
+    found = base + flow.offset - 0.5 * shift
+    cov = flow.cov + (0.5 * float(np.hypot(*shift))) ** 2 * np.eye(2)
     found_err = np.sqrt(np.diag(cov))
     cal = dataclasses.replace(cal, center_px_flow=tuple(map(float, found)),
                               center_px_flow_err=tuple(map(float, found_err)))
