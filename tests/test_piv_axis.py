@@ -154,7 +154,10 @@ def test_a_camera_scene_the_walls_refused_on_the_axis_passes_with_the_flows(tmp_
         off = np.subtract(a["center_px"], truth["center_px"])
         assert np.all(np.abs(off) <= 3 * a["center_px_flow_err"]), (off,
                                                                     a["center_px_flow_err"])
-        assert np.all(a["center_px_flow_err"] < 0.3)
+        # known to within the limit, and better than the walls by half: the lit shift's
+        # half (0.32 px) dominates its error
+        assert a["center_px_flow_err"].max() * truth["mm_per_px"] <= 0.25
+        assert a["center_px_flow_err"].max() < 0.5 * a["center_px_err"]
         r, w = f["profile/r"][()], f["profile/omega_norm"][()]
     prof = truth["profile"]
     seen = np.interp(r, prof["r_mm"], prof.get("omega_norm_seen", prof["omega_norm"]))

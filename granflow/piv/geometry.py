@@ -310,8 +310,8 @@ def _check_inner_top(cfg: Config, height_ratio: float, mm: float) -> None:
     and half a bead, the first rings would read the top (a camera 0.5 m above walls 30 mm
     high, the camera scenes' beads_close_camera: 3.6 mm hidden, its first rings 0.012-0.04
     Omega high, 0.0073 Omega rms, exit 0 once the flow put its axis): refused, naming
-    piv.margin. Measured only on the camera scenes, whose inner and outer walls are alike
-    tall (h/D 0.005-0.015 elsewhere: at most 0.9 mm hidden)."""
+    piv.margin. Measured only on the camera scenes (seed 1), whose inner and outer walls
+    are alike tall: none of the other 29 (walls 5-20 mm high, 1-1.5 m away) refused."""
     c, p = cfg.cell, cfg.piv
     hidden = c.r_inner * height_ratio
     mm_w = mm * max(1, int(c.d_bulk / (p.samples_per_grain * mm)))  # as PolarSampler's
