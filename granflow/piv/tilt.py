@@ -17,6 +17,8 @@ delta . e_r / r) (exactly, for a rigid turn): to first order s(phi) = s + (delta
 h with h = s / r + ds/dr = (1 / r) d(r s)/dr. The 1 phi harmonic (c1 cos phi + s1 sin phi)
 of each ring over h is delta: the axis of the surface the grains turn on, whatever the walls
 look like. Second-order terms (delta^2 / r) go into the 0 and 2 phi harmonics, not the 1 phi.
+Grains lit from one side show their look's lit shift off it, and a tilted camera's
+keystone (perspective) moves it too (granflow.piv.geometry; docs/piv.md).
 
 Sector displacements are the peaks of ensemble correlations of each sector's samples
 (a tapered window over the sector) of frame t - L against frame t, summed over the ring's
