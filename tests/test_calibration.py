@@ -215,7 +215,7 @@ def test_walls_tops_seen_in_perspective_leave_the_auto_axis_to_the_flow(tmp_path
     sets = (*camera_truth_settings(truth, scale=True), 'camera.center_px="auto"')
     with pytest.raises(InputError, match="set piv.margin"):
         calibration(scene / "frames.h5", *sets)
-    cal = calibration(scene / "frames.h5", *sets, "piv.margin=4")
+    cal = calibration(scene / "frames.h5", *sets, "piv.margin=5")
     assert cal.center_px_err * cal.mm_per_px > AXIS_ERR_MAX_MM  # the walls' alone
     assert cal.center_px_from == "flow"
     off = np.subtract(cal.center_px, truth["center_px"])

@@ -144,8 +144,8 @@ def test_a_camera_scene_the_walls_refused_on_the_axis_passes_with_the_flows(tmp_
     refused = run()
     lines = refused.output.strip().splitlines()
     assert refused.exit_code == 2 and len(lines) == 1, refused.output
-    assert "set piv.margin = 4" in lines[0] and not (tmp_path / "out" / "piv.h5").exists()
-    result = run("piv.margin=4")
+    assert "set piv.margin = 5" in lines[0] and not (tmp_path / "out" / "piv.h5").exists()
+    result = run("piv.margin=5")
     assert result.exit_code == 0, result.output
     with h5py.File(tmp_path / "out" / "piv.h5") as f:
         a = f["calibration"].attrs

@@ -306,22 +306,22 @@ def calibrate(cfg: Config, source, info: FrameInfo) -> Calibration:
 def _check_inner_top(cfg: Config, height_ratio: float, mm: float) -> None:
     """Walls' tops seen in perspective (h/D = `height_ratio`, from the outer wall's): an
     inner cylinder as tall hides the grains within r_inner h/D of it beneath its top,
-    which turns with the drive. Beyond piv.margin, the rows the sampler drops beside a wall
-    and half a bead, the first rings would read the top (a camera 0.5 m above walls 30 mm
-    high, the camera scenes' beads_close_camera: 3.6 mm hidden, its first rings 0.012-0.04
-    Omega high, 0.0073 Omega rms, exit 0 once the flow put its axis): refused, naming
-    piv.margin. Measured only on the camera scenes (seed 1), whose inner and outer walls
-    are alike tall: none of the other 29 (walls 5-20 mm high, 1-1.5 m away) refused."""
+    which turns with the drive. Beyond piv.margin and the rows the sampler drops beside a
+    wall, the first rings would read the top (a camera 0.5 m above walls 30 mm high, the
+    camera scenes' beads_close_camera: 3.6 mm hidden, its first rings 0.012-0.04 Omega
+    high, 0.0073-0.0080 Omega rms, exit 0 once the flow put its axis): refused, naming a
+    piv.margin 1 mm beyond the estimate (which takes the wall's glued layer off the top's
+    reach, and so read 2.1 and 3.1 mm of the 3.6 on seeds 2 and 1). Measured only on the
+    camera scenes, whose inner and outer walls are alike tall (docs/piv.md)."""
     c, p = cfg.cell, cfg.piv
     hidden = c.r_inner * height_ratio
     mm_w = mm * max(1, int(c.d_bulk / (p.samples_per_grain * mm)))  # as PolarSampler's
-    allowed = p.margin + (2 * p.prefilter + 0.5) * mm_w + 0.5 * c.d_bulk
-    if c.r_inner > 0 and hidden > allowed:
+    if c.r_inner > 0 and hidden > max(p.margin, (2 * p.prefilter + 0.5) * mm_w):
         raise InputError(f"the walls' tops are seen in perspective (h/D {height_ratio:.3f}: "
                          f"the outer wall's top {height_ratio * c.r_outer:.1f} mm beyond where "
                          f"the grains end): an inner cylinder as tall hides the grains within "
                          f"{hidden:.1f} mm of it under its top, which turns with the drive; "
-                         f"set piv.margin = {math.ceil(hidden):g} (mm), or record from "
+                         f"set piv.margin = {math.ceil(hidden + 1):g} (mm), or record from "
                          "further away")
 
 
