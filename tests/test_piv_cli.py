@@ -75,9 +75,14 @@ def test_piv_refuses_bad_recordings(small, tmp_path, rng):
     frames = small / "frames.h5"
     assert "outside" in _bad(tmp_path, frames, "--set", "camera.center_px=[5000,10]")
     assert "disagrees with the walls" in _bad(tmp_path, frames, "--set", "camera.mm_per_px=0.1")
+    # noise: edges everywhere, so each of the search's 42 Hough transforms (21 scales, the
+    # mean frame and the texture image) is costly, 15 CPU-s at 420 px, 3.4 at 240. 240 px
+    # still holds the inner wall at 0.5 mm/px and keeps the search to one series of scales;
+    # below 162 px a second series from the framing reaches walls of ~20 px, where noise
+    # drew "walls" (then refused as "disagrees with the walls": another reason)
     noise = tmp_path / "noise.h5"
     with h5py.File(noise, "w") as g:
-        g["frames"] = (rng.random((5, 420, 420)) * 255).astype(np.uint8)
+        g["frames"] = (rng.random((5, 240, 240)) * 255).astype(np.uint8)
     assert "found no cell" in _bad(tmp_path, noise, "--set", "camera.mm_per_px=0.5",
                                    "--set", "camera.fps=60")
 
