@@ -21,6 +21,7 @@ from granflow.frames.readers import open_frames
 from granflow.synthetic.truth import ring_truth
 
 MM = 0.25
+SMALL_MM = 0.5  # small_scene's
 OMEGA = 0.15
 
 
@@ -28,6 +29,13 @@ OMEGA = 0.15
 def scene(built_once):
     """frames.h5 of the default scene at 0.25 mm/px, 60 frames, with its truth."""
     return render_once(built_once, f"camera.mm_per_px={MM}", "synth.frames=60")
+
+
+@pytest.fixture(scope="module")
+def small_scene(built_once):
+    """The default scene at 0.5 mm/px, 12 frames (test_campaign's and test_commit's too):
+    for claims on what a run writes or refuses, not on how well it measures."""
+    return render_once(built_once, f"camera.mm_per_px={SMALL_MM}", "synth.frames=12")
 
 
 @pytest.fixture(scope="module")
@@ -94,23 +102,24 @@ def test_a_path_with_glob_characters_is_taken_as_it_is(tmp_path, frames):
     assert open_frames(folder / "rec.h5").info.count == 4
 
 
-def test_imagej_and_ome_tiff_calibration_is_read_and_used(tmp_path, scene, frames):
-    stack = frames[0]
+def test_imagej_and_ome_tiff_calibration_is_read_and_used(tmp_path, small_scene):
+    with h5py.File(small_scene) as f:
+        stack = f["frames"][()]
     imagej = tmp_path / "imagej.tif"
-    tifffile.imwrite(imagej, stack, imagej=True, resolution=(1 / MM, 1 / MM),
+    tifffile.imwrite(imagej, stack, imagej=True, resolution=(1 / SMALL_MM, 1 / SMALL_MM),
                      metadata={"axes": "TYX", "unit": "mm", "finterval": 1 / 60})
     ome = tmp_path / "ome.ome.tif"
     tifffile.imwrite(ome, stack, ome=True, compression="zlib",
-                     metadata={"axes": "TYX", "PhysicalSizeX": MM * 1000,
+                     metadata={"axes": "TYX", "PhysicalSizeX": SMALL_MM * 1000,
                                "PhysicalSizeXUnit": "\u00b5m", "TimeIncrement": 1 / 60})
     for path in (imagej, ome):
         info = open_frames(path).info
-        assert info.fps == pytest.approx(60) and info.mm_per_px == pytest.approx(MM)
+        assert info.fps == pytest.approx(60) and info.mm_per_px == pytest.approx(SMALL_MM)
         assert info.count == stack.shape[0]
     np.testing.assert_array_equal(np.array(list(open_frames(ome))), stack)
     # nothing given: the TIFF's own calibration, the axis from the walls, as for frames.h5
     piv(imagej, tmp_path / "tif")
-    piv(scene, tmp_path / "h5", "camera.center_px=\"auto\"")
+    piv(small_scene, tmp_path / "h5", "camera.center_px=\"auto\"")
     with h5py.File(tmp_path / "tif" / "piv.h5") as a, h5py.File(tmp_path / "h5" / "piv.h5") as b:
         np.testing.assert_allclose(a["profile/omega"][()], b["profile/omega"][()], rtol=1e-6)
 
@@ -150,9 +159,9 @@ def test_a_given_frame_rate_overrides_the_recordings_exactly(tmp_path, scene, cl
                                    rtol=1e-9)
 
 
-def test_omega_beyond_the_drive_is_refused(tmp_path, scene):
+def test_omega_beyond_the_drive_is_refused(tmp_path, small_scene):
     # a 60 fps recording read at 120, the drive's own rotation not looked at
-    said = piv(scene, tmp_path / "a", "camera.fps=120", "piv.drive_check=false", code=2)
+    said = piv(small_scene, tmp_path / "a", "camera.fps=120", "piv.drive_check=false", code=2)
     assert "faster than the drive" in said and "frame rate" in said
     table = tmp_path / "norm.csv"  # a profile in omega/Omega where rad/s belong
     r = np.linspace(58, 98, 30)
@@ -351,11 +360,11 @@ def test_an_output_folder_that_cannot_be_written_is_refused_first(tmp_path, scen
     assert "lies under the file" in piv(scene, tmp_path / "file" / "out", code=2)
 
 
-def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, scene, monkeypatch):
+def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, small_scene, monkeypatch):
     from granflow.plots import piv as plots
 
     out = tmp_path / "out"
-    piv(scene, out, "piv.series_window=20")
+    piv(small_scene, out, "piv.series_window=6")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert set(before) == {"piv.h5", "profile.csv", "piv.png", "piv_series.png"}
 
@@ -363,13 +372,13 @@ def test_a_result_set_is_replaced_whole_or_not_at_all(tmp_path, scene, monkeypat
         raise KeyboardInterrupt
 
     monkeypatch.setattr(plots, "profile_page", interrupted)
-    result = CliRunner().invoke(main, ["piv", str(scene), "-o", str(out), "-q", "--set",
+    result = CliRunner().invoke(main, ["piv", str(small_scene), "-o", str(out), "-q", "--set",
                                        "piv.lags=[1,2]"])
     assert result.exit_code == 130
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no temporaries left
     monkeypatch.undo()
     (out / f".piv.{store._HOST}-999999999.tmp.h5").write_bytes(b"\0" * 100)  # a killed run's
-    piv(scene, out)
+    piv(small_scene, out)
     assert sorted(p.name for p in out.iterdir()) == ["piv.h5", "piv.png", "profile.csv"]
 
 
