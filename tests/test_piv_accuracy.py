@@ -16,6 +16,11 @@ OMEGA = 0.15
 def measure(frames, out, *overrides):
     cfg = config.load(None, overrides)
     stage.run(cfg, [frames], out, QUIET)
+    return measured(frames, out)
+
+
+def measured(frames, out):
+    """The profile in out/piv.h5 of `frames`, with the rings' truth."""
     with h5py.File(frames) as f:
         t = f["truth"]
         truth_args = (t["r"][()], t["omega"][()], t["weight"][()])
@@ -35,9 +40,18 @@ def default_scene(built_once):
     return render_once(built_once)
 
 
+@pytest.fixture(scope="module")
+def default_piv(default_scene, built_once):
+    """The folder of the default scene's PIV with a time series (windows of 40 frames),
+    measured once for the profile's test and the series': the profile is bit-identical to
+    a run without the series (every dataset of /profile, checked)."""
+    return built_once("piv-accuracy-default", lambda out: measure(
+        default_scene, out, "piv.series_window=40"))
+
+
 def test_default_scene_within_0_002_with_error_bars_that_cover_the_truth(default_scene,
-                                                                          tmp_path):
-    m = measure(default_scene, tmp_path)
+                                                                          default_piv):
+    m = measured(default_scene, default_piv)
     assert np.all(m["flag"] == 0)
     assert rms(m) <= 0.002  # every ring, both walls included
     inside = np.abs(m["omega"] - m["truth"]) <= 2 * m["err"]
@@ -93,7 +107,9 @@ def test_auto_finds_an_off_centre_axis(tmp_path):
 
 @pytest.mark.slow
 def test_what_cannot_be_measured_is_flagged(tmp_path):
-    flat = render(tmp_path / "flat", "synth.contrast=0", "synth.frames=20")
+    # a refusal needs no fine pixels (0.5 mm/px: 1.6 CPU-s, 4.3 at the default 0.2)
+    flat = render(tmp_path / "flat", "synth.contrast=0", "synth.frames=20",
+                  "camera.mm_per_px=0.5")
     with pytest.raises(InputError, match="no ring could be measured"):  # never a NaN profile
         measure(flat, tmp_path / "a")
     # 2 frames/s: the inner rings move ~20 px between frames, beyond the search range
@@ -104,9 +120,8 @@ def test_what_cannot_be_measured_is_flagged(tmp_path):
     assert good.any() and np.all(np.abs(m["omega"] - m["truth"])[good] / OMEGA < 0.01)
 
 
-def test_time_resolved_series(default_scene, tmp_path):
-    measure(default_scene, tmp_path, "piv.series_window=40")
-    with h5py.File(tmp_path / "piv.h5") as f:
+def test_time_resolved_series(default_piv):
+    with h5py.File(default_piv / "piv.h5") as f:
         t, series = f["series/t"][()], f["series/omega"][()]
         profile = f["profile/omega"][()]
     assert series.shape == (4, profile.size)  # windows of 40 frames, half overlapping
