@@ -26,6 +26,15 @@ def render_once(built_once, *overrides: str) -> Path:
     return built_once(name, lambda folder: render(folder, *overrides)) / "frames.h5"
 
 
+def camera_scene_once(built_once, variant: str, seed: int, frames: int) -> Path:
+    """tests/camerascenes' render(variant, seed, frames=frames) folder (frames.h5,
+    truth.json), rendered once per session for every test that asks for the same scene."""
+    from camerascenes import render as camera_render
+
+    return built_once(f"camera-{variant}-{seed}-{frames}",
+                      lambda out: camera_render(variant, seed, out, frames=frames))
+
+
 def tilted_view(stack: np.ndarray, centre, degrees: float, mm_per_px: float,
                 axis_deg: float = 30.0) -> np.ndarray:
     """The frames as a camera 1 m (5 cell diameters) away, tilted by `degrees` about an

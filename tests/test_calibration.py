@@ -16,6 +16,7 @@ from camerascenes import render as camera_render
 from click.testing import CliRunner
 from scenes import (
     bright_rim,
+    camera_scene_once,
     camera_truth_settings,
     homography_ellipse,
     render_once,
@@ -343,13 +344,13 @@ def test_walls_scale_moved_or_widened_by_its_witness_only_where_they_disagree():
     assert witnessed_scale(0.2, 0.0002, 99.0, math.nan, 2.0, 2.0) == (0.2, 0.0002)
 
 
-def test_camera_scene_bright_walls_scale_taken_where_the_grains_texture_ends(tmp_path):
+def test_camera_scene_bright_walls_scale_taken_where_the_grains_texture_ends(built_once):
     # bright walls put the walls' crossings on the walls' tops seen in perspective (2-3.6 %
     # off); their grains' texture ends inside them, so R_o is taken there, to 0.3 d (0.6 %
     # of R_o): the value within 1 % and its error covering the truth; auto's cost rule
     # (piv.measurement) then refuses naming camera.mm_per_px, and the correct scale given is
-    # kept
-    scene = camera_render("beads_bright_walls", 2, tmp_path / "scene", frames=12)
+    # kept (the scene rendered once: test_calibration_walls reads it too)
+    scene = camera_scene_once(built_once, "beads_bright_walls", 2, 12)
     truth = json.loads((scene / "truth.json").read_text())
     sets = camera_truth_settings(truth) + ['camera.center_px="auto"']
     auto = calibration(scene / "frames.h5", *sets, 'camera.mm_per_px="auto"')

@@ -94,16 +94,16 @@ def test_no_cell_is_refused_in_one_line_naming_the_keys(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_auto_scales_refusal_says_how_well_to_give_it(tmp_path):
+def test_the_auto_scales_refusal_says_how_well_to_give_it(tmp_path, built_once):
     # bright walls (camera scenes): the walls' scale is right within its stated +-0.6 %,
     # which costs this scene's 6 mm zone about 0.016 Omega rms (measured on seed 1: the
     # profile's extra error with the walls' scale came out 1.00 times that cost at the
     # scale's actual error): refused, saying to what precision to give the scale
     import json
 
-    from camerascenes import render as camera_render
+    from scenes import camera_scene_once
 
-    scene = camera_render("beads_bright_walls", 2, tmp_path / "scene", frames=12)
+    scene = camera_scene_once(built_once, "beads_bright_walls", 2, 12)  # also test_calibration's
     truth = json.loads((scene / "truth.json").read_text())
     sets = [f"cell.{k}={truth[k]}" for k in ("r_inner", "r_outer", "d_bulk", "d_wall",
                                               "omega")]

@@ -174,3 +174,23 @@ def test_wall_shadow_falls_on_the_side_of_the_light(tmp_path):
     lit = mean(75, 80, 120)  # mid-gap, beyond both shadows
     assert mean(93, 97, 30) < 0.6 * lit and mean(93, 97, 210) == pytest.approx(lit, rel=0.05)
     assert mean(59, 63, 210) < 0.6 * lit and mean(59, 63, 30) == pytest.approx(lit, rel=0.05)
+
+
+def test_a_packing_asked_for_again_is_the_one_made_and_draws_on_the_same():
+    # pack_annulus keeps the packings a process made (the variants of a cell share one per
+    # seed): asked again from the same generator state, the same beads, and the generator
+    # left where making them leaves it
+    from camerascenes import packing
+
+    args = (20.0, 30.0, 2.0, 0.1, 0.8, 3)  # a cell no variant has: made here first
+    made = packing._relaxed(np.random.default_rng(8), *args)
+    rng = np.random.default_rng(8)
+    packing._relaxed(rng, *args)
+    draws = rng.random(4)
+    for _ in range(2):  # made, then kept
+        rng = np.random.default_rng(8)
+        beads = packing.pack_annulus(rng, *args)
+        for got, want in zip(beads, made, strict=True):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(rng.random(4), draws)
+        beads[0][:] = 0  # the caller's copy, not the kept one

@@ -6,10 +6,28 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+# the packings made in this process, by the generator's state and the arguments: the
+# variants of one cell and bead size share a packing per seed (render's promise), and
+# relaxing one costs ~0.25 CPU-s, as much as the rest of a small scene
+_PACKED: dict[tuple, tuple] = {}
+
 
 def pack_annulus(rng: np.random.Generator, r_lo: float, r_hi: float, d_mean: float,
                  polydispersity: float, fraction: float = 0.80, sweeps: int = 40):
-    """(x, y, radius) of beads whose discs lie within r_lo <= r <= r_hi (mm)."""
+    """(x, y, radius) of beads whose discs lie within r_lo <= r <= r_hi (mm). A packing
+    made before from the same generator state is returned again, and the generator left
+    in the state its making left it in: the same numbers, the same draws after."""
+    key = (repr(rng.bit_generator.state), r_lo, r_hi, d_mean, polydispersity, fraction,
+           sweeps)
+    if key not in _PACKED:
+        beads = _relaxed(rng, r_lo, r_hi, d_mean, polydispersity, fraction, sweeps)
+        _PACKED[key] = beads, rng.bit_generator.state
+    beads, after = _PACKED[key]
+    rng.bit_generator.state = after
+    return tuple(v.copy() for v in beads)
+
+
+def _relaxed(rng, r_lo, r_hi, d_mean, polydispersity, fraction, sweeps):
     mean_area = np.pi * (d_mean / 2) ** 2 * (1 + polydispersity**2)
     n = int(fraction * np.pi * (r_hi**2 - r_lo**2) / mean_area)
     a = d_mean / 2 * np.clip(1 + polydispersity * rng.standard_normal(n), 0.6, 1.4)

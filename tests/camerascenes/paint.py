@@ -7,7 +7,7 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=False, nogil=True)
+@numba.njit(cache=True, nogil=True)
 def paint_spheres(img, cx, cy, inv_jac, mm_per_px, radius, albedo, light, ambient,
                   specular, shininess):
     """Paint in order (later beads in front). img: float32 (Y, X), changed in place.
