@@ -76,7 +76,7 @@ def test_piv_refuses_bad_recordings(small, tmp_path, rng):
     assert "outside" in _bad(tmp_path, frames, "--set", "camera.center_px=[5000,10]")
     assert "disagrees with the walls" in _bad(tmp_path, frames, "--set", "camera.mm_per_px=0.1")
     # noise: edges everywhere, so each of the search's 42 Hough transforms (21 scales, the
-    # mean frame and the texture image) is costly, 15 CPU-s at 420 px, 3.4 at 240. 240 px
+    # mean frame and the texture image) is costly: 4x the CPU at 420 px as at 240. 240 px
     # still holds the inner wall at 0.5 mm/px and keeps the search to one series of scales;
     # below 162 px a second series from the framing reaches walls of ~20 px, where noise
     # drew "walls" (then refused as "disagrees with the walls": another reason)
