@@ -170,6 +170,20 @@ def _ring_cov(fit: HarmonicFit, terms: slice, scale: float) -> np.ndarray:
     return scale**2 * fit.cov[terms, terms] * max(1.0, fit.chi2 / max(fit.dof, 1))
 
 
+def _ring_vectors(fits: list[HarmonicFit | None], ok: np.ndarray, gain: np.ndarray,
+                  terms: slice, sign: float, attenuation: float) -> tuple[list, list]:
+    """Each measured ring's harmonic pair `terms` over its window's `attenuation` and its
+    `gain` (times `sign`), with its covariance: the rings' estimates of one 2-vector."""
+    vectors, covs = [], []
+    for k in np.flatnonzero(ok):
+        if not abs(gain[k]) > 0:
+            continue
+        scale = sign / (attenuation * gain[k])
+        vectors.append(scale * fits[k].coef[terms])
+        covs.append(_ring_cov(fits[k], terms, scale))
+    return vectors, covs
+
+
 def combine_rings(ring_r: np.ndarray, fits: list[HarmonicFit | None], mean_shift: np.ndarray,
                   attenuation: float) -> FlowTilt | None:
     """Each ring's 2 phi harmonic, -eps g (cos 2 phi0, sin 2 phi0) over the window's
@@ -180,13 +194,7 @@ def combine_rings(ring_r: np.ndarray, fits: list[HarmonicFit | None], mean_shift
     if ok.sum() < 2:
         return None
     g = tilt_gain(ring_r, np.where(ok, mean_shift, np.nan))
-    vectors, covs = [], []
-    for k in np.flatnonzero(ok):
-        if not abs(g[k]) > 0:
-            continue
-        scale = -1.0 / (attenuation * g[k])
-        vectors.append(scale * fits[k].coef[3:5])
-        covs.append(_ring_cov(fits[k], slice(3, 5), scale))
+    vectors, covs = _ring_vectors(fits, ok, g, slice(3, 5), -1.0, attenuation)
     if len(vectors) < 2:
         return None
     vec, cov, birge = rings_mean(vectors, covs)
@@ -238,13 +246,7 @@ def combine_axis(ring_r_px: np.ndarray, fits: list[HarmonicFit | None], mean_shi
     if ok.sum() < 2:
         return None
     h = axis_gain(ring_r_px, np.where(ok, mean_shift, np.nan))
-    vectors, covs = [], []
-    for k in np.flatnonzero(ok):
-        if not abs(h[k]) > 0:
-            continue
-        scale = 1.0 / (attenuation * h[k])
-        vectors.append(scale * fits[k].coef[1:3])
-        covs.append(_ring_cov(fits[k], slice(1, 3), scale))
+    vectors, covs = _ring_vectors(fits, ok, h, slice(1, 3), 1.0, attenuation)
     if len(vectors) < 2:
         return None
     delta, cov, birge = rings_mean(vectors, covs)
