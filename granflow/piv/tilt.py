@@ -138,15 +138,20 @@ class FlowTilt:
     birge: float
 
 
+def ring_slope(ring_r: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """ds/dr of the rings' displacements `shift` over the measured rings (NaN where not
+    measured, and everywhere with fewer than two)."""
+    slope = np.full(shift.shape, np.nan)
+    ok = np.isfinite(shift)
+    if ok.sum() >= 2:
+        slope[ok] = np.gradient(shift[ok], ring_r[ok], edge_order=2 if ok.sum() > 2 else 1)
+    return slope
+
+
 def tilt_gain(ring_r: np.ndarray, shift: np.ndarray) -> np.ndarray:
     """g = s + (r / 2) ds/dr of the rings' displacements `shift` (NaN where not measured):
     how much 2 phi displacement a ring shows per unit of eps."""
-    g = np.full(shift.shape, np.nan)
-    ok = np.isfinite(shift)
-    if ok.sum() >= 2:
-        slope = np.gradient(shift[ok], ring_r[ok], edge_order=2 if ok.sum() > 2 else 1)
-        g[ok] = shift[ok] + 0.5 * ring_r[ok] * slope
-    return g
+    return shift + 0.5 * ring_r * ring_slope(ring_r, shift)
 
 
 def rings_mean(vectors: list[np.ndarray], covs: list[np.ndarray]
@@ -227,12 +232,7 @@ class FlowAxis:
 def axis_gain(ring_r_px: np.ndarray, shift: np.ndarray) -> np.ndarray:
     """h = s / r + ds/dr of the rings' displacements `shift` at radii `ring_r_px` (NaN where
     not measured): how much 1 phi displacement a ring shows per px of axis offset."""
-    h = np.full(shift.shape, np.nan)
-    ok = np.isfinite(shift)
-    if ok.sum() >= 2:
-        slope = np.gradient(shift[ok], ring_r_px[ok], edge_order=2 if ok.sum() > 2 else 1)
-        h[ok] = shift[ok] / ring_r_px[ok] + slope
-    return h
+    return shift / ring_r_px + ring_slope(ring_r_px, shift)
 
 
 def combine_axis(ring_r_px: np.ndarray, fits: list[HarmonicFit | None], mean_shift: np.ndarray,
