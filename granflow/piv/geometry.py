@@ -29,7 +29,13 @@ from granflow.piv.calibration import (
     tops_height_ratio,
     witnessed_scale,
 )
-from granflow.piv.polar import Calibration, check_axis, read_mask
+from granflow.piv.polar import (
+    Calibration,
+    check_axis,
+    read_mask,
+    wall_guard_mm,
+    working_scale,
+)
 from granflow.piv.tilt import FlowAxis, FlowWitness, flow_witness
 
 log = logging.getLogger(__name__)
@@ -315,8 +321,8 @@ def _check_inner_top(cfg: Config, height_ratio: float, mm: float) -> None:
     camera scenes, whose inner and outer walls are alike tall (docs/piv.md)."""
     c, p = cfg.cell, cfg.piv
     hidden = c.r_inner * height_ratio
-    mm_w = mm * max(1, int(c.d_bulk / (p.samples_per_grain * mm)))  # as PolarSampler's
-    if c.r_inner > 0 and hidden > max(p.margin, (2 * p.prefilter + 0.5) * mm_w):
+    mm_w = mm * working_scale(c.d_bulk, p.samples_per_grain, mm)
+    if c.r_inner > 0 and hidden > max(p.margin, wall_guard_mm(p.prefilter, mm_w)):
         raise InputError(f"the walls' tops are seen in perspective (h/D {height_ratio:.3f}: "
                          f"the outer wall's top {height_ratio * c.r_outer:.1f} mm beyond where "
                          f"the grains end): an inner cylinder as tall hides the grains within "

@@ -98,6 +98,18 @@ def read_mask(path: str, shape: tuple[int, int]) -> np.ndarray | None:
     return img > 0
 
 
+def working_scale(d_bulk: float, samples_per_grain: float, mm_per_px: float) -> int:
+    """The factor the frames are reduced by before they are unwrapped: a bead then spans
+    at least `samples_per_grain` working pixels."""
+    return max(1, int(d_bulk / (samples_per_grain * mm_per_px)))
+
+
+def wall_guard_mm(prefilter: float, mm_per_px_work: float) -> float:
+    """How far from a wall (mm) a row's prefiltered samples reach its edge: the sampler
+    drops the rows nearer than this."""
+    return (2 * prefilter + 0.5) * mm_per_px_work
+
+
 class PolarSampler:
     @classmethod
     def for_profile(cls, frame_shape: tuple[int, int], cal: Calibration, cell, piv,
@@ -123,7 +135,7 @@ class PolarSampler:
         self.prefilter = prefilter
         size = int(round(8 * prefilter + 1)) | 1  # as cv2.GaussianBlur chooses for floats
         self.kernel = cv2.getGaussianKernel(size, prefilter, cv2.CV_32F) if prefilter else None
-        self.scale = max(1, int(d_bulk / (samples_per_grain * cal.mm_per_px)))
+        self.scale = working_scale(d_bulk, samples_per_grain, cal.mm_per_px)
         self.work_shape = (ny // self.scale, nx // self.scale)
         mm_w = cal.mm_per_px * self.scale
         self.mm_per_px_work = mm_w
@@ -155,7 +167,7 @@ class PolarSampler:
         # which pulls the correlation to zero shift. They are dropped, but a ring keeps at
         # least its row farthest from the wall; beads move rigidly, so the ring's other rows
         # see the same beads.
-        guard = (2 * prefilter + 0.5) * mm_w
+        guard = wall_guard_mm(prefilter, mm_w)
         clearance = np.minimum(row_r - r_inner, r_outer - row_r)
         keep = clearance > guard
         for k in range(n_rings):
